@@ -1,0 +1,346 @@
+:- module(bridge,
+          [ bridge_setup/0,
+            handle/2                    % +Request:string, -Reply:string
+          ]).
+
+/** <module> The one door between Python and the Prolog knowledge layer
+
+Python (hdreprel/prolog.py) sends a JSON request as a string and gets a JSON reply as a
+string: one call shape, no atoms created per call, nothing for Python to re-parse but JSON.
+Every request is answered; a Prolog exception becomes `{"error": {"type": T, "message": M}}`
+and never reaches the debugger.
+
+Requests (`op` and its fields) and their replies:
+
+  - load {file}                   -> {domain, problems: [{kind, file, line, message}]}
+  - describe {domain}             -> {domain, file, tasks, options, default_slots}
+  - plan {domain, facts, task, time_limit, explain?} -> {status: plan | no_plan |
+                                      time_limit_exceeded, plan: [option], seconds,
+                                      expansion: [text] (the methods used, when explain)}
+  - closure {domain, option}      -> {option, literals: [literal], fired: [id]}
+  - lifted_closure {domain, name, arity} -> {option, literals: [literal], fired: [id]}
+  - terminated {domain, option, facts} -> {terminated: bool}
+  - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
+  - layout {domain, slots}        -> {size, fields: [field]}
+  - input_fields {domain, slots, option} -> {fields: [index], templates: [text]}
+  - unknown_facts {domain, slots, facts} -> {unknown: [text]}
+  - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
+
+An option is `{name, args: [text], text}`; a literal `{text, kind, fields}`, kind one of
+action, latent, structured, derived, static, unknown.
+*/
+
+:- use_module(library(lists)).
+:- use_module(library(apply)).
+:- use_module(library(error)).
+:- use_module(library(http/json)).
+:- use_module(library(terms)).
+:- use_module(library(occurs)).
+:- use_module(state).
+:- use_module(htn).
+:- use_module(dfoci).
+:- use_module(observation).
+:- use_module(domain).
+
+%!  bridge_setup is det.
+%
+%   Makes the embedded engine safe to drive from a program: an error never switches on the
+%   tracer (which would prompt on stdin, or exit 4 without one), and runaway recursion hits a
+%   small stack limit fast instead of eating memory.
+bridge_setup :-
+    set_prolog_flag(debug_on_error, false),
+    set_prolog_flag(report_error, false),
+    set_prolog_flag(stack_limit, 268435456).
+
+%!  handle(+Request:string, -Reply:string) is det.
+handle(Request, Reply) :-
+    catch(answer(Request, Dict), E, error_reply(E, Dict)),
+    with_output_to(string(Reply), json_write_dict(current_output, Dict, [width(0)])).
+
+answer(Request, Reply) :-
+    catch(atom_json_dict(Request, Req, [value_string_as(string)]), _,
+          bridge_error(bad_request, "request is not JSON: ~w", [Request])),
+    field(Req, op, Op),
+    (   request(Op, Req, Reply)
+    ->  true
+    ;   bridge_error(bad_request, "unknown request ~w", [Op])
+    ).
+
+request("load", Req, _{domain: D, problems: Ps}) :-
+    field(Req, file, File),
+    atom_string(FileAtom, File),
+    load_domain(FileAtom, D, Problems),
+    maplist(problem_json, Problems, Ps).
+request("describe", Req, _{domain: D, file: File, tasks: Tasks, options: Options,
+                           default_slots: Slots}) :-
+    domain_of(Req, D),
+    module_property(D, file(File)),
+    findall(_{name: N, description: Desc}, D:task(N, Desc), Tasks),
+    findall(_{name: N, arity: A}, domain_operator(D, N/A), Options),
+    domain_slots(D, Slots).
+request("plan", Req, Reply) :-
+    domain_of(Req, D),
+    facts_of(Req, Facts),
+    field(Req, task, TaskText),
+    parse_term(TaskText, task, Task),
+    known_task(D, Task),
+    field(Req, time_limit, Limit),
+    statistics(cputime, T0),
+    htn_solve(D, Facts, [Task], Limit, Result),
+    statistics(cputime, T1),
+    Seconds is T1 - T0,
+    (   get_dict(explain, Req, true)
+    ->  Explain = true
+    ;   Explain = false
+    ),
+    plan_reply(Result, Explain, D, Facts, Task, Seconds, Reply).
+request("closure", Req, _{option: OJ, literals: Ls, fired: Fired}) :-
+    domain_of(Req, D),
+    option_of(Req, D, Option),
+    option_closure(D, Option, Literals, Fired),
+    domain_slots(D, Slots),
+    maplist(literal_json(D, Slots), Literals, Ls),
+    option_json(Option, OJ).
+request("lifted_closure", Req, _{option: OJ, literals: Ls, fired: Fired}) :-
+    domain_of(Req, D),
+    field(Req, name, NameText),
+    field(Req, arity, Arity),
+    atom_string(Name, NameText),
+    known_option(D, Name/Arity),
+    lifted_option_closure(D, Name/Arity, Option, Literals),
+    option_closure(D, Option, _, Fired),
+    domain_slots(D, Slots),
+    maplist(literal_json(D, Slots), Literals, Ls),
+    option_json(Option, OJ).
+request("terminated", Req, _{terminated: Done}) :-
+    domain_of(Req, D),
+    option_of(Req, D, Option),
+    facts_of(Req, Facts),
+    (   option_terminated(D, Facts, Option)
+    ->  Done = true
+    ;   Done = false
+    ).
+request("option_status", Req, _{terminated: Done, applicable: Fits}) :-
+    domain_of(Req, D),
+    option_of(Req, D, Option),
+    facts_of(Req, Facts),
+    truth(option_terminated(D, Facts, Option), Done),
+    truth(option_applicable(D, Facts, Option), Fits).
+request("layout", Req, _{size: Size, fields: Fs}) :-
+    domain_of(Req, D),
+    slots_of(Req, Slots),
+    observation_layout(D, Slots, Fields),
+    maplist(field_json, Fields, Fs),
+    (   last(Fields, field(_, Off, W, _))
+    ->  Size is Off + W
+    ;   Size = 0
+    ).
+request("input_fields", Req, _{fields: Fields, templates: Ts}) :-
+    domain_of(Req, D),
+    slots_of(Req, Slots),
+    option_of(Req, D, Option),
+    option_input_fields(D, Slots, Option, Fields, Templates),
+    maplist(template_text, Templates, Ts).
+request("unknown_facts", Req, _{unknown: Unknown}) :-
+    domain_of(Req, D),
+    slots_of(Req, Slots),
+    facts_of(Req, Facts),
+    exclude(known_fact(D, Slots), Facts, UnknownFacts),
+    maplist(template_text, UnknownFacts, Unknown).
+request("statements", Req, _{statements: Ss}) :-
+    domain_of(Req, D),
+    findall(_{id: Id, option: O, influents: Is, resultants: Rs, timing: T},
+            ( dfoci_statement(D, Id, O0, I0, R0, T),
+              numbervars(O0-I0-R0, 0, _),
+              shared_text(O0, O),
+              maplist(shared_text, I0, Is),
+              maplist(shared_text, R0, Rs)
+            ),
+            Ss).
+
+truth(Goal, Truth) :-
+    (   call(Goal)
+    ->  Truth = true
+    ;   Truth = false
+    ).
+
+plan_reply(plan(Plan), Explain, D, Facts, Task, Seconds,
+           _{status: plan, plan: Options, expansion: Steps, seconds: Seconds}) :-
+    !,
+    maplist(option_json, Plan, Options),
+    (   Explain == true,
+        htn_expansion(D, Facts, [Task], Expansion)
+    ->  maplist(template_text, Expansion, Steps)
+    ;   Steps = []
+    ).
+plan_reply(Status, _, _, _, _, Seconds,
+           _{status: Status, plan: [], expansion: [], seconds: Seconds}).
+
+% --- request fields ----------------------------------------------------------------------------
+
+field(Req, Key, Value) :-
+    (   get_dict(Key, Req, Value)
+    ->  true
+    ;   bridge_error(bad_request, "request lacks the field ~w", [Key])
+    ).
+
+domain_of(Req, D) :-
+    field(Req, domain, Text),
+    atom_string(D, Text),
+    (   current_module(D),
+        current_predicate(D:operator/4)
+    ->  true
+    ;   bridge_error(no_such_domain, "no domain ~w is loaded", [D])
+    ).
+
+slots_of(Req, Slots) :-
+    field(Req, slots, Slots),
+    (   integer(Slots), Slots > 0
+    ->  true
+    ;   bridge_error(bad_request, "slots must be a positive integer, not ~w", [Slots])
+    ).
+
+facts_of(Req, Facts) :-
+    field(Req, facts, Texts),
+    (   is_list(Texts)
+    ->  maplist(parse_fact, Texts, Facts)
+    ;   bridge_error(malformed_fact, "facts must be a list of strings", [])
+    ).
+
+parse_fact(Text, Fact) :-
+    parse_term(Text, fact, Fact),
+    (   ground(Fact)
+    ->  true
+    ;   bridge_error(malformed_fact, "fact ~w is not ground", [Text])
+    ).
+
+parse_term(Text, What, Term) :-
+    (   string(Text)
+    ->  true
+    ;   bridge_error(malformed_fact, "~w must be a string, not ~w", [What, Text])
+    ),
+    catch(term_string(Term, Text), E, true),
+    (   var(E)
+    ->  true
+    ;   message_text(E, Why),
+        bridge_error(malformed_fact, "~w ~q does not parse: ~w", [What, Text, Why])
+    ),
+    (   callable(Term)
+    ->  true
+    ;   bridge_error(malformed_fact, "~w ~q is not a callable term", [What, Text])
+    ).
+
+option_of(Req, D, Option) :-
+    field(Req, option, Text),
+    parse_term(Text, option, Option0),
+    functor(Option0, Name, Arity),
+    known_option(D, Name/Arity),
+    bind_roles(Option0, Option).
+
+% An option given with variables (drop(P)) stands for its lifted form.
+bind_roles(Option0, Option) :-
+    copy_term(Option0, Option),
+    term_variables(Option, Vars),
+    foldl(bind_role, Vars, 1, _).
+
+bind_role('$role'(I), I, I1) :-
+    succ(I, I1).
+
+known_option(D, Name/Arity) :-
+    (   domain_operator(D, Name/Arity)
+    ->  true
+    ;   findall(T, (domain_operator(D, N/A), format(string(T), "~w/~w", [N, A])), Ts),
+        atomic_list_concat(Ts, ', ', Known),
+        bridge_error(unknown_option, "~w/~w is not an option of ~w (options: ~w)",
+                     [Name, Arity, D, Known])
+    ).
+
+known_task(D, Task) :-
+    (   \+ \+ D:task(Task, _)
+    ->  true
+    ;   findall(T, D:task(T, _), Ts),
+        atomic_list_concat(Ts, ', ', Known),
+        bridge_error(unknown_task, "~q is not a task of ~w (tasks: ~w)", [Task, D, Known])
+    ).
+
+% --- replies -----------------------------------------------------------------------------------
+
+option_json(Option, _{name: Name, args: Args, text: Text}) :-
+    Option =.. [Name|Args0],
+    maplist(template_text, Args0, Args),
+    template_text(Option, Text).
+
+literal_json(D, Slots, L, _{text: Text, kind: Kind, fields: Fields}) :-
+    template_text(L, Text),
+    (   sub_term(M, L), nonvar(M), role_marker(M)
+    ->  mapsubterms(unbind_role, L, L1),  % a lifted template: its kind, no fields yet
+        literal_kind(D, Slots, L1, Kind0),
+        Fields = []
+    ;   literal_kind(D, Slots, L, Kind0),
+        (   Kind0 = structured(Fields)
+        ->  true
+        ;   Fields = []
+        )
+    ),
+    (   Kind0 = structured(_)
+    ->  Kind = structured
+    ;   Kind = Kind0
+    ).
+
+unbind_role(M, _) :-
+    nonvar(M),
+    role_marker(M).
+
+field_json(field(I, Off, W, Codec), _{index: I, offset: Off, width: W, codec: Name,
+                                       entries: Entries, held: Held}) :-
+    codec_json(Codec, Name, Entries, Held).
+
+codec_json(flag(L), flag, [T], "") :-
+    template_text(L, T).
+codec_json(one_hot(V, Values, Template), one_hot, Entries, "") :-
+    findall(T, (member(V, Values), template_text(Template, T)), Entries).
+codec_json(cell(V, Template, Held, Scale), cell, [T, Scale], HeldText) :-
+    V = '$CELL',
+    template_text(Template, T),
+    template_text(Held, HeldText).
+
+problem_json(problem(Kind, File, Line, Msg0), _{kind: Kind, file: File, line: Line, message: Msg}) :-
+    (   string(Msg0)
+    ->  Msg = Msg0
+    ;   message_text(Msg0, Msg)
+    ).
+
+%   Prolog text of a template, variables written as _ and role markers as P1, P2, ...
+template_text(T, Text) :-
+    copy_term(T, T1),
+    term_variables(T1, Vars),
+    maplist(=('$VAR'('_')), Vars),
+    mapsubterms(role_name, T1, T2),
+    format(string(Text), "~W", [T2, [quoted(true), numbervars(true), ignore_ops(false)]]).
+
+role_name('$role'(I), '$VAR'(Name)) :-
+    integer(I),
+    format(atom(Name), "P~w", [I]).
+
+%   Prolog text of a whole statement or term whose variables share: A, B, ...
+shared_text(T, Text) :-
+    copy_term(T, T1),
+    numbervars(T1, 0, _),
+    format(string(Text), "~W", [T1, [quoted(true), numbervars(true)]]).
+
+% --- errors --------------------------------------------------------------------------------------
+
+bridge_error(Type, Format, Args) :-
+    format(string(Msg), Format, Args),
+    throw(bridge_error(Type, Msg)).
+
+error_reply(bridge_error(Type, Msg), _{error: _{type: Type, message: Msg}}) :- !.
+error_reply(E, _{error: _{type: prolog_error, message: Msg}}) :-
+    message_text(E, Msg).
+
+message_text(E, Text) :-
+    (   catch('$messages':translate_message(E, Lines, []), _, fail)
+    ->  with_output_to(string(Text0), print_message_lines(current_output, '', Lines)),
+        split_string(Text0, "", "\n ", [Text])
+    ;   format(string(Text), "~q", [E])
+    ).

@@ -1,0 +1,289 @@
+:- module(domain,
+          [ load_domain/3,              % +File, -Domain, -Problems
+            domain_problem/2,           % +Domain, -Problem
+            domain_slots/2,             % +Domain, -Slots
+            domain_operator/2           % +Domain, ?Name/Arity
+          ]).
+
+/** <module> Loading a domain knowledge file safely, and checking that it is consistent
+
+A domain file is a module (`:- module(taxi, []).`) that defines
+
+  - task/2            `task(Name, Description)`: the top-level tasks a user may ask for;
+  - method/4, operator/4, terminates/2   the HTN knowledge (see htn.pl);
+  - influence/1       the D-FOCI statements (see dfoci.pl);
+  - observation_field/2, default_slots/1, latent/1   the observation declaration (see
+    observation.pl); optionally derived/2 and static/1.
+
+load_domain/3 never prints a tracer prompt and never leaves a half-loaded file unnoticed: the
+errors and warnings that loading prints (a syntax error, a singleton variable) are captured
+with their file and line, and then the loaded knowledge is checked (domain_problem/2) for
+what would otherwise fail silently later: a condition on a fact the domain does not know, an
+`img:` literal nobody declared latent, an operator without a termination condition, a call
+to an undefined predicate.
+*/
+
+:- use_module(library(lists)).
+:- use_module(library(apply)).
+:- use_module(library(error)).
+:- use_module(library(prolog_codewalk)).
+:- use_module(dfoci).
+:- use_module(observation).
+
+:- dynamic capturing/0.
+:- dynamic captured/1.
+
+:- multifile user:message_hook/3.
+:- dynamic user:message_hook/3.
+
+user:message_hook(Term, Kind, Lines) :-
+    capturing,
+    memberchk(Kind, [error, warning]),
+    message_location(Term, File, Line),
+    with_output_to(string(Text), print_message_lines(current_output, '', Lines)),
+    split_string(Text, "", "\n ", [Message]),
+    assertz(captured(problem(Kind, File, Line, Message))).
+
+message_location(error(_, file(File, Line, _, _)), File, Line) :- !.
+message_location(_, File, Line) :-
+    source_location(File, Line),
+    !.
+message_location(_, '', 0).
+
+%!  load_domain(+File, -Domain:atom, -Problems:list) is det.
+%
+%   Loads the domain knowledge file File as the module Domain, replacing any file that
+%   defined a module of that name before (so an edited copy can be tried). Problems lists
+%   `problem(Kind, File, Line, Message)` terms, Kind `error` or `warning`, for everything
+%   loading reported and everything domain_problem/2 finds; [] for a clean domain.
+load_domain(File0, Domain, Problems) :-
+    must_be(atomic, File0),
+    absolute_file_name(File0, File, [access(read), file_errors(error)]),
+    file_module(File, Domain),
+    release_module(Domain, File),
+    retractall(captured(_)),
+    setup_call_cleanup(assertz(capturing),
+                       catch(load_files(File, [if(true), must_be_module(true)]), E,
+                             assertz(captured(problem(error, File, 0, E)))),
+                       retractall(capturing)),
+    findall(P, retract(captured(P)), LoadProblems),
+    (   LoadProblems == []
+    ->  findall(P, domain_problem(Domain, P), Problems)
+    ;   Problems = LoadProblems
+    ).
+
+% The module a file declares in its first term.
+file_module(File, Module) :-
+    setup_call_cleanup(open(File, read, In),
+                       catch(read_term(In, First, []), E, true),
+                       close(In)),
+    (   nonvar(E)
+    ->  throw(E)
+    ;   First = (:- module(Module, _)), atom(Module)
+    ->  true
+    ;   domain_error(domain_file_starting_with_module_declaration, File)
+    ).
+
+release_module(Module, File) :-
+    (   module_property(Module, file(Other)),
+        Other \== File
+    ->  unload_file(Other)
+    ;   true
+    ).
+
+%!  domain_slots(+Domain:atom, -Slots:integer) is det.
+%
+%   Slots is the number of object slots of Domain's default observation vector.
+domain_slots(D, Slots) :-
+    (   catch(D:default_slots(Slots), _, fail), integer(Slots)
+    ->  true
+    ;   Slots = 1
+    ).
+
+%!  domain_operator(+Domain:atom, ?Indicator) is nondet.
+%
+%   Indicator (Name/Arity) is an option of Domain, in file order.
+domain_operator(D, Name/Arity) :-
+    findall(N/A, (D:operator(Op, _, _, _), functor(Op, N, A)), Ops0),
+    list_to_set(Ops0, Ops),
+    member(Name/Arity, Ops).
+
+%!  domain_problem(+Domain:atom, -Problem) is nondet.
+%
+%   Problem is `problem(error, File, Line, Message)` for an inconsistency in Domain.
+domain_problem(D, Problem) :-
+    module_property(D, file(File)),
+    findall(P, missing_predicate(D, File, P), Missing),
+    findall(P, undefined_problem(D, P), Undefined),
+    (   Missing \== []
+    ->  member(Problem, Missing)
+    ;   Undefined \== []
+    ->  member(Problem, Undefined)
+    ;   catch(clause_problem_at(D, Problem), E,
+              ( message_to_text(E, Msg),
+                Problem = problem(error, File, 0, Msg)
+              ))
+    ).
+
+missing_predicate(D, File, problem(error, File, 0, Msg)) :-
+    required(PI),
+    \+ current_predicate(D:PI),
+    format(string(Msg), "domain ~q does not define ~q", [D, PI]).
+
+message_to_text(E, Text) :-
+    message_to_codes_(E, Text).
+
+message_to_codes_(E, Text) :-
+    (   catch('$messages':translate_message(E, Lines, []), _, fail)
+    ->  with_output_to(string(T0), print_message_lines(current_output, '', Lines)),
+        split_string(T0, "", "\n ", [Text])
+    ;   format(string(Text), "~q", [E])
+    ).
+
+required(task/2).
+required(method/4).
+required(operator/4).
+required(terminates/2).
+required(influence/1).
+required(observation_field/2).
+required(default_slots/1).
+required(latent/1).
+
+clause_problem_at(D, problem(error, File, Line, Msg)) :-
+    clause_problem(D, Ref, Msg),
+    clause_location(Ref, File, Line).
+
+undefined_problem(D, problem(error, File, Line, Msg)) :-
+    undefined_call(D, Callee, Ref),
+    clause_location(Ref, File, Line),
+    strip_module(Callee, _, Goal),
+    functor(Goal, Name, Arity),
+    format(string(Msg), "call to undefined predicate ~q", [Name/Arity]).
+
+clause_location(Ref, File, Line) :-
+    (   clause_property(Ref, file(File)),
+        clause_property(Ref, line_count(Line))
+    ->  true
+    ;   File = '', Line = 0
+    ).
+
+% Problems tied to one clause of the domain file.
+clause_problem(D, Ref, Msg) :-
+    clause(D:influence(S), true, Ref),
+    statement_problem(D, S, Msg).
+clause_problem(D, Ref, Msg) :-
+    clause(D:operator(Op, Conds, _, _), true, Ref),
+    (   condition_problem(D, Conds, Msg)
+    ;   \+ clause(D:terminates(Op, _), _),
+        format(string(Msg), "option ~q has no terminates/2 clause (its termination condition)", [Op])
+    ).
+clause_problem(D, Ref, Msg) :-
+    clause(D:method(_, _, Conds, _), true, Ref),
+    condition_problem(D, Conds, Msg).
+clause_problem(D, Ref, Msg) :-
+    clause(D:terminates(Op, Conds), true, Ref),
+    (   condition_problem(D, Conds, Msg)
+    ;   \+ primitive(D, Op),
+        format(string(Msg), "terminates/2 names ~q, which is not an option (no operator/4)", [Op])
+    ).
+clause_problem(D, Ref, Msg) :-
+    current_predicate(D:derived/2),
+    clause(D:derived(_, Body), true, Ref),
+    condition_problem(D, Body, Msg).
+
+primitive(D, Op) :-
+    functor(Op, N, A),
+    functor(G, N, A),
+    \+ \+ clause(D:operator(G, _, _, _), true).
+
+statement_problem(_, S, Msg) :-
+    \+ parts(S, _, _, _),
+    !,
+    format(string(Msg), "~q is not a D-FOCI statement (Option : Influents +1> Resultant, or Option : Influents -> Resultant)", [S]).
+statement_problem(D, S, Msg) :-
+    parts(S, Option, Influents, Resultants),
+    (   Option \== any,
+        \+ primitive(D, Option),
+        format(string(Msg), "statement for ~q, which is not an option of the domain", [Option])
+    ;   append(Influents, Resultants, Ls),
+        member(L, Ls),
+        literal_problem(D, L, Msg)
+    ).
+
+parts(S, O, I, R) :-
+    copy_term(S, S1),
+    catch(dfoci_parts(S1, O, I, R), _, fail).
+
+dfoci_parts((O : (I + 1)) > R0, O, I, R) :- !, is_list(I), resultants(R0, R).
+dfoci_parts((O : I) -> R0, O, I, R) :- is_list(I), resultants(R0, R).
+
+resultants(R, [R]) :- var(R), !.
+resultants(Rs, Rs) :- is_list(Rs), !.
+resultants((A, B), [A|Rs]) :- !, resultants(B, Rs).
+resultants(R, [R]).
+
+literal_problem(D, L, Msg) :-
+    (   var(L)
+    ->  Msg = "a variable stands where a literal should be"
+    ;   L = img:Latent
+    ->  \+ (current_predicate(D:latent/1), \+ \+ D:latent(Latent)),
+        format(string(Msg), "latent literal ~q is not declared with latent/1", [L])
+    ;   domain_slots(D, Slots),
+        literal_kind(D, Slots, L, unknown),
+        format(string(Msg), "literal ~q is neither encoded by observation_field/2 nor declared derived, static or latent", [L])
+    ).
+
+condition_problem(D, Conds, Msg) :-
+    (   is_list(Conds)
+    ->  member(C, Conds),
+        condition_literal_problem(D, C, Msg)
+    ;   format(string(Msg), "conditions must be a list, not ~q", [Conds])
+    ).
+
+condition_literal_problem(D, C, Msg) :-
+    (   var(C)
+    ->  Msg = "a variable stands where a condition should be"
+    ;   C = (\+ C1)
+    ->  condition_literal_problem(D, C1, Msg)
+    ;   C = (C1, C2)
+    ->  (   condition_literal_problem(D, C1, Msg)
+        ;   condition_literal_problem(D, C2, Msg)
+        )
+    ;   is_list(C)
+    ->  member(C1, C),
+        condition_literal_problem(D, C1, Msg)
+    ;   C = {Goal}
+    ->  \+ callable_in(D, Goal),
+        format(string(Msg), "condition {~q} calls an undefined predicate", [Goal])
+    ;   domain_slots(D, Slots),
+        \+ known_fact(D, Slots, C),
+        format(string(Msg), "condition ~q is not a fact of the domain (not encoded, latent, derived or static)", [C])
+    ).
+
+callable_in(D, Goal) :-
+    callable(Goal),
+    (   predicate_property(D:Goal, defined)
+    ->  true
+    ;   predicate_property(system:Goal, defined)
+    ).
+
+undefined_call(D, Callee, Ref) :-
+    nb_setval(domain_undefined, []),
+    prolog_walk_code([ module(D),
+                       undefined(trace),
+                       on_trace(note_undefined)
+                     ]),
+    nb_getval(domain_undefined, Found),
+    nb_setval(domain_undefined, []),
+    member(Callee-Ref, Found).
+
+:- public note_undefined/3.
+note_undefined(Callee, _Caller, clause_term_position(Ref, _)) :-
+    !,
+    nb_getval(domain_undefined, L0),
+    nb_setval(domain_undefined, [Callee-Ref|L0]).
+note_undefined(Callee, _Caller, clause(Ref)) :-
+    !,
+    nb_getval(domain_undefined, L0),
+    nb_setval(domain_undefined, [Callee-Ref|L0]).
+note_undefined(_, _, _).

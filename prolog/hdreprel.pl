@@ -1,0 +1,62 @@
+:- module(hdreprel,
+          [ load_domain/1,              % +File
+            repl/1,                     % +File
+            repl_help/1                 % +Domain
+          ]).
+
+/** <module> The whole knowledge layer at one prompt
+
+`make repl DOMAIN=taxi` runs `swipl prolog/hdreprel.pl`, loads the domain file with
+load_domain/1 and prints repl_help/1: the queries a user wants first. The planner, the D-FOCI
+reasoner and the observation declaration are all imported here.
+*/
+
+:- reexport(state).
+:- reexport(htn).
+:- reexport(dfoci).
+:- reexport(observation).
+:- reexport(domain, except([load_domain/3])).
+:- use_module(domain, [load_domain/3]).
+:- use_module(library(lists)).
+
+%!  load_domain(+File) is det.
+%
+%   Loads a domain file, prints each problem found with its file and line, and raises an
+%   error if there was any.
+load_domain(File) :-
+    load_domain_(File, _).
+
+%!  repl(+File) is det.
+%
+%   Loads the domain file File and prints the queries to try on it (make repl).
+repl(File) :-
+    load_domain_(File, D),
+    repl_help(D).
+
+load_domain_(File, D) :-
+    domain:load_domain(File, D, Problems),
+    forall(member(problem(Kind, F, L, Msg), Problems),
+           format(user_error, "~w: ~w:~w: ~w~n", [Kind, F, L, Msg])),
+    (   Problems == []
+    ->  format("Loaded domain ~w from ~w~n", [D, File])
+    ;   throw(error(domain_error(clean_domain_file, File), _))
+    ).
+
+%!  repl_help(+Domain) is det.
+%
+%   Prints the queries to try on Domain, with its tasks and options filled in.
+repl_help(D) :-
+    findall(T, D:task(T, _), [Task|_]),
+    findall(N/A, domain_operator(D, N/A), Options),
+    once(D:example_state(Task, State)),
+    htn_plan(D, State, [Task], [Option|_]),
+    !,
+    format("~nOptions: ~w.  Tasks: ~w.~n", [Options, Task]),
+    format("Queries to try (a state is a list of ground facts):~n"),
+    format("  ?- ~w:example_state(~q, S), htn_plan(~w, S, [~w], Plan).~n", [D, Task, D, Task]),
+    format("  ?- ~w:example_state(~q, S), htn_expansion(~w, S, [~w], Steps).~n", [D, Task, D, Task]),
+    format("  ?- option_closure(~w, ~q, Literals, Fired).~n", [D, Option]),
+    format("  ?- dfoci_statement(~w, Id, Option, Influents, Resultants, Timing).~n", [D]),
+    format("  ?- ~w:example_state(~q, S), option_terminated(~w, S, ~q).~n~n", [D, Task, D, Option]).
+repl_help(D) :-
+    format("~nDomain ~w is loaded; it has no example_state/2 with a plan to show.~n", [D]).

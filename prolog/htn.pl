@@ -1,0 +1,161 @@
+:- module(htn,
+          [ htn_plan/4,                 % +Domain, +Facts, +Tasks, -Plan
+            htn_solve/5,                % +Domain, +Facts, +Tasks, +TimeLimit, -Result
+            htn_expansion/4,            % +Domain, +Facts, +Tasks, -Steps
+            primitive_task/2,           % +Domain, +Task
+            option_terminated/3,        % +Domain, +Facts, +Option
+            option_applicable/3         % +Domain, +Facts, +Option
+          ]).
+
+/** <module> A domain-independent HTN planner (SHOP-style, total order)
+
+A domain file describes
+
+  - `method(Task, Name, Conditions, Subtasks)`: Task may be decomposed into the list Subtasks
+    when Conditions hold (see state:holds/3);
+  - `operator(Option, Conditions, Deletes, Adds)`: the primitive tasks, which are the options
+    an RL agent executes; Deletes and Adds are the STRIPS effects the planner assumes;
+  - `terminates(Option, Conditions)`: the option's termination condition beta(o) (paper
+    Def. 2), tested over the facts of the current state.
+
+Tasks are expanded left to right against a state threaded through the search; methods are
+tried in file order and the search backtracks over methods and their bindings, so a domain
+written with variables (`at(P, _)`) plans for any number of objects. A plan is the list of
+ground options. The planner never names a domain: Domain is the module of a domain file.
+
+    ?- htn_plan(taxi, [at(p1,r), dest(p1,g)], [deliver_all], Plan).
+    Plan = [pick(p1), drop(p1)].
+*/
+
+:- use_module(library(lists)).
+:- use_module(library(error)).
+:- use_module(library(time)).
+:- use_module(state).
+
+%!  htn_plan(+Domain:atom, +Facts:list, +Tasks:list, -Plan:list) is semidet.
+%
+%   Plan is the first plan, a list of ground options, that achieves Tasks from the state of
+%   Facts. Fails when there is none. Not time-bounded: see htn_solve/5 for that.
+htn_plan(D, Facts, Tasks, Plan) :-
+    must_be(atom, D),
+    must_be(list, Tasks),
+    state_from_facts(Facts, S),
+    once(seek(D, S, Tasks, Plan, 0)).
+
+%!  htn_solve(+Domain:atom, +Facts:list, +Tasks:list, +TimeLimit:number, -Result) is det.
+%
+%   Result is `plan(Plan)`, `no_plan` when the search space is exhausted, or
+%   `time_limit_exceeded` when no plan was found within TimeLimit seconds. Every call made
+%   for an agent goes through here, so a domain that recurses without end costs at most
+%   TimeLimit.
+htn_solve(D, Facts, Tasks, TimeLimit, Result) :-
+    must_be(number, TimeLimit),
+    (   TimeLimit > 0
+    ->  true
+    ;   domain_error(positive_time_limit, TimeLimit)
+    ),
+    catch(call_with_time_limit(TimeLimit, solve_(D, Facts, Tasks, Result)),
+          time_limit_exceeded,
+          Result = time_limit_exceeded).
+
+solve_(D, Facts, Tasks, Result) :-
+    (   htn_plan(D, Facts, Tasks, Plan)
+    ->  Result = plan(Plan)
+    ;   Result = no_plan
+    ).
+
+%!  htn_expansion(+Domain:atom, +Facts:list, +Tasks:list, -Steps:list) is semidet.
+%
+%   Steps lists, in order, how the first plan was found: `method(Task, Name)` for each
+%   decomposition and `operator(Option)` for each primitive step. For explaining a plan.
+htn_expansion(D, Facts, Tasks, Steps) :-
+    state_from_facts(Facts, S),
+    once(seek_trace(D, S, Tasks, Steps, 0)).
+
+%!  primitive_task(+Domain:atom, +Task) is semidet.
+%
+%   Task is an option: the domain has an operator with its name and arity.
+primitive_task(D, Task) :-
+    callable(Task),
+    functor(Task, Name, Arity),
+    functor(Generic, Name, Arity),
+    \+ \+ D:operator(Generic, _, _, _).
+
+%!  option_terminated(+Domain:atom, +Facts:list, +Option) is semidet.
+%
+%   The termination condition beta(Option) of Domain holds in the state of Facts.
+option_terminated(D, Facts, Option) :-
+    state_from_facts(Facts, S),
+    D:terminates(Option, Conditions),
+    holds(D, S, Conditions),
+    !.
+
+%!  option_applicable(+Domain:atom, +Facts:list, +Option) is semidet.
+%
+%   The preconditions of Option's operator hold in the state of Facts: the plan still fits.
+%   An executor whose running option stops being applicable (the taxi boarded another
+%   passenger than pick(p1)'s) replans.
+option_applicable(D, Facts, Option) :-
+    state_from_facts(Facts, S),
+    D:operator(Option, Conditions, _, _),
+    holds(D, S, Conditions),
+    !.
+
+% The expansion depth bounds recursion in a domain whose methods loop without changing the
+% state; the time limit of htn_solve/5 bounds everything else.
+max_depth(10000).
+
+seek(_, _, [], [], _).
+seek(D, S0, [Task|Tasks], Plan, Depth0) :-
+    expand(D, S0, Task, Depth0, Expansion),
+    (   Expansion = primitive(S1)
+    ->  Plan = [Task|Plan1],
+        seek(D, S1, Tasks, Plan1, Depth0)
+    ;   Expansion = compound(Subtasks, _),
+        succ(Depth0, Depth),
+        append(Subtasks, Tasks, Tasks1),
+        seek(D, S0, Tasks1, Plan, Depth)
+    ).
+
+seek_trace(_, _, [], [], _).
+seek_trace(D, S0, [Task|Tasks], [Step|Steps], Depth0) :-
+    expand(D, S0, Task, Depth0, Expansion),
+    (   Expansion = primitive(S1)
+    ->  Step = operator(Task),
+        seek_trace(D, S1, Tasks, Steps, Depth0)
+    ;   Expansion = compound(Subtasks, Name),
+        Step = method(Task, Name),
+        succ(Depth0, Depth),
+        append(Subtasks, Tasks, Tasks1),
+        seek_trace(D, S0, Tasks1, Steps, Depth)
+    ).
+
+% expand(+D, +S0, +Task, +Depth, -Expansion) is nondet: one way to make progress on Task.
+expand(_, _, Task, _, _) :-
+    var(Task),
+    !,
+    instantiation_error(Task).
+expand(_, _, Task, Depth, _) :-
+    max_depth(Max),
+    Depth >= Max,
+    !,
+    resource_error(htn_expansion_depth(Max, Task)).
+expand(D, S0, Task, _, primitive(S)) :-
+    primitive_task(D, Task),
+    !,
+    D:operator(Task, Conditions, Deletes, Adds),
+    holds(D, S0, Conditions),
+    must_be_ground_step(Task),
+    state_apply(S0, Deletes, Adds, S).
+expand(D, S0, Task, _, compound(Subtasks, Name)) :-
+    (   \+ \+ D:method(Task, _, _, _)
+    ->  D:method(Task, Name, Conditions, Subtasks),
+        holds(D, S0, Conditions)
+    ;   existence_error(task, Task)
+    ).
+
+must_be_ground_step(Task) :-
+    (   ground(Task)
+    ->  true
+    ;   domain_error(ground_option_after_preconditions, Task)
+    ).

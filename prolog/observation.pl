@@ -1,0 +1,172 @@
+:- module(observation,
+          [ observation_layout/3,       % +Domain, +Slots, -Fields
+            field_literals/2,           % +Codec, -Literals
+            literal_kind/4,             % +Domain, +Slots, +Literal, -Kind
+            option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
+            known_fact/3                % +Domain, +Slots, +Fact
+          ]).
+
+/** <module> How a domain's object vector encodes its structured literals
+
+A domain file declares its observation vector as a sequence of fields,
+
+    observation_field(+Slots, -Codec)
+
+enumerated in vector order for a vector with Slots object slots (taxi: passenger slots;
+Craftworld: instance slots per object type). Each Codec says which literals its entries
+stand for:
+
+  - `flag(Literal)`: one entry, 1 when Literal holds, else 0;
+  - `one_hot(Var, Values, Template)`: one entry per value V of Values, 1 when Template with
+    Var = V holds;
+  - `cell(Var, Template, Held, Scale)`: two entries for one object instance: ((R+1)/Scale,
+    (C+1)/Scale) when Template with Var = cell(R, C) holds, (-1, -1) when Held holds, (0, 0)
+    when the instance is absent.
+
+The other literals of a domain are latent (latent/1: the truths behind `img:` literals),
+derived (derived/2) or static (static/1). From the declaration alone, any closure turns into
+the input of an option's network: option_input_fields/5.
+*/
+
+:- use_module(library(lists)).
+:- use_module(library(apply)).
+:- use_module(library(error)).
+:- use_module(library(occurs)).
+:- use_module(library(terms)).
+:- use_module(dfoci).
+
+%!  observation_layout(+Domain:atom, +Slots:integer, -Fields:list) is det.
+%
+%   Fields is the vector layout of Domain with Slots object slots: one
+%   `field(Index, Offset, Width, Codec)` per declared field, Index and Offset 0-based.
+observation_layout(D, Slots, Fields) :-
+    must_be(positive_integer, Slots),
+    findall(Codec, D:observation_field(Slots, Codec), Codecs),
+    layout_(Codecs, 0, 0, Fields).
+
+layout_([], _, _, []).
+layout_([Codec|Codecs], Index, Offset, [field(Index, Offset, Width, Codec)|Fields]) :-
+    codec_width(Codec, Width),
+    succ(Index, Index1),
+    Offset1 is Offset + Width,
+    layout_(Codecs, Index1, Offset1, Fields).
+
+codec_width(flag(_), 1) :- !.
+codec_width(one_hot(_, Values, _), W) :- !, length(Values, W).
+codec_width(cell(_, _, _, _), 2) :- !.
+codec_width(Codec, _) :- domain_error(observation_codec, Codec).
+
+%!  field_literals(+Codec, -Literals:list) is det.
+%
+%   Literals are the templates whose truth the field's entries encode.
+field_literals(flag(L), [L]).
+field_literals(one_hot(_, _, T), [T]).
+field_literals(cell(_, T, Held, _), [T, Held]).
+
+%!  literal_kind(+Domain:atom, +Slots:integer, +Literal, -Kind) is det.
+%
+%   Kind classifies a literal template of Domain: `action`, `reward`, `latent` (an `img:`
+%   literal), `structured(FieldIndices)` when vector fields encode it, `derived`, `static`,
+%   or `unknown` (which a domain check reports).
+literal_kind(D, Slots, L, Kind) :-
+    literal_kind_(D, Slots, L, Kind0),
+    Kind = Kind0.
+
+literal_kind_(_, _, action, action) :- !.
+literal_kind_(_, _, reward, reward) :- !.
+literal_kind_(_, _, img:_, latent) :- !.
+literal_kind_(D, Slots, L, Kind) :-
+    observation_layout(D, Slots, Fields),
+    literal_fields(Fields, L, Indices),
+    (   Indices \== []
+    ->  Kind = structured(Indices)
+    ;   declared(D, derived(L, _))
+    ->  Kind = derived
+    ;   declared(D, static(L))
+    ->  Kind = static
+    ;   Kind = unknown
+    ).
+
+literal_fields(Fields, L, Indices) :-
+    findall(I,
+            ( member(field(I, _, _, Codec), Fields),
+              field_literals(Codec, Ls),
+              member(FL, Ls),
+              \+ FL \= L
+            ),
+            Indices0),
+    sort(Indices0, Indices).
+
+declared(D, Goal) :-
+    functor(Goal, Name, Arity),
+    current_predicate(D:Name/Arity),
+    \+ \+ call(D:Goal).
+
+%!  known_fact(+Domain:atom, +Slots:integer, +Fact) is semidet.
+%
+%   Fact belongs to the vocabulary of Domain: a vector field encodes it, or it is latent,
+%   derived or static. Every fact an environment emits must be known.
+known_fact(D, Slots, Fact) :-
+    (   declared(D, latent(Fact))
+    ->  true
+    ;   literal_kind(D, Slots, Fact, Kind),
+        Kind \== unknown
+    ).
+
+%!  option_input_fields(+Domain:atom, +Slots:integer, +Option, -Fields:list(integer),
+%!                      -Templates:list) is det.
+%
+%   Fields are the indices of the vector fields that form Option's structured input, in the
+%   canonical role-first order: first, for each template of the lifted closure that mentions
+%   an option argument (in canonical order), the fields it selects for this grounding; then
+%   every field selected by the templates that mention no argument, in vector order. Two
+%   groundings of one lifted option (drop(p1), drop(p3)) get inputs of the same shape, and no
+%   field of an unrelated object appears. Templates are the ground-option templates used.
+option_input_fields(D, Slots, Option, Fields, Templates) :-
+    must_be(callable, Option),
+    observation_layout(D, Slots, Layout),
+    functor(Option, Name, Arity),
+    lifted_option_closure(D, Name/Arity, Lifted, Literals),
+    Lifted =.. [_|Markers],
+    Option =.. [_|Args],
+    partition(mentions_role, Literals, RoleLiterals, FreeLiterals),
+    maplist(ground_roles(Markers, Args), RoleLiterals, RoleTemplates),
+    foldl(role_fields(Layout), RoleTemplates, []-[], RoleFieldsRev-_),
+    reverse(RoleFieldsRev, RoleFields),
+    findall(I,
+            ( member(T, FreeLiterals),
+              literal_fields(Layout, T, Is),
+              member(I, Is)
+            ),
+            Free0),
+    sort(Free0, FreeFields),
+    append(RoleFields, FreeFields, Fields),
+    append(RoleTemplates, FreeLiterals, Templates).
+
+mentions_role(T) :-
+    sub_term(S, T),
+    nonvar(S),
+    role_marker(S),
+    !.
+
+ground_roles(Markers, Args, T0, T) :-
+    mapsubterms(swap_role(Markers, Args), T0, T).
+
+swap_role(Markers, Args, Marker, Arg) :-
+    nonvar(Marker),
+    role_marker(Marker),
+    nth1(I, Markers, M),
+    M == Marker,
+    !,
+    nth1(I, Args, Arg).
+
+% Fields a role template selects, each once, in vector order within the template.
+role_fields(Layout, T, Acc0-Seen0, Acc-Seen) :-
+    literal_fields(Layout, T, Is),
+    exclude(seen_in(Seen0), Is, New),
+    reverse(New, NewRev),
+    append(NewRev, Acc0, Acc),
+    append(Seen0, New, Seen).
+
+seen_in(Seen, I) :-
+    memberchk(I, Seen).
