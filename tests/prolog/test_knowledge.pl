@@ -1,0 +1,242 @@
+/*  plunit tests of the knowledge layer: planner, D-FOCI reasoner, observation declarations
+    and both domain files. Run by `make test`:
+
+        swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
+*/
+
+:- use_module('../../prolog/hdreprel').
+:- use_module(library(plunit)).
+:- use_module(library(lists)).
+:- use_module(library(apply)).
+
+:- initialization(load_test_domains).
+
+load_test_domains :-
+    source_file(load_test_domains, Here),
+    file_directory_name(Here, Dir),
+    forall(member(D, [taxi, craftworld]),
+           ( atomic_list_concat([Dir, '/../../domains/', D, '.pl'], File),
+             domain:load_domain(File, D, Problems),
+             (   Problems == []
+             ->  true
+             ;   print_message(error, format("~w: ~q", [File, Problems])),
+                 halt(1)
+             )
+           )).
+
+run_knowledge_tests :-
+    run_tests.
+
+% The closure as a set of written templates, for comparison with the SPEC's worked closures.
+closure_texts(D, Option, Texts) :-
+    option_relevant_literals(D, Option, Ls),
+    maplist(text_of, Ls, Texts0),
+    sort(Texts0, Texts).
+
+text_of(T, Text) :-
+    copy_term(T, T1),
+    term_variables(T1, Vs),
+    maplist(=('$VAR'('_')), Vs),
+    format(string(Text), "~W", [T1, [quoted(true), numbervars(true)]]).
+
+sorted_texts(Ts0, Ts) :- sort(Ts0, Ts).
+
+:- begin_tests(htn).
+
+test(one_passenger, [true(Plan == [pick(p1), drop(p1)])]) :-
+    htn_plan(taxi, [at(p1, r), dest(p1, g), taxi_at(cell(3, 3))], [deliver_all], Plan).
+
+test(same_methods_any_number_of_passengers, [true(L == 20)]) :-
+    findall([at(P, r), dest(P, g)], (between(1, 10, I), atom_concat(p, I, P)), Fss),
+    append(Fss, Facts),
+    htn_plan(taxi, Facts, [deliver_all], Plan),
+    length(Plan, L).
+
+test(rider_first, [true(Plan == [drop(p2), pick(p1), drop(p1)])]) :-
+    htn_plan(taxi, [at(p1, r), dest(p1, g), in_taxi(p2), dest(p2, b)], [deliver_all], Plan).
+
+test(nothing_to_do, [true(Plan == [])]) :-
+    htn_plan(taxi, [taxi_at(cell(0, 0))], [deliver_all], Plan).
+
+test(replan_from_current_facts, [true(Plan == [drop(p2), pick(p1), drop(p1)])]) :-
+    % the taxi boarded p2 while the plan said pick(p1): a fresh plan repairs it
+    htn_plan(taxi, [at(p1, r), dest(p1, g), at(p2, y), dest(p2, b)], [deliver_all], _),
+    htn_plan(taxi, [at(p1, r), dest(p1, g), in_taxi(p2), dest(p2, b)], [deliver_all], Plan).
+
+test(no_plan_is_failure, [fail]) :-
+    htn_plan(craftworld, [at(wheat, cell(1, 1))], [make_bread], _).
+
+test(solve_reports_no_plan, [true(R == no_plan)]) :-
+    htn_solve(craftworld, [at(wheat, cell(1, 1))], [make_bread], 1.0, R).
+
+test(craftworld_make_bread, [true(Plan == [go_to(axe), pick(axe), go_to(wheat)])]) :-
+    craftworld:example_state(make_bread, S),
+    htn_plan(craftworld, S, [make_bread], Plan).
+
+test(craftworld_build_house, [true(Plan == [go_to(hammer), pick(hammer), go_to(wood)])]) :-
+    craftworld:example_state(build_house, S),
+    htn_plan(craftworld, S, [build_house], Plan).
+
+test(craftworld_break_rock, [true(Plan == [go_to(hammer), pick(hammer), go_to(rock)])]) :-
+    craftworld:example_state(break_rock, S),
+    htn_plan(craftworld, S, [break_rock], Plan).
+
+test(craftworld_wrong_tool_is_dropped, [true(Plan == [drop(hammer), go_to(axe), pick(axe), go_to(wheat)])]) :-
+    htn_plan(craftworld, [holding(hammer), at(axe, cell(1, 1)), at(wheat, cell(2, 2))],
+             [make_bread], Plan).
+
+test(unknown_task, [throws(error(existence_error(task, fly), _))]) :-
+    htn_plan(taxi, [], [fly], _).
+
+test(non_ground_state, [throws(error(type_error(ground_fact, at(p1, _)), _))]) :-
+    htn_plan(taxi, [at(p1, _)], [deliver_all], _).
+
+test(expansion_names_methods, [true(Steps == [method(deliver_all, serve_next), operator(pick(p1)),
+                                              operator(drop(p1)), method(deliver_all, all_delivered)])]) :-
+    htn_expansion(taxi, [at(p1, r), dest(p1, g)], [deliver_all], Steps).
+
+test(termination_pick) :-
+    option_terminated(taxi, [in_taxi(p1), dest(p1, g)], pick(p1)),
+    \+ option_terminated(taxi, [at(p1, r), dest(p1, g)], pick(p1)),
+    \+ option_terminated(taxi, [in_taxi(p2), dest(p2, g)], pick(p1)).
+
+test(termination_drop) :-
+    option_terminated(taxi, [at(p2, r), dest(p2, g)], drop(p1)),
+    \+ option_terminated(taxi, [in_taxi(p1), dest(p1, g)], drop(p1)).
+
+test(termination_go_to) :-
+    option_terminated(craftworld, [agent_at(cell(1, 1)), at(axe, cell(1, 1))], go_to(axe)),
+    \+ option_terminated(craftworld, [agent_at(cell(1, 2)), at(axe, cell(1, 1))], go_to(axe)),
+    % wheat entered with an axe is bread at once
+    option_terminated(craftworld, [agent_at(cell(3, 3)), at(bread, cell(3, 3)), holding(axe)],
+                      go_to(wheat)).
+
+:- end_tests(htn).
+
+:- begin_tests(htn_time_bound).
+
+:- dynamic loops:method/4, loops:operator/4.
+loops:operator(noop, [], [], []).
+loops:method(forever, again, [], [forever]).
+
+test(runaway_recursion_is_bounded, [throws(error(resource_error(htn_expansion_depth(_, _)), _))]) :-
+    htn_plan(loops, [], [forever], _).
+
+test(time_limit) :-
+    htn_solve(loops, [], [forever], 0.001, R),
+    memberchk(R, [time_limit_exceeded]).
+
+:- end_tests(htn_time_bound).
+
+:- begin_tests(dfoci).
+
+test(taxi_pick_closure, [true(Ts == ["action", "at(p1,_)", "img:taxi_at(_)", "in_taxi(p1)"])]) :-
+    closure_texts(taxi, pick(p1), Ts).
+
+test(taxi_drop_closure, [true(Ts == Expected)]) :-
+    closure_texts(taxi, drop(p1), Ts),
+    sorted_texts(["at_dest(p1)", "at(p1,_)", "dest(p1,_)", "in_taxi(p1)", "img:taxi_at(_)",
+                  "action"], Expected).
+
+test(option_arguments_stay_bound) :-
+    option_relevant_literals(taxi, drop(p1), Ls),
+    \+ (member(L, Ls), sub_term(S, L), S == p2).
+
+test(fired_statements, [true(Fired == [1, 4, 5, 6])]) :-
+    option_closure(taxi, drop(p1), _, Fired).
+
+test(craftworld_go_to_closure, [true(Ts == Expected)]) :-
+    closure_texts(craftworld, go_to(axe), Ts),
+    sorted_texts(["action", "at(_,_)", "at(axe,_)", "at(hammer,_)", "at(rock,_)", "at(tree,_)",
+                  "at(wheat,_)", "at(wood,_)", "holdable(_)", "holdable(axe)",
+                  "holdable(hammer)", "holding(_)", "holding(axe)", "holding(hammer)",
+                  "img:agent_at(_)"], Expected).
+
+% eq. 3 relates holding(P) only to where P lies: pick's abstraction has no image part.
+test(craftworld_pick_closure, [true(Ts == ["at(axe,_)", "holdable(axe)", "holding(axe)"])]) :-
+    closure_texts(craftworld, pick(axe), Ts).
+
+test(two_resultants) :-
+    dfoci_statement(craftworld, 4, any, _, Rs, same),
+    Rs = [at(tree, L), at(wood, L2)],
+    L == L2.
+
+test(lifted_closure_has_roles, [true(Ts == ["action", "at('$role'(1),_)", "at_dest('$role'(1))",
+                                             "dest('$role'(1),_)", "img:taxi_at(_)",
+                                             "in_taxi('$role'(1))"])]) :-
+    lifted_option_closure(taxi, drop/1, _, Ls),
+    maplist(text_of, Ls, Ts0),
+    sort(Ts0, Ts).
+
+test(malformed_statement, [throws(error(domain_error(dfoci_statement, _), _))]) :-
+    dfoci_statement(bad_statements, _, _, _, _, _).
+
+:- dynamic bad_statements:influence/1.
+bad_statements:influence(pick(_) -> reward).
+
+:- end_tests(dfoci).
+
+:- begin_tests(observation).
+
+test(taxi_layout_size, [true(Size == 27)]) :-
+    observation_layout(taxi, 3, Fields),
+    last(Fields, field(_, Off, W, _)),
+    Size is Off + W.
+
+test(taxi_layout_grows, [true(Size == 90)]) :-
+    observation_layout(taxi, 10, Fields),
+    last(Fields, field(_, Off, W, _)),
+    Size is Off + W.
+
+test(craftworld_layout_size, [true(Size == 48)]) :-
+    observation_layout(craftworld, 3, Fields),
+    last(Fields, field(_, Off, W, _)),
+    Size is Off + W.
+
+test(drop_layouts_align, [true(F1-F3 == [0, 2, 1]-[6, 8, 7])]) :-
+    option_input_fields(taxi, 3, drop(p1), F1, _),
+    option_input_fields(taxi, 3, drop(p3), F3, _).
+
+test(no_other_passenger_fields) :-
+    option_input_fields(taxi, 3, pick(p2), Fs, _),
+    forall(member(F, Fs), between(3, 5, F)).
+
+test(go_to_role_first, [true(Role == [9, 10, 11])]) :-
+    option_input_fields(craftworld, 3, go_to(axe), Fs, _),
+    length(Fs, 27),
+    length(Role, 3),
+    append(Role, _, Fs).
+
+test(literal_kinds) :-
+    literal_kind(taxi, 3, at(p1, _), structured([0])),
+    literal_kind(taxi, 3, at_dest(p1), derived),
+    literal_kind(taxi, 3, img:taxi_at(_), latent),
+    literal_kind(craftworld, 3, holdable(_), static),
+    literal_kind(taxi, 3, flies(p1), unknown).
+
+test(known_facts) :-
+    known_fact(taxi, 3, taxi_at(cell(1, 2))),
+    known_fact(craftworld, 3, holding(axe)),
+    \+ known_fact(taxi, 3, at_depot(p1)).
+
+:- end_tests(observation).
+
+:- begin_tests(domain_files).
+
+test(clean) :-
+    forall(member(D, [taxi, craftworld]),
+           \+ domain_problem(D, _)).
+
+test(every_operator_terminates) :-
+    forall(( member(D, [taxi, craftworld]), domain_operator(D, N/A) ),
+           ( functor(O, N, A), clause(D:terminates(O, _), _) )).
+
+:- end_tests(domain_files).
+
+:- begin_tests(applicability).
+
+test(pick_applicable) :-
+    option_applicable(taxi, [at(p1, r), dest(p1, g)], pick(p1)),
+    \+ option_applicable(taxi, [at(p1, r), dest(p1, g), in_taxi(p2)], pick(p1)).
+
+:- end_tests(applicability).
