@@ -1,0 +1,159 @@
+"""The ``hdreprel`` command: query plans and abstractions from the shell.
+
+    hdreprel plan taxi --passengers 3 --seed 0 [--json]
+    hdreprel plan craftworld --task make_bread --seed 0 [--json]
+    hdreprel abstraction taxi 'drop(p1)' [--json]
+    hdreprel abstraction craftworld 'go_to(axe)' [--json]
+
+DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
+domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
+file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with problems.
+The JSON output is described in README.md ("JSON output") and kept stable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from hdreprel.prolog import (
+    Domain,
+    DomainLoadError,
+    MalformedFactError,
+    NoPlanError,
+    PrologError,
+    UnknownOptionError,
+    UnknownTaskError,
+    load_domain,
+)
+
+EXIT_NO_PLAN = 1
+EXIT_BAD_INPUT = 2
+EXIT_DOMAIN = 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hdreprel", description="Hybrid Deep RePReL: plans, abstractions and training."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    plan = sub.add_parser("plan", help="plan a task from an environment's reset state")
+    plan.add_argument("domain", help="bundled domain name (taxi, craftworld) or a domain file")
+    plan.add_argument("--task", help="task to plan (default: the domain's first task); for "
+                      "craftworld one of make_bread, build_house, break_rock")
+    plan.add_argument("--passengers", type=int, default=1, help="taxi passengers (default 1)")
+    plan.add_argument("--seed", type=int, default=0, help="environment reset seed (default 0)")
+    plan.add_argument("--facts", nargs="+", metavar="FACT",
+                      help="plan from these facts instead of an environment reset")
+    plan.add_argument("--time-limit", type=float, default=1.0, help="planner seconds (default 1)")
+    plan.add_argument("--json", action="store_true", help="print JSON")
+
+    abstraction = sub.add_parser("abstraction", help="relevant literals of an option")
+    abstraction.add_argument("domain", help="bundled domain name or a domain file")
+    abstraction.add_argument("option", help="a ground option, e.g. 'drop(p1)'; 'drop(P)' for "
+                             "the lifted one")
+    abstraction.add_argument("--json", action="store_true", help="print JSON")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hdreprel`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        domain = load_domain(args.domain)
+        if args.command == "plan":
+            return _plan(domain, args)
+        return _abstraction(domain, args)
+    except DomainLoadError as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_DOMAIN
+    except NoPlanError as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_NO_PLAN
+    except (UnknownOptionError, UnknownTaskError, MalformedFactError, ValueError,
+            FileNotFoundError) as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except PrologError as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_DOMAIN
+
+
+def _reset_facts(domain: Domain, task: str, args: argparse.Namespace) -> list[str]:
+    """The facts of the environment of ``domain`` after a reset with ``args.seed``."""
+    from hdreprel.envs import make_domain_env
+
+    env = make_domain_env(domain.name, task=task, passengers=args.passengers)
+    try:
+        _, info = env.reset(seed=args.seed)
+    finally:
+        env.close()
+    return sorted(info["facts"])
+
+
+def _plan(domain: Domain, args: argparse.Namespace) -> int:
+    tasks = domain.tasks
+    task = args.task or next(iter(tasks))
+    if task not in tasks:
+        raise UnknownTaskError(f"{task!r} is not a task of {domain.name} (tasks: "
+                               f"{', '.join(tasks)})")
+    if args.passengers < 1:
+        raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
+    facts = sorted(args.facts) if args.facts else _reset_facts(domain, task, args)
+    result = domain.solve(facts, task, time_limit=args.time_limit, explain=True)
+    if args.json:
+        _print_json({
+            "domain": domain.name,
+            "file": str(domain.file),
+            "task": task,
+            "seed": None if args.facts else args.seed,
+            "facts": facts,
+            "plan": [{"name": o.name, "args": list(o.args), "text": str(o)} for o in result.plan],
+            "expansion": list(result.expansion),
+            "seconds": result.seconds,
+        })
+    else:
+        print(f"{domain.name} / {task}, from: {' '.join(facts)}")
+        print("plan: " + " ; ".join(str(o) for o in result.plan))
+        print("methods: " + " ".join(s for s in result.expansion if s.startswith("method")))
+    return 0
+
+
+def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
+    closure = domain.closure(args.option)
+    statements = {s.id: s for s in domain.statements()}
+    if args.json:
+        _print_json({
+            "domain": domain.name,
+            "file": str(domain.file),
+            "option": closure.option,
+            "literals": [
+                {"text": lit.text, "kind": lit.kind, "fields": list(lit.fields)}
+                for lit in closure.literals
+            ],
+            "latent": [lit.text for lit in closure.latent],
+            "structured": [lit.text for lit in closure.structured],
+            "fired": [{"id": i, "statement": str(statements[i])} for i in closure.fired],
+        })
+    else:
+        print(f"{domain.name}: relevant literals of {closure.option}")
+        for lit in closure.literals:
+            where = f"  fields {list(lit.fields)}" if lit.fields else ""
+            print(f"  {lit.text:<24} {lit.kind}{where}")
+        print("statements used:")
+        for i in closure.fired:
+            print(f"  {i}. {statements[i]}")
+    return 0
+
+
+def _print_json(value: dict[str, Any]) -> None:
+    json.dump(value, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
