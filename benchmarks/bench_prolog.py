@@ -36,30 +36,58 @@ def cold_closure(domain: Domain, option: str) -> Callable[[], object]:
     def run() -> object:
         domain._closures.clear()  # force the Prolog call a first use makes
         return domain.closure(option)
+
     return run
 
 
 def main() -> None:
     taxi = load_domain("taxi")
     craft = load_domain("craftworld")
-    craft_facts = ["agent_at(cell(4,4))", "at(rock,cell(0,1))", "at(hammer,cell(2,7))",
-                   "at(tree,cell(5,0))", "at(axe,cell(8,8))", "at(bread,cell(9,2))",
-                   "at(wood,cell(1,5))", "at(house,cell(6,6))", "at(wheat,cell(3,9))"]
+    craft_facts = [
+        "agent_at(cell(4,4))",
+        "at(rock,cell(0,1))",
+        "at(hammer,cell(2,7))",
+        "at(tree,cell(5,0))",
+        "at(axe,cell(8,8))",
+        "at(bread,cell(9,2))",
+        "at(wood,cell(1,5))",
+        "at(house,cell(6,6))",
+        "at(wheat,cell(3,9))",
+    ]
     mid = taxi_facts(3)
     mid = [f for f in mid if f != "at(p2,y)"] + ["in_taxi(p2)"]
     rows = [
-        ("plan taxi, 1 passenger", median_us(lambda: taxi.plan(taxi_facts(1), "deliver_all"), 2000)),
-        ("plan taxi, 3 passengers", median_us(lambda: taxi.plan(taxi_facts(3), "deliver_all"), 2000)),
-        ("plan taxi, 10 passengers", median_us(lambda: taxi.plan(taxi_facts(10), "deliver_all"), 500)),
-        ("replan taxi, wrong passenger aboard", median_us(lambda: taxi.plan(mid, "deliver_all"), 2000)),
-        ("plan craftworld make_bread", median_us(lambda: craft.plan(craft_facts, "make_bread"), 2000)),
+        (
+            "plan taxi, 1 passenger",
+            median_us(lambda: taxi.plan(taxi_facts(1), "deliver_all"), 2000),
+        ),
+        (
+            "plan taxi, 3 passengers",
+            median_us(lambda: taxi.plan(taxi_facts(3), "deliver_all"), 2000),
+        ),
+        (
+            "plan taxi, 10 passengers",
+            median_us(lambda: taxi.plan(taxi_facts(10), "deliver_all"), 500),
+        ),
+        (
+            "replan taxi, wrong passenger aboard",
+            median_us(lambda: taxi.plan(mid, "deliver_all"), 2000),
+        ),
+        (
+            "plan craftworld make_bread",
+            median_us(lambda: craft.plan(craft_facts, "make_bread"), 2000),
+        ),
         ("closure drop(p1), cold", median_us(cold_closure(taxi, "drop(p1)"), 2000)),
         ("closure go_to(axe), cold", median_us(cold_closure(craft, "go_to(axe)"), 1000)),
         ("closure drop(p1), cached", median_us(lambda: taxi.closure("drop(p1)"), 20000)),
-        ("termination check taxi (per step)",
-         median_us(lambda: taxi.terminated("pick(p1)", taxi_facts(3)), 5000)),
-        ("termination check craftworld (per step)",
-         median_us(lambda: craft.terminated("go_to(axe)", craft_facts), 5000)),
+        (
+            "termination check taxi (per step)",
+            median_us(lambda: taxi.terminated("pick(p1)", taxi_facts(3)), 5000),
+        ),
+        (
+            "termination check craftworld (per step)",
+            median_us(lambda: craft.terminated("go_to(axe)", craft_facts), 5000),
+        ),
     ]
     print("Prolog knowledge layer latency (median, microseconds)")
     for name, us in rows:

@@ -54,7 +54,7 @@ method(break_rock, free_hands, [holding(T), {T \== hammer}], [drop(T), break_roc
 %   recover when the agent picked up the wrong tool.
 operator(go_to(X), [at(X, L)], [agent_at(_)], [agent_at(L)]).
 operator(pick(X), [holdable(X), \+ holding(_), at(X, L)], [at(X, L)], [holding(X)]).
-operator(drop(X), [holding(X)], [holding(X)], []).
+operator(drop(X), [holding(X), agent_at(L)], [holding(X)], [at(X, L)]).
 
 %!  terminates(?Option, ?Conditions) is nondet.
 %

@@ -43,19 +43,27 @@ def _parser() -> argparse.ArgumentParser:
 
     plan = sub.add_parser("plan", help="plan a task from an environment's reset state")
     plan.add_argument("domain", help="bundled domain name (taxi, craftworld) or a domain file")
-    plan.add_argument("--task", help="task to plan (default: the domain's first task); for "
-                      "craftworld one of make_bread, build_house, break_rock")
+    plan.add_argument(
+        "--task",
+        help="task to plan (default: the domain's first task); for "
+        "craftworld one of make_bread, build_house, break_rock",
+    )
     plan.add_argument("--passengers", type=int, default=1, help="taxi passengers (default 1)")
     plan.add_argument("--seed", type=int, default=0, help="environment reset seed (default 0)")
-    plan.add_argument("--facts", nargs="+", metavar="FACT",
-                      help="plan from these facts instead of an environment reset")
+    plan.add_argument(
+        "--facts",
+        nargs="+",
+        metavar="FACT",
+        help="plan from these facts instead of an environment reset",
+    )
     plan.add_argument("--time-limit", type=float, default=1.0, help="planner seconds (default 1)")
     plan.add_argument("--json", action="store_true", help="print JSON")
 
     abstraction = sub.add_parser("abstraction", help="relevant literals of an option")
     abstraction.add_argument("domain", help="bundled domain name or a domain file")
-    abstraction.add_argument("option", help="a ground option, e.g. 'drop(p1)'; 'drop(P)' for "
-                             "the lifted one")
+    abstraction.add_argument(
+        "option", help="a ground option, e.g. 'drop(p1)'; 'drop(P)' for the lifted one"
+    )
     abstraction.add_argument("--json", action="store_true", help="print JSON")
     return parser
 
@@ -74,8 +82,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoPlanError as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_NO_PLAN
-    except (UnknownOptionError, UnknownTaskError, MalformedFactError, ValueError,
-            FileNotFoundError) as e:
+    except (
+        UnknownOptionError,
+        UnknownTaskError,
+        MalformedFactError,
+        ValueError,
+        FileNotFoundError,
+    ) as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except PrologError as e:
@@ -85,9 +98,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _reset_facts(domain: Domain, task: str, args: argparse.Namespace) -> list[str]:
     """The facts of the environment of ``domain`` after a reset with ``args.seed``."""
-    from hdreprel.envs import make_domain_env
+    from hdreprel.envs import make_task, preset_for_goal
 
-    env = make_domain_env(domain.name, task=task, passengers=args.passengers)
+    preset = preset_for_goal(domain.name, task)
+    overrides = {"passengers": args.passengers} if "passengers" in preset.kwargs else {}
+    env = make_task(preset.domain, preset.task, **overrides)
     try:
         _, info = env.reset(seed=args.seed)
     finally:
@@ -99,23 +114,28 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
     tasks = domain.tasks
     task = args.task or next(iter(tasks))
     if task not in tasks:
-        raise UnknownTaskError(f"{task!r} is not a task of {domain.name} (tasks: "
-                               f"{', '.join(tasks)})")
+        raise UnknownTaskError(
+            f"{task!r} is not a task of {domain.name} (tasks: {', '.join(tasks)})"
+        )
     if args.passengers < 1:
         raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
     facts = sorted(args.facts) if args.facts else _reset_facts(domain, task, args)
     result = domain.solve(facts, task, time_limit=args.time_limit, explain=True)
     if args.json:
-        _print_json({
-            "domain": domain.name,
-            "file": str(domain.file),
-            "task": task,
-            "seed": None if args.facts else args.seed,
-            "facts": facts,
-            "plan": [{"name": o.name, "args": list(o.args), "text": str(o)} for o in result.plan],
-            "expansion": list(result.expansion),
-            "seconds": result.seconds,
-        })
+        _print_json(
+            {
+                "domain": domain.name,
+                "file": str(domain.file),
+                "task": task,
+                "seed": None if args.facts else args.seed,
+                "facts": facts,
+                "plan": [
+                    {"name": o.name, "args": list(o.args), "text": str(o)} for o in result.plan
+                ],
+                "expansion": list(result.expansion),
+                "seconds": result.seconds,
+            }
+        )
     else:
         print(f"{domain.name} / {task}, from: {' '.join(facts)}")
         print("plan: " + " ; ".join(str(o) for o in result.plan))
@@ -127,18 +147,20 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
     closure = domain.closure(args.option)
     statements = {s.id: s for s in domain.statements()}
     if args.json:
-        _print_json({
-            "domain": domain.name,
-            "file": str(domain.file),
-            "option": closure.option,
-            "literals": [
-                {"text": lit.text, "kind": lit.kind, "fields": list(lit.fields)}
-                for lit in closure.literals
-            ],
-            "latent": [lit.text for lit in closure.latent],
-            "structured": [lit.text for lit in closure.structured],
-            "fired": [{"id": i, "statement": str(statements[i])} for i in closure.fired],
-        })
+        _print_json(
+            {
+                "domain": domain.name,
+                "file": str(domain.file),
+                "option": closure.option,
+                "literals": [
+                    {"text": lit.text, "kind": lit.kind, "fields": list(lit.fields)}
+                    for lit in closure.literals
+                ],
+                "latent": [lit.text for lit in closure.latent],
+                "structured": [lit.text for lit in closure.structured],
+                "fired": [{"id": i, "statement": str(statements[i])} for i in closure.fired],
+            }
+        )
     else:
         print(f"{domain.name}: relevant literals of {closure.option}")
         for lit in closure.literals:

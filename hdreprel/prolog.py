@@ -261,8 +261,7 @@ class _Engine:
     """The process's one embedded Prolog engine. Not for use outside this module."""
 
     def __init__(self) -> None:
-        from pyswip import Prolog
-        from pyswip import core
+        from pyswip import Prolog, core
 
         self._core = core
         self._thread = threading.get_ident()
@@ -479,8 +478,9 @@ class Domain:
         """The domain's D-FOCI statements, in file order."""
         reply = self._request("statements")
         return tuple(
-            Statement(s["id"], s["option"], tuple(s["influents"]), tuple(s["resultants"]),
-                      s["timing"])
+            Statement(
+                s["id"], s["option"], tuple(s["influents"]), tuple(s["resultants"]), s["timing"]
+            )
             for s in reply["statements"]
         )
 
@@ -490,8 +490,14 @@ class Domain:
         if n not in self._layouts:
             reply = self._request("layout", slots=n)
             fields = tuple(
-                Field(f["index"], f["offset"], f["width"], f["codec"],
-                      tuple(str(e) for e in f["entries"]), f["held"])
+                Field(
+                    f["index"],
+                    f["offset"],
+                    f["width"],
+                    f["codec"],
+                    tuple(str(e) for e in f["entries"]),
+                    f["held"],
+                )
                 for f in reply["fields"]
             )
             self._layouts[n] = ObservationLayout(int(reply["size"]), fields)
@@ -506,10 +512,13 @@ class Domain:
             self._inputs[key] = tuple(reply["fields"])
         return self._inputs[key]
 
-    def unknown_facts(self, facts: Iterable[str], slots: int | None = None) -> tuple[str, ...]:
-        """The facts outside the domain's vocabulary (none, for a consistent environment)."""
+    def fact_kinds(self, facts: Iterable[str], slots: int | None = None) -> dict[str, str]:
+        """Each fact's place in the domain's vocabulary: ``structured`` (the vector encodes
+        it), ``latent`` (only the image shows it), ``derived``, ``static`` or ``unknown``."""
         n = self.default_slots if slots is None else slots
-        return tuple(self._request("unknown_facts", facts=list(facts), slots=n)["unknown"])
+        listed = list(facts)
+        kinds = self._request("fact_kinds", facts=listed, slots=n)["kinds"]
+        return dict(zip(listed, kinds, strict=True))
 
 
 def _closure(reply: dict[str, Any]) -> Closure:

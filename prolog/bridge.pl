@@ -23,7 +23,8 @@ Requests (`op` and its fields) and their replies:
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
   - layout {domain, slots}        -> {size, fields: [field]}
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text]}
-  - unknown_facts {domain, slots, facts} -> {unknown: [text]}
+  - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
+                                      unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
 
 An option is `{name, args: [text], text}`; a literal `{text, kind, fields}`, kind one of
@@ -141,12 +142,11 @@ request("input_fields", Req, _{fields: Fields, templates: Ts}) :-
     option_of(Req, D, Option),
     option_input_fields(D, Slots, Option, Fields, Templates),
     maplist(template_text, Templates, Ts).
-request("unknown_facts", Req, _{unknown: Unknown}) :-
+request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     facts_of(Req, Facts),
-    exclude(known_fact(D, Slots), Facts, UnknownFacts),
-    maplist(template_text, UnknownFacts, Unknown).
+    maplist(fact_kind(D, Slots), Facts, Kinds).
 request("statements", Req, _{statements: Ss}) :-
     domain_of(Req, D),
     findall(_{id: Id, option: O, influents: Is, resultants: Rs, timing: T},
@@ -157,6 +157,17 @@ request("statements", Req, _{statements: Ss}) :-
               maplist(shared_text, R0, Rs)
             ),
             Ss).
+
+fact_kind(D, Slots, Fact, Kind) :-
+    (   current_predicate(D:latent/1),
+        \+ \+ D:latent(Fact)
+    ->  Kind = latent
+    ;   literal_kind(D, Slots, Fact, Kind0),
+        (   Kind0 = structured(_)
+        ->  Kind = structured
+        ;   Kind = Kind0
+        )
+    ).
 
 truth(Goal, Truth) :-
     (   call(Goal)

@@ -44,7 +44,7 @@ def passengers(n: int) -> list[str]:
     facts = []
     for i in range(1, n + 1):
         facts += [f"at(p{i},{depots[i % 4]})", f"dest(p{i},{depots[(i + 1) % 4]})"]
-    return facts + ["taxi_at(cell(3,3))"]
+    return [*facts, "taxi_at(cell(3,3))"]
 
 
 def domain_copy(tmp_path: Path, name: str, edit: tuple[str, str] | None = None) -> Path:
@@ -82,8 +82,7 @@ def test_plan_is_typed(taxi: Domain) -> None:
 def test_replan_after_wrong_boarding(taxi: Domain) -> None:
     # the taxi boarded p2 while the plan said pick(p1): planning again from the facts repairs it
     facts = ["at(p1,r)", "dest(p1,g)", "in_taxi(p2)", "dest(p2,b)"]
-    assert [str(o) for o in taxi.plan(facts, "deliver_all")] == ["drop(p2)", "pick(p1)",
-                                                                 "drop(p1)"]
+    assert [str(o) for o in taxi.plan(facts, "deliver_all")] == ["drop(p2)", "pick(p1)", "drop(p1)"]
 
 
 def test_state_is_not_kept_between_calls(taxi: Domain) -> None:
@@ -100,12 +99,21 @@ def test_explained_plan(taxi: Domain) -> None:
 
 @pytest.mark.parametrize("task", ["make_bread", "build_house", "break_rock"])
 def test_craftworld_tasks(craft: Domain, task: str) -> None:
-    facts = ["agent_at(cell(0,0))", "at(axe,cell(1,1))", "at(hammer,cell(2,2))",
-             "at(wheat,cell(3,3))", "at(wood,cell(4,4))", "at(rock,cell(5,5))"]
+    facts = [
+        "agent_at(cell(0,0))",
+        "at(axe,cell(1,1))",
+        "at(hammer,cell(2,2))",
+        "at(wheat,cell(3,3))",
+        "at(wood,cell(4,4))",
+        "at(rock,cell(5,5))",
+    ]
     tool = "axe" if task == "make_bread" else "hammer"
     target = {"make_bread": "wheat", "build_house": "wood", "break_rock": "rock"}[task]
-    assert [str(o) for o in craft.plan(facts, task)] == [f"go_to({tool})", f"pick({tool})",
-                                                         f"go_to({target})"]
+    assert [str(o) for o in craft.plan(facts, task)] == [
+        f"go_to({tool})",
+        f"pick({tool})",
+        f"go_to({target})",
+    ]
 
 
 def test_unreachable_goal_is_no_plan(craft: Domain) -> None:
@@ -115,14 +123,18 @@ def test_unreachable_goal_is_no_plan(craft: Domain) -> None:
 
 def test_planning_is_time_bounded(tmp_path: Path) -> None:
     # a method whose condition has infinitely many solutions, none leading to a plan
-    path = domain_copy(tmp_path, "taxi", (
-        "method(deliver_all, all_delivered,",
-        "method(deliver_all, stuck, [{between(1, inf, _)}, {fail}], []).\n"
-        "method(deliver_all, all_delivered,",
-    ))
+    path = domain_copy(
+        tmp_path,
+        "taxi",
+        (
+            "method(deliver_all, all_delivered,",
+            "method(deliver_all, stuck, [{between(1, inf, _)}, {fail}], []).\n"
+            "method(deliver_all, all_delivered,",
+        ),
+    )
     domain = load_domain(path)
-    with pytest.raises(PlanTimeoutError, match="within 0.2 s"):
-        domain.plan(passengers(1) + ["in_taxi(p9)"], "deliver_all", time_limit=0.2)
+    with pytest.raises(PlanTimeoutError, match=r"within 0\.2 s"):
+        domain.plan([*passengers(1), "in_taxi(p9)"], "deliver_all", time_limit=0.2)
 
 
 def test_unknown_task(taxi: Domain) -> None:
@@ -130,11 +142,14 @@ def test_unknown_task(taxi: Domain) -> None:
         taxi.plan([], "fly")
 
 
-@pytest.mark.parametrize("fact, why", [
-    ("at(p1,", "does not parse"),
-    ("at(p1,X)", "not ground"),
-    ("42", "not a callable"),
-])
+@pytest.mark.parametrize(
+    "fact, why",
+    [
+        ("at(p1,", "does not parse"),
+        ("at(p1,X)", "not ground"),
+        ("42", "not a callable"),
+    ],
+)
 def test_malformed_state(taxi: Domain, fact: str, why: str) -> None:
     with pytest.raises(MalformedFactError, match=why):
         taxi.plan(["dest(p1,g)", fact], "deliver_all")
@@ -158,8 +173,11 @@ def test_termination(taxi: Domain, craft: Domain) -> None:
 
 
 def test_unknown_option(taxi: Domain) -> None:
-    with pytest.raises(UnknownOptionError, match=r"fly/1 is not an option of taxi \(options: "
-                       r"pick/1, drop/1\)"):
+    with pytest.raises(
+        UnknownOptionError,
+        match=r"fly/1 is not an option of taxi \(options: "
+        r"pick/1, drop/1\)",
+    ):
         taxi.terminated("fly(p1)", [])
     with pytest.raises(UnknownOptionError):
         taxi.closure("fly(p1)")
@@ -169,11 +187,16 @@ def test_unknown_option(taxi: Domain) -> None:
 
 
 def test_taxi_closures_are_the_papers(taxi: Domain) -> None:
-    assert taxi.closure("pick(p1)").texts == {"in_taxi(p1)", "at(p1,_)", "img:taxi_at(_)",
-                                              "action"}
+    assert taxi.closure("pick(p1)").texts == {"in_taxi(p1)", "at(p1,_)", "img:taxi_at(_)", "action"}
     drop = taxi.closure("drop(p1)")
-    assert drop.texts == {"at_dest(p1)", "at(p1,_)", "dest(p1,_)", "in_taxi(p1)",
-                          "img:taxi_at(_)", "action"}
+    assert drop.texts == {
+        "at_dest(p1)",
+        "at(p1,_)",
+        "dest(p1,_)",
+        "in_taxi(p1)",
+        "img:taxi_at(_)",
+        "action",
+    }
     assert not any("p2" in t for t in drop.texts)
     assert [lit.text for lit in drop.latent] == ["img:taxi_at(_)"]
     assert {lit.text for lit in drop.structured} == {"at(p1,_)", "dest(p1,_)", "in_taxi(p1)"}
@@ -182,18 +205,37 @@ def test_taxi_closures_are_the_papers(taxi: Domain) -> None:
 
 def test_craftworld_closures_follow_eq3(craft: Domain) -> None:
     go_to = craft.closure("go_to(axe)").texts
-    assert go_to == {"action", "at(_,_)", "at(axe,_)", "at(hammer,_)", "at(rock,_)",
-                     "at(tree,_)", "at(wheat,_)", "at(wood,_)", "holdable(_)", "holdable(axe)",
-                     "holdable(hammer)", "holding(_)", "holding(axe)", "holding(hammer)",
-                     "img:agent_at(_)"}
+    assert go_to == {
+        "action",
+        "at(_,_)",
+        "at(axe,_)",
+        "at(hammer,_)",
+        "at(rock,_)",
+        "at(tree,_)",
+        "at(wheat,_)",
+        "at(wood,_)",
+        "holdable(_)",
+        "holdable(axe)",
+        "holdable(hammer)",
+        "holding(_)",
+        "holding(axe)",
+        "holding(hammer)",
+        "img:agent_at(_)",
+    }
     assert craft.closure("pick(axe)").texts == {"at(axe,_)", "holdable(axe)", "holding(axe)"}
 
 
 def test_lifted_closure(taxi: Domain) -> None:
     lifted = taxi.lifted_closure("drop", 1)
     assert lifted.option == "drop(P1)"
-    assert lifted.texts == {"action", "at(P1,_)", "at_dest(P1)", "dest(P1,_)",
-                            "img:taxi_at(_)", "in_taxi(P1)"}
+    assert lifted.texts == {
+        "action",
+        "at(P1,_)",
+        "at_dest(P1)",
+        "dest(P1,_)",
+        "img:taxi_at(_)",
+        "in_taxi(P1)",
+    }
     assert taxi.closure("drop(P)").texts == lifted.texts
 
 
@@ -204,8 +246,9 @@ def test_closures_are_cached(taxi: Domain) -> None:
 def test_statements_read_back(taxi: Domain) -> None:
     statements = taxi.statements()
     assert len(statements) == 6
-    assert str(statements[1]) == ("pick(A) : [action, in_taxi(A), at(A,B), img:taxi_at(C)] "
-                                  "+1> in_taxi(A)")
+    assert str(statements[1]) == (
+        "pick(A) : [action, in_taxi(A), at(A,B), img:taxi_at(C)] +1> in_taxi(A)"
+    )
 
 
 # --- observation layout ---------------------------------------------------------------------------
@@ -263,22 +306,33 @@ def test_undefined_predicate_names_line(tmp_path: Path) -> None:
 
 
 def test_singleton_variable_is_reported(tmp_path: Path) -> None:
-    path = domain_copy(tmp_path, "taxi", ("terminates(pick(P), [in_taxi(P)]).",
-                                          "terminates(pick(P), [in_taxi(Q)])."))
+    path = domain_copy(
+        tmp_path,
+        "taxi",
+        ("terminates(pick(P), [in_taxi(P)]).", "terminates(pick(P), [in_taxi(Q)])."),
+    )
     with pytest.raises(DomainLoadError, match="Singleton"):
         load_domain(path)
 
 
-@pytest.mark.parametrize("edit, message", [
-    (("[in_taxi(P)], [drop(P), deliver_all]", "[in_txi(P)], [drop(P), deliver_all]"),
-     "condition in_txi"),
-    (("img:taxi_at(X)] +1>", "img:taxi_pos(X)] +1>"), "latent literal img:taxi_pos"),
-    (("terminates(pick(P), [in_taxi(P)]).", ""), "option pick"),
-    (("influence(pick(P) : [in_taxi(P)] -> reward).", "influence(pick(_) -> reward)."),
-     "is not a D-FOCI statement"),
-])
-def test_inconsistent_knowledge_is_reported(tmp_path: Path, edit: tuple[str, str],
-                                            message: str) -> None:
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (
+            ("[in_taxi(P)], [drop(P), deliver_all]", "[in_txi(P)], [drop(P), deliver_all]"),
+            "condition in_txi",
+        ),
+        (("img:taxi_at(X)] +1>", "img:taxi_pos(X)] +1>"), "latent literal img:taxi_pos"),
+        (("terminates(pick(P), [in_taxi(P)]).", ""), "option pick"),
+        (
+            ("influence(pick(P) : [in_taxi(P)] -> reward).", "influence(pick(_) -> reward)."),
+            "is not a D-FOCI statement",
+        ),
+    ],
+)
+def test_inconsistent_knowledge_is_reported(
+    tmp_path: Path, edit: tuple[str, str], message: str
+) -> None:
     path = domain_copy(tmp_path, "taxi", edit)
     with pytest.raises(DomainLoadError, match=message):
         load_domain(path)
@@ -288,16 +342,19 @@ def test_edited_copy_replaces_the_domain(tmp_path: Path) -> None:
     original = load_domain("taxi")
     text = (domains_dir() / "taxi.pl").read_text()
     # serve the last waiting passenger first: the methods' order is the user's to change
-    text = text.replace("[\\+ in_taxi(_), at(P, _)]", "[\\+ in_taxi(_), at(P, _), \\+ (at(Q, _), {Q @> P})]")
+    text = text.replace(
+        "[\\+ in_taxi(_), at(P, _)]", "[\\+ in_taxi(_), at(P, _), \\+ (at(Q, _), {Q @> P})]"
+    )
     path = tmp_path / "taxi.pl"
     path.write_text(text)
     try:
         edited = load_domain(str(path))
         assert edited.name == "taxi"
-        assert [str(o) for o in edited.plan(passengers(2), "deliver_all")][0] == "pick(p2)"
+        assert next(str(o) for o in edited.plan(passengers(2), "deliver_all")) == "pick(p2)"
     finally:
         assert load_domain(original.file).plan(passengers(2), "deliver_all")[0] == Option(
-            "pick", ("p1",))
+            "pick", ("p1",)
+        )
 
 
 def test_missing_or_unknown_domain() -> None:
@@ -314,7 +371,7 @@ def test_path_with_apostrophe(tmp_path: Path) -> None:
     assert load_domain(path).plan(["at(axe,cell(1,1))", "at(wheat,cell(2,2))"], "make_bread")
 
 
-# --- the engine -------------------------------------------------------------------------------------
+# --- the engine -----------------------------------------------------------------------------
 
 
 def test_other_threads_are_refused(taxi: Domain) -> None:
@@ -335,10 +392,10 @@ def test_other_threads_are_refused(taxi: Domain) -> None:
 
 def test_many_calls_do_not_leak(taxi: Domain) -> None:
     for i in range(2000):
-        taxi.terminated("pick(p1)", [f"at(p1,r)", f"taxi_at(cell({i % 8},{i // 8 % 8}))"])
+        taxi.terminated("pick(p1)", ["at(p1,r)", f"taxi_at(cell({i % 8},{i // 8 % 8}))"])
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     for i in range(20000):
-        taxi.terminated("pick(p1)", [f"at(p1,r)", f"taxi_at(cell({i % 8},{i // 8 % 8}))"])
+        taxi.terminated("pick(p1)", ["at(p1,r)", f"taxi_at(cell({i % 8},{i // 8 % 8}))"])
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
     assert grown_kib < 8 * 1024, f"20000 termination checks grew the process by {grown_kib} KiB"
 
@@ -353,14 +410,21 @@ def test_errors_leave_the_engine_usable(taxi: Domain) -> None:
 # --- the Prolog files themselves ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", sorted(prolog_dir().glob("*.pl")) + sorted(domains_dir().glob("*.pl")),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path",
+    sorted(prolog_dir().glob("*.pl")) + sorted(domains_dir().glob("*.pl")),
+    ids=lambda p: p.name,
+)
 def test_prolog_file_loads_without_warnings(path: Path) -> None:
     swipl = shutil.which("swipl")
     assert swipl is not None
-    done = subprocess.run([swipl, "-q", "-g", f"load_files({path.as_posix()!r}, []), halt(0)",
-                           "-t", "halt(1)"], capture_output=True, text=True, timeout=60,
-                          stdin=subprocess.DEVNULL)
+    done = subprocess.run(
+        [swipl, "-q", "-g", f"load_files({path.as_posix()!r}, []), halt(0)", "-t", "halt(1)"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
     assert done.returncode == 0 and done.stderr == "" and done.stdout == "", done.stderr
 
 

@@ -82,7 +82,8 @@ test(craftworld_break_rock, [true(Plan == [go_to(hammer), pick(hammer), go_to(ro
     htn_plan(craftworld, S, [break_rock], Plan).
 
 test(craftworld_wrong_tool_is_dropped, [true(Plan == [drop(hammer), go_to(axe), pick(axe), go_to(wheat)])]) :-
-    htn_plan(craftworld, [holding(hammer), at(axe, cell(1, 1)), at(wheat, cell(2, 2))],
+    htn_plan(craftworld, [agent_at(cell(0, 0)), holding(hammer), at(axe, cell(1, 1)),
+                          at(wheat, cell(2, 2))],
              [make_bread], Plan).
 
 test(unknown_task, [throws(error(existence_error(task, fly), _))]) :-
