@@ -1,0 +1,128 @@
+"""The hdreprel command: plan and abstraction, text and JSON, and every bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, EXIT_NO_PLAN, main
+from hdreprel.paths import domains_dir
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_plan_taxi_json(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "plan", "taxi", "--passengers", "3", "--seed", "0", "--json")
+    assert status == 0
+    reply = json.loads(out)
+    assert set(reply) == {"domain", "file", "task", "seed", "facts", "plan", "expansion", "seconds"}
+    assert reply["domain"] == "taxi" and reply["task"] == "deliver_all" and reply["seed"] == 0
+    assert [o["name"] for o in reply["plan"]] == ["pick", "drop"] * 3
+    assert {o["args"][0] for o in reply["plan"]} == {"p1", "p2", "p3"}
+    assert all(o["text"] == f"{o['name']}({o['args'][0]})" for o in reply["plan"])
+    assert sum(f.startswith("dest(") for f in reply["facts"]) == 3
+    # same seed, same facts and plan
+    status, again, _ = run(capsys, "plan", "taxi", "--passengers", "3", "--seed", "0", "--json")
+    assert json.loads(again)["facts"] == reply["facts"]
+
+
+def test_plan_craftworld_text(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "plan", "craftworld", "--task", "make_bread", "--seed", "0")
+    assert status == 0
+    assert "plan: go_to(axe) ; pick(axe) ; go_to(wheat)" in out
+
+
+def test_plan_from_given_facts(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "plan", "taxi", "--facts", "in_taxi(p2)", "dest(p2,b)", "--json")
+    assert status == 0
+    reply = json.loads(out)
+    assert reply["seed"] is None and [o["text"] for o in reply["plan"]] == ["drop(p2)"]
+
+
+def test_abstraction_json(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "abstraction", "taxi", "drop(p1)", "--json")
+    assert status == 0
+    reply = json.loads(out)
+    assert {lit["text"] for lit in reply["literals"]} == {
+        "at_dest(p1)",
+        "at(p1,_)",
+        "dest(p1,_)",
+        "in_taxi(p1)",
+        "img:taxi_at(_)",
+        "action",
+    }
+    assert reply["latent"] == ["img:taxi_at(_)"]
+    assert sorted(reply["structured"]) == ["at(p1,_)", "dest(p1,_)", "in_taxi(p1)"]
+    assert [f["id"] for f in reply["fired"]] == [1, 4, 5, 6]
+    assert reply["fired"][1]["statement"] == "drop(A) : [at_dest(A)] -> reward"
+
+
+def test_abstraction_craftworld_text(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "abstraction", "craftworld", "go_to(axe)")
+    assert status == 0
+    assert "img:agent_at(_)" in out and "latent" in out and "statements used:" in out
+
+
+def test_abstraction_of_lifted_option(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = run(capsys, "abstraction", "taxi", "pick(P)", "--json")
+    assert status == 0
+    assert json.loads(out)["option"] == "pick(P1)"
+
+
+@pytest.mark.parametrize(
+    "argv, status, message",
+    [
+        (("abstraction", "taxi", "fly(p1)"), EXIT_BAD_INPUT, "fly/1 is not an option of taxi"),
+        (("abstraction", "taxi", "drop(p1"), EXIT_BAD_INPUT, "does not parse"),
+        (("plan", "taxi", "--task", "fly"), EXIT_BAD_INPUT, "'fly' is not a task of taxi"),
+        (("plan", "chess"), EXIT_BAD_INPUT, "unknown domain 'chess'"),
+        (("plan", "taxi", "--passengers", "0"), EXIT_BAD_INPUT, "--passengers must be at least 1"),
+        (("plan", "taxi", "--facts", "at(p1,"), EXIT_BAD_INPUT, "does not parse"),
+        (
+            ("plan", "craftworld", "--task", "make_bread", "--facts", "at(wheat,cell(1,1))"),
+            EXIT_NO_PLAN,
+            "no plan for make_bread",
+        ),
+        (("plan", "/nonexistent/taxi.pl"), EXIT_BAD_INPUT, "does not exist"),
+    ],
+)
+def test_bad_input(
+    capsys: pytest.CaptureFixture[str], argv: tuple[str, ...], status: int, message: str
+) -> None:
+    got, out, err = run(capsys, *argv)
+    assert got == status and message in err and out == ""
+
+
+def test_broken_domain_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    text = (domains_dir() / "craftworld.pl").read_text()
+    text = text.replace(":- module(craftworld, [])", ":- module(craftworld_cli_broken, [])")
+    text = text.replace("holdable(axe).", "holdable(axe", 1)
+    path = tmp_path / "broken.pl"
+    path.write_text(text)
+    status, _, err = run(capsys, "abstraction", str(path), "go_to(axe)")
+    line = next(i for i, t in enumerate(text.splitlines(), 1) if t.startswith("holdable(axe"))
+    assert status == EXIT_DOMAIN
+    assert f"{path}:" in err and "Syntax error" in err
+    assert any(f":{n}:" in err for n in (line, line + 1))
+
+
+def test_console_script_runs() -> None:
+    exe = shutil.which("hdreprel", path=str(Path(sys.executable).parent))
+    assert exe is not None
+    done = subprocess.run(
+        [exe, "abstraction", "taxi", "pick(p1)"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
+    assert done.returncode == 0 and "in_taxi(p1)" in done.stdout
