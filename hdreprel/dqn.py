@@ -1,0 +1,265 @@
+"""Double DQN (van Hasselt, Guez and Silver 2016): the learner of each option, and the baseline.
+
+The online network picks the next action, the target network values it; the loss is Huber on
+the taken action's Q-value. One ``DoubleDQN`` owns both networks and their Adam optimizer and
+does one gradient step per ``update``. Training speed is bound by these updates (SPEC §7), so
+the update is written to do as few and as cheap tensor operations as it can while reading top
+to bottom like the algorithm; ``benchmarks/bench_updates.py`` measures it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from hdreprel.nets import ImageShape, QNetwork
+from hdreprel.replay import Batch
+
+
+def double_dqn_targets(
+    rewards: Tensor,
+    dones: Tensor,
+    gamma: float | Tensor,
+    next_q_online: Tensor,
+    next_q_target: Tensor,
+) -> Tensor:
+    """The double-DQN regression targets ``(B,)``.
+
+    ``a* = argmax_a Q_online(s', a)`` (the first maximum on ties) and
+    ``y = r + gamma * (1 - done) * Q_target(s', a*)``: selecting with one network and
+    evaluating with the other is what removes DQN's max-operator overestimation. ``rewards``
+    and ``dones`` are ``(B,)`` float (``done`` 1.0 where ``s'`` is terminal for the learner:
+    an option's subgoal or the episode's end, not a time limit); the Q-values are
+    ``(B, n_actions)``. ``gamma`` may be a ``(B,)`` tensor: ``gamma ** k`` for transitions
+    that span k steps (n-step returns).
+    """
+    best = next_q_online.argmax(dim=1, keepdim=True)
+    next_value = next_q_target.gather(1, best).squeeze(1)
+    return rewards + gamma * (1.0 - dones) * next_value
+
+
+def _f(default: Any, help: str) -> Any:
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyperparameters of one double-DQN learner (each field's ``metadata["help"]`` says what).
+
+    Target network: ``target <- target + tau * (online - target)`` every
+    ``target_update_every`` updates; ``tau`` 1 is a hard copy. The default is Polyak averaging
+    after every update with tau 0.01 (a lag of about 100 updates): training is in short
+    batch-mode phases (tens of updates between collection phases), and a smooth target does not
+    jump at an arbitrary point of a phase the way a periodic copy does; it costs one
+    ``_foreach_lerp_`` per update, 1-2% of one (measured). The paper gives no rule; 0.01 is also
+    ``TrainConfig.target_tau``'s default.
+    """
+
+    lr: float = _f(
+        3e-3,
+        "Adam learning rate (paper Table I; high for Adam: the authors' Deep RePReL used 3e-4)",
+    )
+    gamma: float = _f(0.99, "discount factor (paper Table I)")
+    batch_size: int = _f(128, "minibatch size of an update (paper Table I)")
+    huber_delta: float = _f(1.0, "Huber loss threshold between its quadratic and linear parts")
+    target_tau: float = _f(0.01, "target network step toward the online one (1: hard copy)")
+    target_update_every: int = _f(1, "updates between two target network steps")
+    grad_clip: float | None = _f(10.0, "max global gradient norm (None: no clipping)")
+    adam_eps: float = _f(1e-8, "Adam epsilon (torch's default)")
+    hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the MLP (paper Table I)")
+    channels: tuple[int, ...] = _f((16, 32), "output channels of the conv layers")
+    kernel: int = _f(4, "conv kernel size, stride 1 (paper Table I)")
+    n_actions: int = _f(6, "number of discrete actions (paper Table I)")
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("lr", self.lr > 0, "positive"),
+            ("gamma", 0.0 <= self.gamma <= 1.0, "in [0, 1]"),
+            ("batch_size", self.batch_size >= 1, "at least 1"),
+            ("huber_delta", self.huber_delta > 0, "positive"),
+            ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
+            ("target_update_every", self.target_update_every >= 1, "at least 1"),
+            ("grad_clip", self.grad_clip is None or self.grad_clip > 0, "positive or None"),
+            ("adam_eps", self.adam_eps > 0, "positive"),
+            ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
+            ("channels", len(self.channels) >= 1 and min(self.channels) >= 1, "positive sizes"),
+            ("kernel", self.kernel >= 1, "at least 1"),
+            ("n_actions", self.n_actions >= 1, "at least 1"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(
+                    f"DQNConfig.{name} must be {expected}, got {getattr(self, name)!r}"
+                )
+
+
+class DoubleDQN:
+    """An online and a target ``QNetwork``, Adam, and the double-DQN update.
+
+    ``seed`` None initialises the networks from torch's global generator (which the run
+    seeds); an int initialises them from that seed and leaves the global generator alone.
+    """
+
+    def __init__(
+        self,
+        config: DQNConfig,
+        image_shape: ImageShape | None,
+        vector_dim: int,
+        *,
+        seed: int | None = None,
+    ) -> None:
+        self.config = config
+        self.image_shape = image_shape
+        self.vector_dim = vector_dim
+        with _seeded(seed):
+            self.online = QNetwork(
+                image_shape,
+                vector_dim,
+                config.n_actions,
+                config.hidden,
+                config.channels,
+                config.kernel,
+            )
+        self.target = copy.deepcopy(self.online)
+        self.target.requires_grad_(False)
+        self._online_params: list[Tensor] = list(self.online.parameters())
+        self._target_params: list[Tensor] = list(self.target.parameters())
+        self.optimizer = self._new_optimizer()
+        self.updates = 0
+        """Gradient steps taken so far (it times the target network's steps)."""
+
+    # --- acting ------------------------------------------------------------------------------
+
+    def q_values(
+        self, image: npt.NDArray[np.float32] | None, vector: npt.NDArray[np.float32]
+    ) -> npt.NDArray[np.float32]:
+        """The online network's Q-values ``(n_actions,)`` of one observation."""
+        with torch.inference_mode():
+            return self._q_one(image, vector).numpy()
+
+    def act(
+        self,
+        image: npt.NDArray[np.float32] | None,
+        vector: npt.NDArray[np.float32],
+        epsilon: float,
+        rng: np.random.Generator,
+    ) -> int:
+        """Epsilon-greedy: a uniform action with probability ``epsilon``, else the greedy one.
+
+        ``rng`` draws only when ``epsilon`` > 0, so greedy acting consumes nothing.
+        """
+        if epsilon > 0.0 and rng.random() < epsilon:
+            return int(rng.integers(self.config.n_actions))
+        with torch.inference_mode():
+            return int(self._q_one(image, vector).argmax())
+
+    def _q_one(
+        self, image: npt.NDArray[np.float32] | None, vector: npt.NDArray[np.float32]
+    ) -> Tensor:
+        images = None if image is None else torch.as_tensor(image, dtype=torch.float32)[None]
+        vectors = torch.as_tensor(vector, dtype=torch.float32)[None]
+        q: Tensor = self.online(images, vectors)[0]
+        return q
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def update(self, batch: Batch) -> float:
+        """One gradient step on ``batch``; returns its Huber loss."""
+        config = self.config
+        q = self.online(batch.images, batch.vectors)
+        q_taken = q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+        with torch.no_grad():
+            targets = double_dqn_targets(
+                batch.rewards,
+                batch.dones,
+                torch.pow(config.gamma, batch.steps),
+                self.online(batch.next_images, batch.next_vectors),
+                self.target(batch.next_images, batch.next_vectors),
+            )
+        loss = F.huber_loss(q_taken, targets, delta=config.huber_delta)
+        self.optimizer.zero_grad(set_to_none=True)
+        torch.autograd.backward(loss)
+        if config.grad_clip is not None:
+            nn.utils.clip_grad_norm_(self._online_params, config.grad_clip, foreach=True)
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % config.target_update_every == 0:
+            self._step_target()
+        return float(loss.item())
+
+    def _step_target(self) -> None:
+        with torch.no_grad():
+            if self.config.target_tau == 1.0:
+                torch._foreach_copy_(self._target_params, self._online_params)
+            else:
+                torch._foreach_lerp_(
+                    self._target_params, self._online_params, self.config.target_tau
+                )
+
+    def _new_optimizer(self) -> torch.optim.Adam:
+        config = self.config
+        try:
+            # One fused kernel for all parameters: fewer ops than foreach, far fewer than a loop.
+            return torch.optim.Adam(
+                self._online_params, lr=config.lr, eps=config.adam_eps, fused=True
+            )
+        except RuntimeError:  # fused Adam is not built for this device or torch version
+            return torch.optim.Adam(
+                self._online_params, lr=config.lr, eps=config.adam_eps, foreach=True
+            )
+
+    # --- checkpoints and transfer ------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs to continue bit-exactly: both networks, the optimizer
+        state, the update counter (and the config, for the record)."""
+        return {
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+            "config": dataclasses.asdict(self.config),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore what ``state_dict`` saved into a learner of the same shape."""
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])
+
+    def network_state(self) -> dict[str, Any]:
+        """A copy of both networks' parameters alone: what a transfer takes along."""
+        return {
+            "online": {k: v.detach().clone() for k, v in self.online.state_dict().items()},
+            "target": {k: v.detach().clone() for k, v in self.target.state_dict().items()},
+        }
+
+    def load_networks_from(self, other_state: Mapping[str, Any]) -> None:
+        """Start from another learner's networks (``network_state`` or ``state_dict``) of the
+        same shape, with a fresh optimizer: transfer keeps what was learned, not Adam's
+        moments. The update counter is left as it is."""
+        self.online.load_state_dict(other_state["online"])
+        self.target.load_state_dict(other_state["target"])
+        self.optimizer = self._new_optimizer()
+
+
+@contextlib.contextmanager
+def _seeded(seed: int | None) -> Iterator[None]:
+    """Run the block on torch's CPU generator seeded with ``seed``, then restore it."""
+    if seed is None:
+        yield
+        return
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield

@@ -1,0 +1,448 @@
+"""The deep-RL building blocks: double-DQN targets, networks, replay buffer, the learner."""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from hdreprel.dqn import DoubleDQN, DQNConfig, double_dqn_targets
+from hdreprel.nets import ImageEncoder, QNetwork
+from hdreprel.replay import Batch, ReplayBuffer
+
+TAXI_IMAGE = (1, 8, 8)
+CRAFT_IMAGE = (1, 10, 10)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread() -> Iterator[None]:
+    """One thread, as training runs: networks this small only lose from a second one, and a
+    busy machine makes OpenMP's waiting threads far slower still."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# --- double-DQN targets ---------------------------------------------------------------------
+
+
+def test_double_dqn_targets_by_hand() -> None:
+    rewards = torch.tensor([1.0, -0.1, 30.0])
+    dones = torch.tensor([0.0, 0.0, 1.0])
+    next_q_online = torch.tensor(
+        [
+            [0.0, 2.0, 1.0],  # online picks action 1
+            [5.0, 5.0, 4.0],  # a tie: the first maximum, action 0
+            [9.0, 0.0, 0.0],  # terminal: whatever it picks is not bootstrapped
+        ]
+    )
+    next_q_target = torch.tensor(
+        [
+            [10.0, 3.0, 7.0],  # target's own max is 10 (action 0), but action 1 is valued: 3
+            [6.0, 8.0, 1.0],
+            [100.0, 100.0, 100.0],
+        ]
+    )
+    # y0 = 1.0  + 0.5 * (1 - 0) * Q_target(s', 1) = 1.0 + 0.5 * 3 = 2.5  (plain DQN: 1 + 5 = 6)
+    # y1 = -0.1 + 0.5 * (1 - 0) * Q_target(s', 0) = -0.1 + 0.5 * 6 = 2.9
+    # y2 = 30   + 0.5 * (1 - 1) * 100             = 30
+    targets = double_dqn_targets(rewards, dones, 0.5, next_q_online, next_q_target)
+    torch.testing.assert_close(targets, torch.tensor([2.5, 2.9, 30.0]))
+
+
+# --- networks -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("image_shape", "channels", "kernel", "out_dim"),
+    [
+        (TAXI_IMAGE, (16, 32), 4, 32 * 2 * 2),  # 8 -> 5 -> 2
+        (CRAFT_IMAGE, (16, 32), 4, 32 * 4 * 4),  # 10 -> 7 -> 4
+        (CRAFT_IMAGE, (8,), 3, 8 * 8 * 8),  # 10 -> 8
+        ((3, 9, 7), (4, 6), 2, 6 * 7 * 5),  # 9x7 -> 8x6 -> 7x5
+    ],
+)
+def test_encoder_sizes_by_dry_forward(
+    image_shape: tuple[int, int, int], channels: tuple[int, ...], kernel: int, out_dim: int
+) -> None:
+    encoder = ImageEncoder(image_shape, channels, kernel)
+    assert encoder.out_dim == out_dim
+    assert encoder(torch.zeros(5, *image_shape)).shape == (5, out_dim)
+
+
+def test_encoder_rejects_an_image_too_small_for_its_layers() -> None:
+    with pytest.raises(ValueError, match="too small"):
+        ImageEncoder((1, 6, 6), (16, 32), 4)  # 6 -> 3 -> 0
+
+
+@pytest.mark.parametrize("image_shape", [TAXI_IMAGE, CRAFT_IMAGE, (3, 9, 7), (2, 12, 12)])
+def test_encoder_is_the_convolution_in_value_and_gradient(
+    image_shape: tuple[int, int, int],
+) -> None:
+    """Whichever way each layer is computed (im2col or native), it is F.conv2d's result."""
+    torch.manual_seed(0)
+    encoder = ImageEncoder(image_shape)
+    image = torch.rand(7, *image_shape)
+    fast = encoder(image)
+    reference = encoder.reference_forward(image)
+    torch.testing.assert_close(fast, reference)
+    weights = torch.randn_like(fast)
+    fast_grads = torch.autograd.grad((fast * weights).sum(), list(encoder.parameters()))
+    ref_grads = torch.autograd.grad((reference * weights).sum(), list(encoder.parameters()))
+    for got, expected in zip(fast_grads, ref_grads, strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+
+
+def test_encoder_im2col_passes_gradcheck() -> None:
+    encoder = ImageEncoder((2, 6, 5), (3, 2), 2).double()
+    assert all(layer.as_matmul for layer in encoder._layers)
+    image = torch.rand(2, 2, 6, 5, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(encoder, (image,))
+
+
+def test_qnetwork_shapes_with_and_without_each_input() -> None:
+    both = QNetwork(TAXI_IMAGE, 27)
+    assert both(torch.rand(4, *TAXI_IMAGE), torch.rand(4, 27)).shape == (4, 6)
+    image_only = QNetwork(CRAFT_IMAGE, 0, n_actions=5)
+    assert image_only(torch.rand(3, *CRAFT_IMAGE), torch.zeros(3, 0)).shape == (3, 5)
+    vector_only = QNetwork(None, 9, hidden=(32,))
+    assert vector_only.encoder is None
+    assert vector_only(None, torch.rand(2, 9)).shape == (2, 6)
+    with pytest.raises(ValueError, match="reads an image"):
+        both(None, torch.rand(4, 27))
+    with pytest.raises(ValueError, match="image, a vector, or both"):
+        QNetwork(None, 0)
+
+
+# --- replay buffer --------------------------------------------------------------------------
+
+
+def _transition(i: int, image_shape: tuple[int, int, int] | None, vector_dim: int) -> Any:
+    """Transition number ``i``: every field says ``i`` somehow."""
+    image = None
+    next_image = None
+    if image_shape is not None:
+        image = np.full(image_shape, (i % 3) / 2, dtype=np.float32)
+        next_image = np.full(image_shape, ((i + 1) % 3) / 2, dtype=np.float32)
+    vector = np.full(vector_dim, i, dtype=np.float32)
+    return image, vector, i, float(i) / 10, next_image, vector + 0.5, i % 4 == 0
+
+
+def test_replay_ring_overwrites_the_oldest() -> None:
+    buffer = ReplayBuffer(3, None, 1)
+    for i in range(5):
+        buffer.add(*_transition(i, None, 1))
+    assert len(buffer) == 3
+    batch = buffer.sample(300, np.random.default_rng(0))
+    assert set(batch.actions.tolist()) == {2, 3, 4}  # 0 and 1 were overwritten
+    state = buffer.state_dict()
+    assert state["actions"].tolist() == [3, 4, 2]  # slots 0 and 1 took the newest
+    assert state["position"] == 2
+
+
+def test_replay_stores_image_values_exactly_as_uint8_codes() -> None:
+    levels = np.array([0.0, 0.5, 1.0], dtype=np.float32)
+    image = np.random.default_rng(1).choice(levels, size=CRAFT_IMAGE).astype(np.float32)
+    buffer = ReplayBuffer(1, CRAFT_IMAGE, 2)  # full: a further add overwrites slot 0
+    buffer.add(image, np.zeros(2, np.float32), 1, 0.0, 1.0 - image, np.zeros(2, np.float32), False)
+    assert buffer.state_dict()["images"].dtype == np.uint8
+    batch = buffer.sample(2, np.random.default_rng(0))
+    assert batch.images is not None and batch.next_images is not None
+    assert batch.images.dtype == torch.float32
+    assert torch.equal(batch.images[0], torch.from_numpy(image))
+    assert torch.equal(batch.next_images[1], torch.from_numpy(1.0 - image))
+    before = buffer.state_dict()
+    for bad in (0.3, -0.5, 128.0, np.nan):  # not a code, negative, past 255 / 2, NaN
+        spoiled = image.copy()
+        spoiled[0, 4, 4] = bad
+        with pytest.raises(ValueError, match="exactly"):  # on next_image: nothing is written
+            buffer.add(
+                1 - image, np.zeros(2, np.float32), 1, 0.0, spoiled, np.zeros(2, np.float32), True
+            )
+        with pytest.raises(ValueError, match="exactly"):
+            buffer.add(
+                spoiled, np.zeros(2, np.float32), 1, 0.0, image, np.zeros(2, np.float32), False
+            )
+    after = buffer.state_dict()
+    assert all(np.array_equal(before[k], after[k]) for k in ("images", "next_images", "dones"))
+    odd = np.full(CRAFT_IMAGE, 0.3, dtype=np.float32)
+    floats = ReplayBuffer(4, CRAFT_IMAGE, 0, image_scale=None)
+    floats.add(odd, np.zeros(0, np.float32), 0, 0.0, odd, np.zeros(0, np.float32), True)
+    floats_batch = floats.sample(1, np.random.default_rng(0))
+    assert floats_batch.images is not None
+    assert torch.equal(floats_batch.images[0], torch.from_numpy(odd))
+
+
+@pytest.mark.parametrize(
+    ("image_shape", "vector_dim"), [(TAXI_IMAGE, 27), (None, 5), (CRAFT_IMAGE, 0)]
+)
+def test_replay_sample_shapes_and_dtypes(
+    image_shape: tuple[int, int, int] | None, vector_dim: int
+) -> None:
+    buffer = ReplayBuffer(50, image_shape, vector_dim)
+    for i in range(20):
+        buffer.add(*_transition(i, image_shape, vector_dim))
+    batch = buffer.sample(16, np.random.default_rng(0))
+    assert len(batch) == 16
+    if image_shape is None:
+        assert batch.images is None and batch.next_images is None
+    else:
+        assert batch.images is not None and batch.next_images is not None
+        assert batch.images.shape == batch.next_images.shape == (16, *image_shape)
+    assert batch.vectors.shape == batch.next_vectors.shape == (16, vector_dim)
+    assert batch.actions.shape == batch.rewards.shape == batch.dones.shape == (16,)
+    assert batch.actions.dtype == torch.int64
+    assert {batch.vectors.dtype, batch.rewards.dtype, batch.dones.dtype} == {torch.float32}
+    # Each sampled row is one stored transition, all fields from the same one.
+    number = batch.actions
+    torch.testing.assert_close(batch.rewards, number.float() / 10)
+    torch.testing.assert_close(batch.dones, (number % 4 == 0).float())
+    if vector_dim:
+        torch.testing.assert_close(batch.next_vectors[:, 0], number.float() + 0.5)
+
+
+def _batches_equal(a: Batch, b: Batch) -> bool:
+    fields = ("images", "vectors", "actions", "rewards", "next_images", "next_vectors", "dones")
+    for name in fields:
+        x, y = getattr(a, name), getattr(b, name)
+        if (x is None) != (y is None) or (x is not None and not torch.equal(x, y)):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("filled", [7, 23])  # part full, and wrapped around
+def test_replay_state_round_trip_gives_identical_future_samples(filled: int) -> None:
+    buffer = ReplayBuffer(10, TAXI_IMAGE, 3)
+    for i in range(filled):
+        buffer.add(*_transition(i, TAXI_IMAGE, 3))
+    saved = io.BytesIO()
+    torch.save(buffer.state_dict(), saved)
+    saved.seek(0)
+    resumed = ReplayBuffer(10, TAXI_IMAGE, 3)
+    resumed.load_state_dict(torch.load(saved, weights_only=False))
+    assert len(resumed) == len(buffer)
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    for i in range(filled, filled + 4):  # sampling and adding interleaved, as in training
+        assert _batches_equal(buffer.sample(8, rng_a), resumed.sample(8, rng_b))
+        buffer.add(*_transition(i, TAXI_IMAGE, 3))
+        resumed.add(*_transition(i, TAXI_IMAGE, 3))
+    with pytest.raises(ValueError, match="vector_dim"):
+        ReplayBuffer(10, TAXI_IMAGE, 4).load_state_dict(buffer.state_dict())
+
+
+@pytest.mark.parametrize("n", [4, 9, 25])
+def test_replay_add_batch_is_repeated_add(n: int) -> None:
+    one_by_one = ReplayBuffer(10, TAXI_IMAGE, 2)
+    batched = ReplayBuffer(10, TAXI_IMAGE, 2)
+    for i in range(3):  # start mid-ring
+        one_by_one.add(*_transition(i, TAXI_IMAGE, 2))
+        batched.add(*_transition(i, TAXI_IMAGE, 2))
+    rows = [_transition(i, TAXI_IMAGE, 2) for i in range(3, 3 + n)]
+    for row in rows:
+        one_by_one.add(*row)
+    columns = [np.stack([row[f] for row in rows]) for f in range(7)]
+    batched.add_batch(*columns)
+    a, b = one_by_one.state_dict(), batched.state_dict()
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        assert np.array_equal(value, b[key]) if isinstance(value, np.ndarray) else value == b[key]
+
+
+# --- the learner ----------------------------------------------------------------------------
+
+
+def _random_batches(
+    count: int, image_shape: tuple[int, int, int] | None, vector_dim: int, seed: int = 0
+) -> list[Batch]:
+    rng = np.random.default_rng(seed)
+    buffer = ReplayBuffer(256, image_shape, vector_dim)
+    for _ in range(256):
+        image = None if image_shape is None else rng.integers(0, 3, image_shape) / 2
+        next_image = None if image_shape is None else rng.integers(0, 3, image_shape) / 2
+        buffer.add(
+            None if image is None else image.astype(np.float32),
+            rng.random(vector_dim, dtype=np.float32),
+            int(rng.integers(6)),
+            float(rng.normal()),
+            None if next_image is None else next_image.astype(np.float32),
+            rng.random(vector_dim, dtype=np.float32),
+            bool(rng.random() < 0.1),
+        )
+    return [buffer.sample(32, rng) for _ in range(count)]
+
+
+def _parameters(dqn: DoubleDQN) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in dqn.online.parameters()]
+
+
+def test_same_seed_gives_identical_parameters_after_updates() -> None:
+    batches = _random_batches(20, TAXI_IMAGE, 10)
+    runs = []
+    for _ in range(2):
+        dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, seed=3)
+        losses = [dqn.update(batch) for batch in batches]
+        runs.append((losses, _parameters(dqn)))
+    assert runs[0][0] == runs[1][0]
+    assert all(torch.equal(a, b) for a, b in zip(runs[0][1], runs[1][1], strict=True))
+    other = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, seed=4)
+    assert not torch.equal(_parameters(other)[0], runs[0][1][0])
+
+
+def test_seeded_construction_leaves_the_global_generator_alone() -> None:
+    torch.manual_seed(11)
+    expected = torch.rand(3)
+    torch.manual_seed(11)
+    DoubleDQN(DQNConfig(), None, 4, seed=0)
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_checkpoint_round_trip_gives_same_q_values_and_same_next_update() -> None:
+    batches = _random_batches(6, CRAFT_IMAGE, 8)
+    dqn = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=0)
+    for batch in batches[:5]:
+        dqn.update(batch)
+    saved = io.BytesIO()
+    torch.save(dqn.state_dict(), saved)
+    saved.seek(0)
+    resumed = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=99)
+    resumed.load_state_dict(torch.load(saved, weights_only=False))
+    assert resumed.updates == 5
+    image = np.full(CRAFT_IMAGE, 0.5, dtype=np.float32)
+    vector = np.linspace(0, 1, 8, dtype=np.float32)
+    assert np.array_equal(dqn.q_values(image, vector), resumed.q_values(image, vector))
+    assert dqn.update(batches[5]) == resumed.update(batches[5])
+    assert all(
+        torch.equal(a, b) for a, b in zip(_parameters(dqn), _parameters(resumed), strict=True)
+    )
+    for a, b in zip(dqn.target.parameters(), resumed.target.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_load_networks_from_transfers_networks_with_a_fresh_optimizer() -> None:
+    source = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
+    for batch in _random_batches(3, TAXI_IMAGE, 5):
+        source.update(batch)
+    learner = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=1)
+    learner.load_networks_from(source.network_state())
+    image = np.zeros(TAXI_IMAGE, dtype=np.float32)
+    vector = np.ones(5, dtype=np.float32)
+    assert np.array_equal(learner.q_values(image, vector), source.q_values(image, vector))
+    assert learner.optimizer.state_dict()["state"] == {}
+    assert learner.updates == 0
+
+
+def _first_weight(network: QNetwork) -> torch.Tensor:
+    return dict(network.named_parameters())["mlp.0.weight"].detach().clone()
+
+
+def test_target_network_steps() -> None:
+    batches = _random_batches(3, None, 4)
+    hard = DoubleDQN(DQNConfig(target_tau=1.0, target_update_every=2), None, 4, seed=0)
+    hard.update(batches[0])
+    assert not torch.equal(_first_weight(hard.target), _first_weight(hard.online))
+    hard.update(batches[1])
+    assert torch.equal(_first_weight(hard.target), _first_weight(hard.online))
+
+    polyak = DoubleDQN(DQNConfig(target_tau=0.25), None, 4, seed=0)
+    before = _first_weight(polyak.target)
+    polyak.update(batches[2])
+    expected = before + 0.25 * (_first_weight(polyak.online) - before)
+    torch.testing.assert_close(_first_weight(polyak.target), expected)
+
+
+def test_act_is_epsilon_greedy_and_greedy_draws_nothing() -> None:
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, seed=0)
+    image = np.zeros(TAXI_IMAGE, dtype=np.float32)
+    vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
+    rng = np.random.default_rng(0)
+    greedy = int(np.argmax(dqn.q_values(image, vector)))
+    state = rng.bit_generator.state
+    assert dqn.act(image, vector, 0.0, rng) == greedy
+    assert rng.bit_generator.state == state
+    explored = {dqn.act(image, vector, 1.0, rng) for _ in range(200)}
+    assert explored == set(range(6))
+
+
+def _learn_greedy_policy(dqn: DoubleDQN, buffer: ReplayBuffer, updates: int, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(updates):
+        dqn.update(buffer.sample(64, rng))
+
+
+def test_learns_a_two_state_chain_through_bootstrapping() -> None:
+    """s0 --a0--> s1 (r 0); s0 --other--> end (r 0.1); s1 --a1--> end (r 1); s1 --other--> end.
+
+    Taking a0 in s0 is only right through s1's bootstrapped value (0.99 > 0.1).
+    """
+    states = np.eye(2, dtype=np.float32)
+    buffer = ReplayBuffer(64, None, 2)
+    for action in range(6):
+        if action == 0:
+            buffer.add(None, states[0], 0, 0.0, None, states[1], False)
+        else:
+            buffer.add(None, states[0], action, 0.1, None, states[0], True)
+        buffer.add(None, states[1], action, 1.0 if action == 1 else 0.0, None, states[1], True)
+    dqn = DoubleDQN(DQNConfig(hidden=(64, 64)), None, 2, seed=0)
+    _learn_greedy_policy(dqn, buffer, 600)
+    rng = np.random.default_rng(0)
+    assert dqn.act(None, states[0], 0.0, rng) == 0
+    assert dqn.act(None, states[1], 0.0, rng) == 1
+    q0 = dqn.q_values(None, states[0])
+    assert q0[0] == pytest.approx(0.99, abs=0.1)
+
+
+def test_learns_an_image_bandit() -> None:
+    """The right action depends on where the 0.5 pixel is: the encoder's gradient works."""
+    images = np.zeros((2, *TAXI_IMAGE), dtype=np.float32)
+    images[0, 0, 3, 1] = 0.5  # left half: action 2 (left) pays
+    images[1, 0, 3, 6] = 0.5  # right half: action 3 (right) pays
+    buffer = ReplayBuffer(64, TAXI_IMAGE, 0)
+    empty = np.zeros(0, dtype=np.float32)
+    for context, paying in ((0, 2), (1, 3)):
+        for action in range(6):
+            reward = 1.0 if action == paying else 0.0
+            buffer.add(images[context], empty, action, reward, images[context], empty, True)
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 0, seed=0)
+    _learn_greedy_policy(dqn, buffer, 300)
+    rng = np.random.default_rng(0)
+    assert dqn.act(images[0], empty, 0.0, rng) == 2
+    assert dqn.act(images[1], empty, 0.0, rng) == 3
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("lr", 0.0),
+        ("gamma", 1.5),
+        ("gamma", -0.1),
+        ("batch_size", 0),
+        ("huber_delta", 0.0),
+        ("target_tau", 0.0),
+        ("target_tau", 1.5),
+        ("target_update_every", 0),
+        ("grad_clip", -1.0),
+        ("adam_eps", 0.0),
+        ("hidden", (256, 0)),
+        ("channels", ()),
+        ("kernel", 0),
+        ("n_actions", 0),
+    ],
+)
+def test_config_rejects_out_of_range_values(field: str, value: Any) -> None:
+    with pytest.raises(
+        ValueError, match=rf"DQNConfig\.{field} must be .*got {re.escape(repr(value))}"
+    ):
+        DQNConfig(**{field: value})
+
+
+def test_config_defaults_are_the_papers() -> None:
+    config = DQNConfig()
+    assert (config.lr, config.gamma, config.batch_size) == (3e-3, 0.99, 128)
+    assert (config.hidden, config.kernel, config.n_actions) == ((256, 256), 4, 6)
+    assert DQNConfig(grad_clip=None).grad_clip is None
