@@ -4,10 +4,16 @@
     hdreprel plan craftworld --task make_bread --seed 0 [--json]
     hdreprel abstraction taxi 'drop(p1)' [--json]
     hdreprel abstraction craftworld 'go_to(axe)' [--json]
+    hdreprel train --domain taxi --task 1 --agent hdreprel --steps 100000 --seed 0 --out DIR
+    hdreprel train --out DIR --resume            (continue an interrupted run)
+    hdreprel train ... --from RUN                (transfer: start from RUN's networks)
+    hdreprel eval RUN [--passengers N] [--episodes K] [--json]
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
-file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with problems.
+file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with
+problems, 4 an unusable run or checkpoint, 130/143 training stopped by SIGINT/SIGTERM (a
+checkpoint was saved).
 The JSON output is described in README.md ("JSON output") and kept stable.
 """
 
@@ -17,8 +23,10 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
+from hdreprel.config import TrainConfig, add_config_arguments, config_from_arguments
 from hdreprel.prolog import (
     Domain,
     DomainLoadError,
@@ -29,10 +37,12 @@ from hdreprel.prolog import (
     UnknownTaskError,
     load_domain,
 )
+from hdreprel.train import EVAL_SEED_BASE, CheckpointError, TrainingInterrupted
 
 EXIT_NO_PLAN = 1
 EXIT_BAD_INPUT = 2
 EXIT_DOMAIN = 3
+EXIT_RUN = 4
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -65,6 +75,39 @@ def _parser() -> argparse.ArgumentParser:
         "option", help="a ground option, e.g. 'drop(p1)'; 'drop(P)' for the lifted one"
     )
     abstraction.add_argument("--json", action="store_true", help="print JSON")
+
+    train = sub.add_parser("train", help="train an agent (HDRePReL or the DQN baseline)")
+    train.add_argument("--out", type=Path, required=True, help="the run folder")
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out (only --steps may change)",
+    )
+    train.add_argument(
+        "--from",
+        dest="transfer",
+        type=Path,
+        metavar="RUN",
+        help="start from the networks of RUN (+T; fresh replay buffers)",
+    )
+    train.add_argument("--quiet", action="store_true", help="no progress line")
+    add_config_arguments(train)
+
+    evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
+    evaluate.add_argument("run", type=Path, help="a run folder")
+    evaluate.add_argument(
+        "--passengers",
+        type=int,
+        help="taxi: evaluate with this many passengers (zero-shot generalization)",
+    )
+    evaluate.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    evaluate.add_argument(
+        "--seed",
+        type=int,
+        default=EVAL_SEED_BASE,
+        help=f"first evaluation seed (default {EVAL_SEED_BASE})",
+    )
+    evaluate.add_argument("--json", action="store_true", help="print JSON")
     return parser
 
 
@@ -72,10 +115,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hdreprel`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
+        if args.command == "train":
+            return _train(args)
+        if args.command == "eval":
+            return _eval(args)
         domain = load_domain(args.domain)
         if args.command == "plan":
             return _plan(domain, args)
         return _abstraction(domain, args)
+    except TrainingInterrupted as e:
+        print(
+            f"\nhdreprel: {e}; continue with: hdreprel train --out {e.checkpoint.parents[1]} "
+            "--resume",
+            file=sys.stderr,
+        )
+        return 128 + e.signum
+    except CheckpointError as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_RUN
     except DomainLoadError as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_DOMAIN
@@ -169,6 +226,72 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
         print("statements used:")
         for i in closure.fired:
             print(f"  {i}. {statements[i]}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from hdreprel.train import RunFolder, train
+
+    if args.resume:
+        if args.transfer is not None:
+            raise ValueError("--resume continues a run; it cannot also start --from another")
+        folder = RunFolder(args.out)
+        if not folder.config_file.exists():
+            raise CheckpointError(f"--resume: {args.out} holds no run (no config.json)")
+        given = {
+            k
+            for k in vars(args)
+            if k in TrainConfig.__dataclass_fields__
+            and getattr(args, k) is not None
+            and k != "steps"
+        }
+        if given:
+            raise ValueError(
+                f"--resume keeps the run's config; only --steps may be given, "
+                f"not {', '.join('--' + g.replace('_', '-') for g in sorted(given))}"
+            )
+        config = config_from_arguments(args, TrainConfig.load(folder.config_file))
+    else:
+        config = config_from_arguments(args)
+    result = train(
+        config, args.out, resume=args.resume, transfer=args.transfer, progress=not args.quiet
+    )
+    print(
+        f"final greedy evaluation: return {result.mean_return:.2f}, success "
+        f"{result.success_rate:.2f}, length {result.mean_length:.1f} ({args.out})"
+    )
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from hdreprel.train import evaluate, load_run
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
+    overrides: dict[str, Any] = {}
+    if args.passengers is not None:
+        if args.passengers < 1:
+            raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
+        overrides["passengers"] = args.passengers
+    config, agent, envs = load_run(args.run, args.episodes, **overrides)
+    result = evaluate(agent, envs, seed_base=args.seed)
+    report = {
+        "run": str(args.run),
+        "domain": config.domain,
+        "task": config.task,
+        "agent": config.agent,
+        **overrides,
+        **result.to_json(),
+    }
+    if args.json:
+        _print_json(report)
+    else:
+        extra = f", {args.passengers} passengers" if args.passengers else ""
+        print(
+            f"{config.agent} on {config.domain} task {config.task}{extra}: "
+            f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
+            f"length {result.mean_length:.1f} over {result.episodes} episodes"
+        )
     return 0
 
 

@@ -1,0 +1,414 @@
+"""The two agents that the training loop runs: HDRePReL and the end-to-end DQN baseline.
+
+Both act on the raw hybrid observation ``{"image", "objects"}`` and the facts in ``info``,
+store their own transitions, and train in batch mode when the loop asks. HDRePReL keeps one
+double DQN per *lifted* option (taxi: pick/1, drop/1), each with its own replay buffer, and
+feeds it the option's abstract state; the executor (Prolog plans, terminations, replanning)
+decides which option acts and what reward it earns (paper Def. 2). The baseline is one double
+DQN on the image and the whole object vector, with the environment's reward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from hdreprel.config import TrainConfig
+from hdreprel.dqn import DoubleDQN, DQNConfig
+from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
+from hdreprel.merge import AbstractionInputs
+from hdreprel.prolog import Domain, Option
+from hdreprel.replay import ReplayBuffer
+
+Observation = dict[str, npt.NDArray[np.float32]]
+Image = npt.NDArray[np.float32]
+Vector = npt.NDArray[np.float32]
+
+
+def greedy_actions(
+    dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]
+) -> npt.NDArray[np.int64]:
+    """The greedy actions of one learner for a batch of inputs (one forward pass)."""
+    with torch.inference_mode():
+        image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
+        q = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
+    actions: npt.NDArray[np.int64] = q.argmax(dim=1).numpy()
+    return actions
+
+
+class Controller(Protocol):
+    """Whatever drives one episode: the training agent, or a greedy copy for evaluation."""
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None: ...
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int: ...
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        """The learner that acts now and its input, so evaluation can batch many episodes."""
+        ...
+
+    def observe(
+        self,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        info: dict[str, Any],
+        terminated: bool,
+        truncated: bool,
+    ) -> None: ...
+
+    @property
+    def gave_up(self) -> bool:
+        """No plan reaches the goal from here: the episode should end."""
+        ...
+
+
+def dqn_config(config: TrainConfig) -> DQNConfig:
+    """The learner hyperparameters of a run."""
+    return DQNConfig(
+        lr=config.lr,
+        gamma=config.gamma,
+        batch_size=config.batch_size,
+        hidden=config.hidden,
+        channels=config.channels,
+        target_tau=config.target_tau,
+        grad_clip=config.grad_clip,
+    )
+
+
+@dataclass
+class _Learner:
+    """One double DQN with its replay buffer, its n-step window, and its share of the update
+    budget."""
+
+    dqn: DoubleDQN
+    buffer: ReplayBuffer
+    uses_image: bool
+    n_step: int = 1
+    new_transitions: int = 0
+    update_credit: float = 0.0
+    window: list[tuple[Image | None, Vector, int, float]] = field(default_factory=list)
+
+    def store(
+        self,
+        image: Image | None,
+        vector: Vector,
+        action: int,
+        reward: float,
+        next_image: Image | None,
+        next_vector: Vector,
+        terminal: bool,
+        ends: bool,
+    ) -> None:
+        """Add one step of this learner's trajectory. Steps become n-step transitions (reward
+        the discounted sum over up to n steps, bootstrapped by gamma**k): a full window
+        yields its oldest step; a trajectory that ends (``terminal``, or cut off: ``ends``)
+        yields all of them."""
+        self.window.append((image, vector, action, reward))
+        gamma = self.dqn.config.gamma
+        if terminal or ends:
+            while self.window:
+                self._emit(gamma, next_image, next_vector, terminal)
+        elif len(self.window) == self.n_step:
+            self._emit(gamma, next_image, next_vector, False)
+
+    def _emit(
+        self, gamma: float, next_image: Image | None, next_vector: Vector, terminal: bool
+    ) -> None:
+        image, vector, action, _ = self.window[0]
+        ret = sum(gamma**i * r for i, (_, _, _, r) in enumerate(self.window))
+        self.buffer.add(
+            image, vector, action, ret, next_image, next_vector, terminal, steps=len(self.window)
+        )
+        self.window.pop(0)
+        self.new_transitions += 1
+
+    def train(self, config: TrainConfig, rng: np.random.Generator) -> list[float]:
+        self.update_credit += config.updates_per_step * self.new_transitions
+        self.new_transitions = 0
+        if len(self.buffer) < config.learning_starts:
+            return []
+        n = int(self.update_credit)
+        self.update_credit -= n
+        return [self.dqn.update(self.buffer.sample(config.batch_size, rng)) for _ in range(n)]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "dqn": self.dqn.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "new_transitions": self.new_transitions,
+            "update_credit": self.update_credit,
+            "window": list(self.window),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.dqn.load_state_dict(state["dqn"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.new_transitions = int(state["new_transitions"])
+        self.update_credit = float(state["update_credit"])
+        self.window = list(state["window"])
+
+
+class HDRePReLAgent:
+    """Planner + reasoner + one double DQN per lifted option (paper Fig. 3)."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        domain: Domain,
+        goal: str,
+        slots: int,
+        image_shape: tuple[int, int, int],
+    ) -> None:
+        self.config = config
+        self.domain = domain
+        self.goal = goal
+        self.image_shape = image_shape
+        self.inputs = AbstractionInputs(domain, slots)
+        self.learners: dict[str, _Learner] = {}
+        self.groundings: dict[str, Option] = {}  # the option each learner was first made for
+        self.executor = self.new_executor()
+        self._transfer: dict[str, dict[str, Any]] = {}
+        self._pending: (
+            tuple[Option, npt.NDArray[np.float32] | None, npt.NDArray[np.float32]] | None
+        ) = None
+
+    @property
+    def loss_names(self) -> tuple[str, ...]:
+        return tuple(o.split("/")[0] for o in self.domain.options)
+
+    def new_executor(self) -> OptionExecutor:
+        return OptionExecutor(
+            self.domain, self.goal, self.config.subgoal_reward, self.config.option_step_limit
+        )
+
+    def learner(self, option: Option) -> _Learner:
+        """The learner of ``option``'s lifted option, made on first use (its input shape
+        comes from the closure and the observation declaration)."""
+        lifted = option.lifted
+        if lifted not in self.learners:
+            spec = self.inputs.spec(option)
+            image = self.image_shape if spec.uses_image else None
+            dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim)
+            if lifted in self._transfer:
+                dqn.load_networks_from(self._transfer[lifted])
+            buffer = ReplayBuffer(self.config.buffer_size, image, spec.vector_dim)
+            self.learners[lifted] = _Learner(dqn, buffer, spec.uses_image, self.config.n_step)
+            self.groundings[lifted] = option
+        return self.learners[lifted]
+
+    def abstract_state(
+        self, option: Option, obs: Observation
+    ) -> tuple[npt.NDArray[np.float32] | None, npt.NDArray[np.float32]]:
+        """``option``'s view of an observation: the image if its closure has latent
+        literals, and the structured entries its closure selects."""
+        learner = self.learner(option)
+        image = obs["image"] if learner.uses_image else None
+        return image, self.inputs.select(option, obs["objects"])
+
+    # --- the training episode ------------------------------------------------------------
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        self.executor.reset(info["facts"])
+
+    @property
+    def gave_up(self) -> bool:
+        return self.executor.current is None
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+        return self.act_with(self.executor, obs, epsilon, rng)
+
+    def act_with(
+        self, executor: OptionExecutor, obs: Observation, epsilon: float, rng: np.random.Generator
+    ) -> int:
+        dqn, image, vector = self.input_with(executor, obs)
+        return dqn.act(image, vector, epsilon, rng)
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.input_with(self.executor, obs)
+
+    def input_with(
+        self, executor: OptionExecutor, obs: Observation
+    ) -> tuple[DoubleDQN, Image | None, Vector]:
+        option = executor.current
+        if option is None:
+            raise RuntimeError("no option is running: the episode should have ended")
+        image, vector = self.abstract_state(option, obs)
+        self._pending = (option, image, vector)
+        return self.learner(option).dqn, image, vector
+
+    def observe(
+        self,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        info: dict[str, Any],
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        assert self._pending is not None, "observe() follows act()"
+        option, image, vector = self._pending
+        self._pending = None
+        step: OptionStep = self.executor.step(info["facts"], reward, terminated, truncated)
+        next_image, next_vector = self.abstract_state(option, next_obs)
+        ends = step.end is not OptionEnd.RUNNING or self.executor.current is None
+        self.learner(option).store(
+            image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
+        )
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        """A training phase: each option's learner does its share of the updates."""
+        return {
+            lifted.split("/")[0]: learner.train(self.config, rng)
+            for lifted, learner in sorted(self.learners.items())
+        }
+
+    def greedy(self) -> GreedyHDRePReL:
+        return GreedyHDRePReL(self)
+
+    def state_dict(self) -> dict[str, Any]:
+        executor = self.executor
+        return {
+            "learners": {k: v.state_dict() for k, v in self.learners.items()},
+            "groundings": {k: (o.name, o.args) for k, o in self.groundings.items()},
+            "executor": {
+                "plan": [(o.name, o.args) for o in executor.plan],
+                "index": executor.index,
+                "option_steps": executor.option_steps,
+                "replans": executor.replans,
+                "stuck": executor.stuck,
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore the learners and the executor of a checkpoint."""
+        for lifted, learner_state in state["learners"].items():
+            name, args = state["groundings"][lifted]
+            self.learner(Option(name, tuple(args))).load_state_dict(learner_state)
+        e = state["executor"]
+        self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
+        self.executor.index = e["index"]
+        self.executor.option_steps = e["option_steps"]
+        self.executor.replans = e["replans"]
+        self.executor.stuck = e["stuck"]
+
+    def network_states(self) -> dict[str, dict[str, Any]]:
+        """The networks alone, by lifted option: what a transfer (+T) takes along."""
+        return {k: v.dqn.network_state() for k, v in self.learners.items()}
+
+    def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
+        """Start each lifted option's network from ``networks`` (fresh buffers)."""
+        self._transfer = dict(networks)
+        for lifted, learner in self.learners.items():
+            if lifted in networks:
+                learner.dqn.load_networks_from(networks[lifted])
+
+
+class GreedyHDRePReL:
+    """The HDRePReL policy for evaluation: shares the networks, has its own executor."""
+
+    def __init__(self, agent: HDRePReLAgent) -> None:
+        self.agent = agent
+        self.executor = agent.new_executor()
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        self.executor.reset(info["facts"])
+
+    @property
+    def gave_up(self) -> bool:
+        return self.executor.current is None
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+        return self.agent.act_with(self.executor, obs, epsilon, rng)
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        option = self.executor.current
+        if option is None:
+            raise RuntimeError("no option is running: the episode should have ended")
+        image, vector = self.agent.abstract_state(option, obs)
+        return self.agent.learner(option).dqn, image, vector
+
+    def observe(
+        self,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        info: dict[str, Any],
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        self.executor.step(info["facts"], reward, terminated, truncated)
+
+
+class DQNAgent:
+    """The paper's baseline: one double DQN on the CNN embedding of the image joined with
+    the whole object vector, the same network sizes, the environment's reward."""
+
+    def __init__(
+        self, config: TrainConfig, image_shape: tuple[int, int, int], vector_dim: int
+    ) -> None:
+        self.config = config
+        dqn = DoubleDQN(dqn_config(config), image_shape, vector_dim)
+        self.learner = _Learner(
+            dqn, ReplayBuffer(config.buffer_size, image_shape, vector_dim), True, config.n_step
+        )
+
+    loss_names = ("q",)
+    gave_up = False
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        pass
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+        return self.learner.dqn.act(obs["image"], obs["objects"], epsilon, rng)
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.learner.dqn, obs["image"], obs["objects"]
+
+    def observe(
+        self,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        info: dict[str, Any],
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        self.learner.store(
+            obs["image"],
+            obs["objects"],
+            action,
+            reward,
+            next_obs["image"],
+            next_obs["objects"],
+            terminated,
+            terminated or truncated,
+        )
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        return {"q": self.learner.train(self.config, rng)}
+
+    def greedy(self) -> DQNAgent:
+        return self  # acting greedily changes nothing in the baseline
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"learners": {"q": self.learner.state_dict()}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learners"]["q"])
+
+    def network_states(self) -> dict[str, dict[str, Any]]:
+        return {"q": self.learner.dqn.network_state()}
+
+    def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
+        self.learner.dqn.load_networks_from(networks["q"])

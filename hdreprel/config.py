@@ -1,0 +1,167 @@
+"""The training configuration: one frozen dataclass, validated, saved with every run.
+
+Every field has a one-line help text (its ``metadata["help"]``) that becomes ``--help`` of
+``hdreprel train``; defaults are the paper's where the paper gives a value (Table I) and our
+documented choices where it does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+DOMAINS = ("taxi", "craftworld")
+AGENTS = ("hdreprel", "dqn")
+
+
+def _f(default: Any, help: str) -> Any:
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters and settings of one training run."""
+
+    domain: str = _f("taxi", "domain: taxi or craftworld")
+    task: str = _f(
+        "1",
+        "task preset: taxi 1, 2, 3 (passengers); craftworld make_bread, build_house, break_rock",
+    )
+    agent: str = _f(
+        "hdreprel",
+        "agent: hdreprel (planner + one DQN per lifted option) or dqn (one end-to-end double DQN)",
+    )
+    steps: int = _f(100_000, "environment steps to train for")
+    seed: int = _f(0, "seed of python, numpy, torch and the environment")
+    # --- learning (paper Table I where it speaks) ---
+    lr: float = _f(3e-3, "Adam learning rate (paper Table I)")
+    gamma: float = _f(0.99, "discount factor")
+    batch_size: int = _f(128, "minibatch size of an update")
+    buffer_size: int = _f(100_000, "replay capacity, per option agent")
+    hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the Q-network MLP")
+    channels: tuple[int, ...] = _f(
+        (16, 32), "output channels of the two CNN layers (kernel 4, stride 1)"
+    )
+    target_tau: float = _f(0.01, "Polyak rate of the target network after each update")
+    grad_clip: float = _f(10.0, "gradient norm clip")
+    subgoal_reward: float = _f(30.0, "t_R, the intrinsic reward on reaching an option's subgoal")
+    n_step: int = _f(
+        3,
+        "steps of the multi-step return each transition learns from (1: plain one-step double DQN)",
+    )
+    # --- batch-mode cadence and exploration (the paper gives none) ---
+    collect_steps: int = _f(100, "environment steps collected between two training phases")
+    updates_per_step: float = _f(
+        0.5,
+        "updates per collected transition in a training phase "
+        "(split among option agents by what each collected)",
+    )
+    learning_starts: int = _f(1_000, "transitions an agent's buffer holds before it trains")
+    epsilon_start: float = _f(1.0, "initial exploration rate")
+    epsilon_end: float = _f(0.05, "final exploration rate")
+    epsilon_decay_steps: int = _f(30_000, "environment steps of linear epsilon decay")
+    option_step_limit: int = _f(100, "steps an option may run before the executor replans")
+    # --- evaluation and bookkeeping ---
+    eval_every: int = _f(5_000, "environment steps between greedy evaluations")
+    eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
+    checkpoint_every: int = _f(10_000, "environment steps between checkpoints")
+    threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("domain", self.domain in DOMAINS, f"one of {', '.join(DOMAINS)}"),
+            ("agent", self.agent in AGENTS, f"one of {', '.join(AGENTS)}"),
+            ("steps", self.steps >= 1, "at least 1"),
+            ("lr", self.lr > 0, "positive"),
+            ("gamma", 0.0 <= self.gamma <= 1.0, "in [0, 1]"),
+            ("batch_size", self.batch_size >= 1, "at least 1"),
+            ("buffer_size", self.buffer_size >= self.batch_size, "at least batch_size"),
+            ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
+            (
+                "channels",
+                len(self.channels) == 2 and all(c >= 1 for c in self.channels),
+                "two positive widths (the paper's 2 CNN layers)",
+            ),
+            ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
+            ("grad_clip", self.grad_clip > 0, "positive"),
+            ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
+            ("n_step", self.n_step >= 1, "at least 1"),
+            ("collect_steps", self.collect_steps >= 1, "at least 1"),
+            ("updates_per_step", self.updates_per_step >= 0, "non-negative"),
+            ("learning_starts", self.learning_starts >= self.batch_size, "at least batch_size"),
+            ("epsilon_start", 0.0 <= self.epsilon_start <= 1.0, "in [0, 1]"),
+            ("epsilon_end", 0.0 <= self.epsilon_end <= self.epsilon_start, "in [0, epsilon_start]"),
+            ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
+            ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+            ("eval_every", self.eval_every >= 1, "at least 1"),
+            ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
+            ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
+            ("threads", self.threads >= 1, "at least 1"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(
+                    f"config {name}={getattr(self, name)!r} is out of range: expected {expected}"
+                )
+
+    def epsilon(self, step: int) -> float:
+        """The exploration rate after ``step`` environment steps (linear decay)."""
+        frac = min(1.0, step / self.epsilon_decay_steps)
+        return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config fields {unknown}")
+        values: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
+        }
+        return cls(**values)
+
+    def save(self, path: Path) -> None:
+        path.write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: Path) -> TrainConfig:
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"cannot read the run config {path}: {e}") from e
+        return cls.from_json(data)
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """One ``--flag`` per TrainConfig field, with its help text and default."""
+    for f in fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind: Any = type(f.default)
+        kwargs: dict[str, Any] = {
+            "help": f"{f.metadata['help']} (default {f.default})",
+            "default": None,
+            "dest": f.name,
+        }
+        if kind is tuple:
+            kwargs.update(type=int, nargs="+")
+        else:
+            kwargs.update(type=kind)
+        parser.add_argument(flag, **kwargs)
+
+
+def config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
+    """The config of ``base`` (or the defaults) with every flag the user gave applied."""
+    changes = {
+        f.name: getattr(args, f.name)
+        for f in fields(TrainConfig)
+        if getattr(args, f.name, None) is not None
+    }
+    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
+    return dataclasses.replace(base or TrainConfig(), **changes)

@@ -1,0 +1,125 @@
+"""Running a plan of options through an episode, and the subgoal rewards of paper Def. 2.
+
+The executor plans at reset, runs the current option until its termination condition beta(o)
+holds (checked by Prolog over ``info["facts"]``), then moves to the next. It repairs the plan
+from the current facts whenever the plan no longer fits: the running option's operator stops
+being applicable (the taxi boarded another passenger than pick(p1)'s), or the option has used
+up its step budget. It never loops on an empty plan and never dead-ends silently: a state from
+which no plan exists is reported, and the trainer ends the episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from enum import Enum
+
+from hdreprel.prolog import Domain, NoPlanError, Option
+
+
+class OptionEnd(str, Enum):
+    """Why an option stopped running (``RUNNING`` while it goes on)."""
+
+    RUNNING = "running"
+    SUBGOAL = "subgoal"  # beta(o) holds, or the task is done: R_o = t_R + R, absorbing
+    FAILED = "failed"  # its operator no longer applies: a dead end for this option
+    TIMEOUT = "timeout"  # its step budget ran out: cut off, not a terminal state
+    EPISODE_END = "episode_end"  # the environment truncated the episode
+
+
+@dataclass(frozen=True)
+class OptionStep:
+    """What one environment step meant for the option that chose its action.
+
+    ``reward`` is R_o of paper Def. 2; ``terminal`` says the option's sub-MDP ended in an
+    absorbing state (no bootstrapping from the next state).
+    """
+
+    option: Option
+    reward: float
+    terminal: bool
+    end: OptionEnd
+
+
+@dataclass
+class OptionExecutor:
+    """Executes the plan for ``task`` in ``domain`` step by step."""
+
+    domain: Domain
+    task: str
+    subgoal_reward: float = 30.0
+    option_step_limit: int = 100
+    plan_time_limit: float = 1.0
+    plan: list[Option] = field(default_factory=list)
+    index: int = 0
+    option_steps: int = 0
+    replans: int = 0
+    stuck: bool = False
+
+    @property
+    def current(self) -> Option | None:
+        """The running option; None when the plan is done or no plan exists."""
+        return self.plan[self.index] if self.index < len(self.plan) else None
+
+    def reset(self, facts: Iterable[str]) -> Option | None:
+        """Plan from an episode's first facts; returns the first option."""
+        self.replans = 0
+        self._replan(list(facts), count=False)
+        return self.current
+
+    def step(
+        self, facts: Iterable[str], reward: float, terminated: bool, truncated: bool
+    ) -> OptionStep:
+        """Account for one environment step taken by the current option, then move on.
+
+        ``facts`` are the facts after the step; ``reward`` is the environment's. Returns the
+        option's view of the transition; afterwards ``current`` is the option for the next step.
+        """
+        option = self.current
+        if option is None:
+            raise RuntimeError("the executor has no option to run: reset it, or end the episode")
+        facts = list(facts)
+        self.option_steps += 1
+        status = self.domain.option_status(option, facts)
+        if status.terminated or terminated:
+            # the task being done completes whatever option was running (break_rock's rock
+            # vanishes under the agent, so go_to(rock) can only end this way)
+            end = OptionEnd.SUBGOAL
+        elif not status.applicable:
+            end = OptionEnd.FAILED
+        elif truncated:
+            end = OptionEnd.EPISODE_END
+        elif self.option_steps >= self.option_step_limit:
+            end = OptionEnd.TIMEOUT
+        else:
+            return OptionStep(option, reward, False, OptionEnd.RUNNING)
+
+        step = OptionStep(
+            option,
+            reward + self.subgoal_reward if end is OptionEnd.SUBGOAL else reward,
+            terminal=end in (OptionEnd.SUBGOAL, OptionEnd.FAILED),
+            end=end,
+        )
+        if not (terminated or truncated):
+            self._advance(facts, end)
+        return step
+
+    def _advance(self, facts: list[str], end: OptionEnd) -> None:
+        if end is OptionEnd.SUBGOAL and self.index + 1 < len(self.plan):
+            nxt = self.plan[self.index + 1]
+            if self.domain.option_status(nxt, facts).applicable:
+                self.index += 1
+                self.option_steps = 0
+                return
+        self._replan(facts)
+
+    def _replan(self, facts: list[str], count: bool = True) -> None:
+        self.replans += int(count)
+        self.index = 0
+        self.option_steps = 0
+        try:
+            self.plan = list(self.domain.plan(facts, self.task, self.plan_time_limit))
+            self.stuck = False
+        except NoPlanError:
+            self.plan = []
+            self.stuck = True

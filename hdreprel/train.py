@@ -1,0 +1,607 @@
+"""The one training entry point: train, evaluate, checkpoint, resume and transfer a run.
+
+A run folder holds
+
+    config.json          the TrainConfig, all of it
+    metrics.csv          one row per evaluation, environment steps on the x-axis
+    tb/                  TensorBoard events (when tensorboard is installed)
+    checkpoints/         latest.pt (everything to resume exactly), step_<N>.pt (networks)
+    learning_curve.png   greedy return and success against environment steps
+    summary.json         the last evaluation, written when the run completes
+
+Training runs in batch mode (paper Sec. III-E): ``collect_steps`` environment steps fill the
+agents' buffers, then each learner does its share of ``updates_per_step`` updates per new
+transition. Every ``eval_every`` steps the greedy policy is evaluated on a fixed set of seeds,
+counting the environment's return only (never t_R). SIGINT or SIGTERM finishes the current
+step, writes a checkpoint and stops; ``resume`` continues from it to the very same result an
+uninterrupted run gives.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import pickle
+import random
+import signal
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+
+from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions
+from hdreprel.config import TrainConfig
+from hdreprel.envs import TASKS, make_task, task_preset
+from hdreprel.prolog import load_domain
+
+EVAL_SEED_BASE = 1_000_000
+"""Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint or run folder that cannot be used."""
+
+
+class TrainingInterrupted(Exception):
+    """Training stopped on a signal after saving a checkpoint."""
+
+    def __init__(self, signum: int, step: int, checkpoint: Path) -> None:
+        self.signum = signum
+        self.step = step
+        self.checkpoint = checkpoint
+        super().__init__(
+            f"interrupted by signal {signum} at step {step}; checkpoint saved to {checkpoint}"
+        )
+
+
+Agent = HDRePReLAgent | DQNAgent
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Greedy evaluation on fixed seeds: environment return, success, length."""
+
+    episodes: int
+    mean_return: float
+    success_rate: float
+    mean_length: float
+
+    def to_json(self) -> dict[str, float]:
+        return {
+            "episodes": self.episodes,
+            "mean_return": self.mean_return,
+            "success_rate": self.success_rate,
+            "mean_length": self.mean_length,
+        }
+
+
+@dataclass
+class Timers:
+    """Seconds spent per part of training, for the progress line and ``make bench``."""
+
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @contextmanager
+    def time(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
+
+
+# --- building a run's pieces -----------------------------------------------------------------
+
+
+def make_env(config: TrainConfig, **overrides: Any) -> gymnasium.Env[Any, Any]:
+    """The training environment of a config (``overrides`` change its arguments)."""
+    return make_task(config.domain, config.task, **overrides)
+
+
+def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
+    """The agent a config asks for, shaped for ``env``'s observations."""
+    space = env.observation_space
+    assert isinstance(space, gymnasium.spaces.Dict)
+    image_space, vector_space = space["image"], space["objects"]
+    assert image_space.shape is not None and vector_space.shape is not None
+    image_shape = tuple(image_space.shape)
+    vector_dim = int(vector_space.shape[0])
+    if config.agent == "dqn":
+        return DQNAgent(config, image_shape, vector_dim)  # type: ignore[arg-type]
+    domain = load_domain(config.domain)
+    goal = task_preset(config.domain, config.task).goal
+    slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
+    return HDRePReLAgent(config, domain, goal, slots, image_shape)  # type: ignore[arg-type]
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed python, numpy and torch; return the run's numpy generator (exploration, replay)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+# --- episodes --------------------------------------------------------------------------------
+
+
+def evaluate(
+    agent: Agent, envs: list[gymnasium.Env[Any, Any]], seed_base: int = EVAL_SEED_BASE
+) -> EvalResult:
+    """Run the greedy policy for one episode in each of ``envs``, on seeds ``seed_base + i``.
+
+    The episodes run in lockstep, so each step is one forward pass per learner for all of
+    them; the environment's return is counted (never t_R). An episode the planner gives up on
+    counts as a failure.
+    """
+    controllers = [agent.greedy() for _ in envs]
+    obs, returns, lengths = [], [0.0] * len(envs), [0] * len(envs)
+    successes = [False] * len(envs)
+    for i, (env, controller) in enumerate(zip(envs, controllers, strict=True)):
+        o, info = env.reset(seed=seed_base + i)
+        controller.reset(o, info)
+        obs.append(o)
+    active = [i for i in range(len(envs)) if not controllers[i].gave_up]
+    while active:
+        groups: dict[int, tuple[Any, list[int], list[Any], list[Any]]] = {}
+        for i in active:
+            dqn, image, vector = controllers[i].policy_input(obs[i])
+            group = groups.setdefault(id(dqn), (dqn, [], [], []))
+            group[1].append(i)
+            group[2].append(image)
+            group[3].append(vector)
+        still = []
+        for dqn, members, images, vectors in groups.values():
+            for i, action in zip(members, greedy_actions(dqn, images, vectors), strict=True):
+                next_obs, reward, terminated, truncated, info = envs[i].step(int(action))
+                controllers[i].observe(
+                    obs[i], int(action), float(reward), next_obs, info, terminated, truncated
+                )
+                obs[i] = next_obs
+                returns[i] += float(reward)
+                lengths[i] += 1
+                if terminated:
+                    successes[i] = True
+                elif not (truncated or controllers[i].gave_up):
+                    still.append(i)
+        active = sorted(still)
+    return EvalResult(
+        len(envs), float(np.mean(returns)), float(np.mean(successes)), float(np.mean(lengths))
+    )
+
+
+# --- the run folder --------------------------------------------------------------------------
+
+METRIC_COLUMNS = (
+    "step",
+    "episodes",
+    "eval_return",
+    "eval_success",
+    "eval_length",
+    "train_return",
+    "train_success",
+    "epsilon",
+    "updates",
+    "replans",
+)
+
+
+@dataclass
+class RunFolder:
+    """Reading and writing one run's files; every write is atomic."""
+
+    path: Path
+
+    @property
+    def config_file(self) -> Path:
+        return self.path / "config.json"
+
+    @property
+    def metrics_file(self) -> Path:
+        return self.path / "metrics.csv"
+
+    @property
+    def latest(self) -> Path:
+        return self.path / "checkpoints" / "latest.pt"
+
+    def create(self, config: TrainConfig) -> None:
+        if self.config_file.exists():
+            raise CheckpointError(
+                f"{self.path} already holds a run; use --resume to continue "
+                f"it or choose another --out"
+            )
+        (self.path / "checkpoints").mkdir(parents=True, exist_ok=True)
+        config.save(self.config_file)
+
+    def write_atomic(self, target: Path, data: bytes) -> None:
+        tmp = target.with_name(target.name + ".tmp")
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+
+    def save_checkpoint(self, state: dict[str, Any], step: int) -> None:
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        self.write_atomic(self.latest, buffer.getvalue())
+        networks = io.BytesIO()
+        torch.save(
+            {"step": step, "config": state["config"], "networks": state["networks"]}, networks
+        )
+        self.write_atomic(self.path / "checkpoints" / f"step_{step}.pt", networks.getvalue())
+
+    def load_checkpoint(self, path: Path | None = None) -> dict[str, Any]:
+        path = path or self.latest
+        if not path.exists():
+            raise CheckpointError(f"no checkpoint at {path}")
+        try:
+            state: dict[str, Any] = torch.load(path, weights_only=False)
+        except Exception as e:  # torch raises many kinds for a damaged file
+            raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {e}") from e
+        if not isinstance(state, dict) or "networks" not in state:
+            raise CheckpointError(f"checkpoint {path} is not an hdreprel checkpoint")
+        return state
+
+    def metric_rows(self) -> list[dict[str, str]]:
+        if not self.metrics_file.exists():
+            return []
+        with open(self.metrics_file, newline="") as f:
+            return list(csv.DictReader(f))
+
+    def write_metrics(self, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=list(columns), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        self.write_atomic(self.metrics_file, text.getvalue().encode())
+
+
+def _format(value: Any) -> Any:
+    return f"{value:.6g}" if isinstance(value, float) else value
+
+
+def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> bool:
+    """Write the learning-curve PNG; False when matplotlib is not installed."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    steps = [float(r["step"]) for r in rows]
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax_r.plot(steps, [float(r["eval_return"]) for r in rows], marker=".")
+    ax_r.set(xlabel="environment steps", ylabel="greedy return (environment reward)")
+    ax_s.plot(steps, [float(r["eval_success"]) for r in rows], marker=".", color="tab:green")
+    ax_s.set(xlabel="environment steps", ylabel="greedy success rate", ylim=(-0.02, 1.02))
+    for ax in (ax_r, ax_s):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return True
+
+
+class _TensorBoard:
+    """TensorBoard events when the package is there; nothing otherwise."""
+
+    def __init__(self, folder: Path) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            self.writer = None
+        else:
+            self.writer = SummaryWriter(str(folder))
+
+    def scalars(self, step: int, values: dict[str, float]) -> None:
+        if self.writer is not None:
+            for k, v in values.items():
+                self.writer.add_scalar(k, v, step)
+            self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+class _Progress:
+    """A progress line on stderr: env steps/s, epsilon, recent return and success."""
+
+    def __init__(self, total: int, enabled: bool, every: float = 2.0) -> None:
+        self.total = total
+        self.enabled = enabled
+        self.every = every
+        self.tty = sys.stderr.isatty()
+        self.t0 = self.last = time.perf_counter()
+        self.step0 = 0
+
+    def start(self, step: int) -> None:
+        self.step0 = step
+        self.t0 = self.last = time.perf_counter()
+
+    def update(
+        self, step: int, epsilon: float, recent: Iterable[tuple[float, bool]], force: bool = False
+    ) -> None:
+        now = time.perf_counter()
+        if not self.enabled or (now - self.last < self.every and not force):
+            return
+        self.last = now
+        rate = (step - self.step0) / max(now - self.t0, 1e-9)
+        episodes = list(recent)
+        ret = np.mean([r for r, _ in episodes]) if episodes else float("nan")
+        succ = np.mean([s for _, s in episodes]) if episodes else float("nan")
+        line = (
+            f"step {step:>8}/{self.total} | {rate:7.0f} steps/s | eps {epsilon:.3f} | "
+            f"return {ret:8.2f} | success {succ:.2f}"
+        )
+        end = "\r" if self.tty and not force else "\n"
+        print(line, end=end, file=sys.stderr, flush=True)
+
+
+# --- training --------------------------------------------------------------------------------
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[Callable[[], int | None]]:
+    """While inside, SIGINT and SIGTERM only ask the loop to stop; yields a poll."""
+    caught: list[int] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield lambda: caught[0] if caught else None
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def train(
+    config: TrainConfig,
+    out: Path,
+    resume: bool = False,
+    transfer: Path | None = None,
+    progress: bool = True,
+) -> EvalResult:
+    """Train ``config`` into the run folder ``out`` (or continue it with ``resume``).
+
+    ``transfer`` is a finished run of the same domain whose networks start this one (+T,
+    fresh buffers). Returns the final evaluation. Raises TrainingInterrupted after a signal,
+    with the checkpoint saved.
+    """
+    with _stop_on_signals() as stopped:
+        return _train(config, out, resume, transfer, progress, stopped)
+
+
+def _train(
+    config: TrainConfig,
+    out: Path,
+    resume: bool,
+    transfer: Path | None,
+    progress: bool,
+    stopped: Callable[[], int | None],
+) -> EvalResult:
+    torch.set_num_threads(config.threads)
+    folder = RunFolder(out)
+    env = make_env(config)
+    eval_envs = [make_env(config) for _ in range(config.eval_episodes)]
+    agent = build_agent(config, env)
+    columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
+
+    if resume:
+        state = folder.load_checkpoint()
+        saved = TrainConfig.from_json(state["config"])
+        if {**saved.to_json(), "steps": 0} != {**config.to_json(), "steps": 0}:
+            raise CheckpointError(
+                f"{out} was trained with another config; only --steps may change on --resume"
+            )
+        agent.load_state_dict(state["agent"])
+        env = pickle.loads(state["env"])
+        obs, info = state["obs"], state["info"]
+        rng = np.random.default_rng()
+        rng.bit_generator.state = state["rng"]["numpy"]
+        random.setstate(state["rng"]["python"])
+        torch.set_rng_state(state["rng"]["torch"])
+        step, episodes, updates = state["step"], state["episodes"], state["updates"]
+        ep_return, ep_length = state["episode_return"], state["episode_length"]
+        recent: list[tuple[float, bool]] = state["recent"]
+        losses: dict[str, list[float]] = state["losses"]
+        rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
+        folder.write_metrics(rows, columns)
+        config.save(folder.config_file)
+    else:
+        folder.create(config)
+        rng = seed_everything(config.seed)
+        if transfer is not None:
+            agent.transfer_from(_transfer_networks(transfer, config))
+        obs, info = env.reset(seed=config.seed)
+        agent.reset(obs, info)
+        step = episodes = updates = ep_length = 0
+        ep_return = 0.0
+        recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
+    window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
+
+    board = _TensorBoard(out / "tb")
+    bar = _Progress(config.steps, progress)
+    title = f"{config.agent} on {config.domain} task {config.task}, seed {config.seed}"
+    timers = Timers()
+
+    def record_eval() -> EvalResult:
+        with timers.time("eval"):
+            result = evaluate(agent, eval_envs)
+        row: dict[str, Any] = {
+            "step": step,
+            "episodes": episodes,
+            "eval_return": result.mean_return,
+            "eval_success": result.success_rate,
+            "eval_length": result.mean_length,
+            "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
+            "train_success": float(np.mean([s for _, s in recent])) if recent else "",
+            "epsilon": config.epsilon(step),
+            "updates": updates,
+            "replans": getattr(getattr(agent, "executor", None), "replans", ""),
+        }
+        for name in agent.loss_names:
+            row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
+            losses[name] = []
+        recent.clear()
+        rows.append({k: _format(v) for k, v in row.items()})
+        folder.write_metrics(rows, columns)
+        plot_learning_curve(rows, out / "learning_curve.png", title)
+        board.scalars(
+            step,
+            {
+                "eval/return": result.mean_return,
+                "eval/success": result.success_rate,
+                "eval/length": result.mean_length,
+                "train/epsilon": config.epsilon(step),
+                **{f"time/{k}": v for k, v in timers.seconds.items()},
+            },
+        )
+        return result
+
+    def checkpoint() -> None:
+        folder.save_checkpoint(
+            {
+                "config": config.to_json(),
+                "step": step,
+                "episodes": episodes,
+                "updates": updates,
+                "episode_return": ep_return,
+                "episode_length": ep_length,
+                "recent": list(recent),
+                "losses": losses,
+                "agent": agent.state_dict(),
+                "networks": agent.network_states(),
+                "env": pickle.dumps(env),
+                "obs": obs,
+                "info": info,
+                "rng": {
+                    "numpy": rng.bit_generator.state,
+                    "python": random.getstate(),
+                    "torch": torch.get_rng_state(),
+                },
+            },
+            step,
+        )
+
+    last = EvalResult(0, float("nan"), float("nan"), float("nan"))
+    if step == 0:
+        last = record_eval()
+    bar.start(step)
+    while step < config.steps:
+        epsilon = config.epsilon(step)
+        with timers.time("act"):
+            action = agent.act(obs, epsilon, rng)
+        with timers.time("env"):
+            next_obs, reward, terminated, truncated, next_info = env.step(action)
+        with timers.time("observe"):
+            agent.observe(obs, action, float(reward), next_obs, next_info, terminated, truncated)
+        obs, info = next_obs, next_info
+        step += 1
+        ep_return += float(reward)
+        ep_length += 1
+        if terminated or truncated or agent.gave_up:
+            episodes += 1
+            recent.append((ep_return, bool(terminated)))
+            window.append(recent[-1])
+            obs, info = env.reset()
+            agent.reset(obs, info)
+            ep_return, ep_length = 0.0, 0
+        if step % config.collect_steps == 0:
+            with timers.time("update"):
+                for name, values in agent.train(rng).items():
+                    losses[name].extend(values)
+                    updates += len(values)
+        if step % config.eval_every == 0 or step == config.steps:
+            last = record_eval()
+        if step % config.checkpoint_every == 0 or step == config.steps:
+            checkpoint()
+        bar.update(step, epsilon, window)
+        signum = stopped()
+        if signum is not None and step < config.steps:
+            checkpoint()
+            board.close()
+            raise TrainingInterrupted(signum, step, folder.latest)
+    bar.update(step, config.epsilon(step), window, force=True)
+    folder.write_atomic(
+        out / "summary.json",
+        (
+            json.dumps(
+                {
+                    "step": step,
+                    "episodes": episodes,
+                    "final_eval": last.to_json(),
+                    "seconds": timers.seconds,
+                },
+                indent=2,
+            )
+            + "\n"
+        ).encode(),
+    )
+    board.close()
+    return last
+
+
+def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, Any]]:
+    source = RunFolder(run)
+    if not source.config_file.exists():
+        raise CheckpointError(f"--from {run}: no run there (no config.json)")
+    theirs = TrainConfig.load(source.config_file)
+    if theirs.domain != config.domain or theirs.agent != config.agent:
+        raise CheckpointError(
+            f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
+            f"start a {config.agent} run on {config.domain}"
+        )
+    networks: dict[str, dict[str, Any]] = source.load_checkpoint()["networks"]
+    return networks
+
+
+def load_run(
+    run: Path, episodes: int, **env_overrides: Any
+) -> tuple[TrainConfig, Agent, list[gymnasium.Env[Any, Any]]]:
+    """A run's config, its agent with the latest networks, and ``episodes`` evaluation
+    environments (``env_overrides``: e.g. ``passengers=5`` for zero-shot generalization)."""
+    folder = RunFolder(run)
+    if not folder.config_file.exists():
+        raise CheckpointError(f"{run} is not a run folder (no config.json)")
+    config = TrainConfig.load(folder.config_file)
+    if "passengers" in env_overrides and "max_episode_steps" not in env_overrides:
+        # the episode limit of the preset with that many passengers, or of the largest one
+        limits = {
+            int(p.kwargs["passengers"]): p.max_episode_steps
+            for p in TASKS.values()
+            if p.domain == config.domain and "passengers" in p.kwargs
+        }
+        n = int(env_overrides["passengers"])
+        if limits:
+            env_overrides["max_episode_steps"] = limits.get(n, limits[max(limits)])
+    try:
+        envs = [make_env(config, **env_overrides) for _ in range(episodes)]
+    except TypeError as e:
+        raise ValueError(
+            f"{config.domain} environments take no {sorted(env_overrides)}: {e}"
+        ) from e
+    agent = build_agent(config, envs[0])
+    try:
+        agent.transfer_from(folder.load_checkpoint()["networks"])
+    except RuntimeError as e:  # a network of another shape (the baseline's whole vector)
+        raise CheckpointError(f"the networks of {run} do not fit this environment: {e}") from e
+    return config, agent, envs

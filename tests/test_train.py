@@ -1,0 +1,203 @@
+"""Training runs: the run folder, determinism, checkpoints, resume after a signal, transfer,
+evaluation, and the errors a user meets."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
+from hdreprel.config import TrainConfig
+from hdreprel.train import CheckpointError, RunFolder, train
+
+# A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
+TINY = dict(
+    steps=1200,
+    collect_steps=100,
+    learning_starts=128,
+    batch_size=32,
+    buffer_size=2000,
+    eval_every=600,
+    eval_episodes=2,
+    checkpoint_every=600,
+    epsilon_decay_steps=600,
+    hidden=(32, 32),
+    channels=(4, 8),
+)
+
+
+def tiny(**changes: object) -> TrainConfig:
+    return TrainConfig(**{**TINY, **changes})  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def taxi_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "taxi"
+    train(tiny(), out, progress=False)
+    return out
+
+
+def test_run_folder_holds_everything(taxi_run: Path) -> None:
+    assert TrainConfig.load(taxi_run / "config.json") == tiny()
+    rows = RunFolder(taxi_run).metric_rows()
+    assert [int(r["step"]) for r in rows] == [0, 600, 1200]
+    assert {"eval_return", "eval_success", "loss_pick", "loss_drop"} <= set(rows[0])
+    assert (taxi_run / "learning_curve.png").stat().st_size > 1000
+    assert any((taxi_run / "tb").iterdir())
+    assert (taxi_run / "checkpoints" / "latest.pt").exists()
+    assert (taxi_run / "checkpoints" / "step_600.pt").exists()
+    summary = json.loads((taxi_run / "summary.json").read_text())
+    assert summary["step"] == 1200 and set(summary["final_eval"]) >= {"success_rate"}
+    assert float(rows[-1]["updates"]) > 0
+
+
+def test_same_seed_same_metrics(taxi_run: Path, tmp_path: Path) -> None:
+    train(tiny(), tmp_path / "again", progress=False)
+    assert (tmp_path / "again" / "metrics.csv").read_text() == (
+        taxi_run / "metrics.csv"
+    ).read_text()
+
+
+def test_other_seed_other_metrics(taxi_run: Path, tmp_path: Path) -> None:
+    train(tiny(seed=1), tmp_path / "seed1", progress=False)
+    assert (tmp_path / "seed1" / "metrics.csv").read_text() != (
+        taxi_run / "metrics.csv"
+    ).read_text()
+
+
+def test_checkpoint_round_trip(taxi_run: Path) -> None:
+    state = RunFolder(taxi_run).load_checkpoint()
+    assert state["step"] == 1200
+    assert set(state["networks"]) == {"pick/1", "drop/1"}
+    assert set(state["agent"]["learners"]) == {"pick/1", "drop/1"}
+
+
+def test_resume_after_sigterm_matches_uninterrupted_run(taxi_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "hdreprel.cli", "train", "--out", str(out), "--quiet"]
+    for key, value in TINY.items():
+        flag = "--" + key.replace("_", "-")
+        cmd += [flag, *map(str, value)] if isinstance(value, tuple) else [flag, str(value)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "metrics.csv").exists():
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "--resume" in err and "Traceback" not in err
+    stopped_at = RunFolder(out).load_checkpoint()["step"]
+    assert 0 < stopped_at < 1200
+    assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
+    assert (out / "metrics.csv").read_text() == (taxi_run / "metrics.csv").read_text()
+
+
+def test_transfer_and_eval(
+    taxi_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "plus_t"
+    train(tiny(task="2", steps=600), out, transfer=taxi_run, progress=False)
+    # the transferred run starts from the source's networks: its evaluation at step 0 is the
+    # source's zero-shot evaluation with two passengers, on the same seeds
+    assert main(["eval", str(taxi_run), "--passengers", "2", "--episodes", "2", "--json"]) == 0
+    zero_shot = json.loads(capsys.readouterr().out)
+    first = RunFolder(out).metric_rows()[0]
+    assert float(first["eval_return"]) == pytest.approx(zero_shot["mean_return"])
+    assert zero_shot["passengers"] == 2
+
+
+def test_eval_with_more_passengers(taxi_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", str(taxi_run), "--passengers", "5", "--episodes", "2"]) == 0
+    assert "5 passengers" in capsys.readouterr().out
+
+
+def test_dqn_baseline_runs(tmp_path: Path) -> None:
+    out = tmp_path / "dqn"
+    result = train(tiny(agent="dqn", steps=600, eval_every=300), out, progress=False)
+    assert result.episodes == 2
+    assert "loss_q" in RunFolder(out).metric_rows()[0]
+
+
+def test_craftworld_runs(tmp_path: Path) -> None:
+    out = tmp_path / "craft"
+    train(
+        tiny(domain="craftworld", task="make_bread", steps=600, eval_every=300), out, progress=False
+    )
+    assert set(RunFolder(out).load_checkpoint()["networks"]) <= {"go_to/1", "pick/1", "drop/1"}
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--domain", "chess"], "domain='chess' is out of range"),
+        (["--agent", "ppo"], "agent='ppo' is out of range"),
+        (["--task", "9"], "unknown taxi task '9'"),
+        (["--gamma", "1.5"], "gamma=1.5 is out of range"),
+        (["--steps", "0"], "steps=0 is out of range"),
+    ],
+)
+def test_bad_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    assert main(["train", "--out", str(tmp_path / "bad"), *argv]) == EXIT_BAD_INPUT
+    assert message in capsys.readouterr().err
+
+
+def test_transfer_from_another_domain(
+    taxi_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [
+        "train",
+        "--out",
+        str(tmp_path / "x"),
+        "--domain",
+        "craftworld",
+        "--task",
+        "make_bread",
+        "--from",
+        str(taxi_run),
+    ]
+    assert main(argv) == EXIT_RUN
+    assert "cannot start a hdreprel run on craftworld" in capsys.readouterr().err
+
+
+def test_corrupt_checkpoint(
+    taxi_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "corrupt"
+    out.mkdir()
+    (out / "config.json").write_text((taxi_run / "config.json").read_text())
+    (out / "checkpoints").mkdir()
+    (out / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    assert main(["train", "--out", str(out), "--resume"]) == EXIT_RUN
+    assert "is corrupt or unreadable" in capsys.readouterr().err
+
+
+def test_existing_run_is_not_overwritten(taxi_run: Path) -> None:
+    before = (taxi_run / "metrics.csv").read_text()
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        train(tiny(), taxi_run, progress=False)
+    assert (taxi_run / "metrics.csv").read_text() == before
+
+
+def test_resume_refuses_config_changes(taxi_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--out", str(taxi_run), "--resume", "--lr", "0.1"]) == EXIT_BAD_INPUT
+    assert "only --steps may be given" in capsys.readouterr().err
+
+
+def test_dqn_cannot_take_more_passengers_than_its_vector(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "dqn"
+    train(tiny(agent="dqn", steps=300, eval_every=300), out, progress=False)
+    assert main(["eval", str(out), "--passengers", "5", "--episodes", "1"]) == EXIT_RUN
+    assert "do not fit this environment" in capsys.readouterr().err
