@@ -3,9 +3,14 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.bootstrapped
 DOMAIN ?= taxi
+TASK ?= 1
+AGENT ?= hdreprel
+SEED ?= 0
+STEPS ?= 100000
+RUN ?= runs/$(DOMAIN)-$(TASK)-$(AGENT)-s$(SEED)
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
-.PHONY: setup demo test test-prolog test-python lint bench repl wheel-test clean
+.PHONY: setup demo test test-prolog test-python lint bench repl train resume eval transfer clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -18,6 +23,8 @@ demo: setup
 	$(VENV)/bin/hdreprel abstraction taxi 'drop(p1)'
 	$(VENV)/bin/hdreprel plan craftworld --task make_bread --seed 0
 	$(VENV)/bin/hdreprel abstraction craftworld 'go_to(axe)'
+	$(VENV)/bin/hdreprel train --domain taxi --task 1 --steps 10000 --eval-every 2500 \
+		--out runs/demo-$$(date +%Y%m%d-%H%M%S)
 
 # Both suites run; the target fails if either fails.
 test: setup
@@ -39,6 +46,27 @@ lint: setup
 bench: setup
 	$(PY) benchmarks/bench_prolog.py
 	$(PY) benchmarks/bench_envs.py
+	$(PY) benchmarks/bench_updates.py
+	$(PY) benchmarks/bench_train.py
+
+# Training: make train DOMAIN=taxi TASK=1 AGENT=hdreprel SEED=0 [STEPS=100000] [RUN=folder]
+train: setup
+	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
+		--seed $(SEED) --steps $(STEPS) --out $(RUN)
+
+# Continue an interrupted run (same variables, or RUN=folder)
+resume: setup
+	$(VENV)/bin/hdreprel train --out $(RUN) --resume
+
+# Greedy evaluation of a run: make eval RUN=folder [PASSENGERS=3] [EPISODES=100]
+eval: setup
+	$(VENV)/bin/hdreprel eval $(RUN) $(if $(PASSENGERS),--passengers $(PASSENGERS)) \
+		$(if $(EPISODES),--episodes $(EPISODES))
+
+# Transfer (+T): make transfer FROM=runs/taxi-1-hdreprel-s0 TASK=2 [AGENT=hdreprel SEED=0]
+transfer: setup
+	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
+		--seed $(SEED) --steps $(STEPS) --from $(FROM) --out $(RUN)+T
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi|craftworld
 # or a path to a domain file).

@@ -76,6 +76,7 @@ def dqn_config(config: TrainConfig) -> DQNConfig:
         batch_size=config.batch_size,
         hidden=config.hidden,
         channels=config.channels,
+        huber_delta=config.huber_delta,
         target_tau=config.target_tau,
         grad_clip=config.grad_clip,
     )

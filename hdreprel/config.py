@@ -38,13 +38,20 @@ class TrainConfig:
     steps: int = _f(100_000, "environment steps to train for")
     seed: int = _f(0, "seed of python, numpy, torch and the environment")
     # --- learning (paper Table I where it speaks) ---
-    lr: float = _f(3e-3, "Adam learning rate (paper Table I)")
+    lr: float = _f(
+        1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see README)"
+    )
     gamma: float = _f(0.99, "discount factor")
     batch_size: int = _f(128, "minibatch size of an update")
     buffer_size: int = _f(100_000, "replay capacity, per option agent")
     hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the Q-network MLP")
     channels: tuple[int, ...] = _f(
         (16, 32), "output channels of the two CNN layers (kernel 4, stride 1)"
+    )
+    huber_delta: float = _f(
+        10.0,
+        "Huber loss threshold: errors beyond it get linear, bounded "
+        "gradients (1 starves the rare +40 subgoal rewards)",
     )
     target_tau: float = _f(0.01, "Polyak rate of the target network after each update")
     grad_clip: float = _f(10.0, "gradient norm clip")
@@ -56,7 +63,7 @@ class TrainConfig:
     # --- batch-mode cadence and exploration (the paper gives none) ---
     collect_steps: int = _f(100, "environment steps collected between two training phases")
     updates_per_step: float = _f(
-        0.5,
+        1.0,
         "updates per collected transition in a training phase "
         "(split among option agents by what each collected)",
     )
@@ -86,13 +93,18 @@ class TrainConfig:
                 len(self.channels) == 2 and all(c >= 1 for c in self.channels),
                 "two positive widths (the paper's 2 CNN layers)",
             ),
+            ("huber_delta", self.huber_delta > 0, "positive"),
             ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
             ("grad_clip", self.grad_clip > 0, "positive"),
             ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
             ("n_step", self.n_step >= 1, "at least 1"),
             ("collect_steps", self.collect_steps >= 1, "at least 1"),
             ("updates_per_step", self.updates_per_step >= 0, "non-negative"),
-            ("learning_starts", self.learning_starts >= self.batch_size, "at least batch_size"),
+            (
+                "learning_starts",
+                self.batch_size <= self.learning_starts <= self.buffer_size,
+                "between batch_size and buffer_size",
+            ),
             ("epsilon_start", 0.0 <= self.epsilon_start <= 1.0, "in [0, 1]"),
             ("epsilon_end", 0.0 <= self.epsilon_end <= self.epsilon_start, "in [0, epsilon_start]"),
             ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),

@@ -1,0 +1,79 @@
+"""Training throughput of both agents on taxi task 1 at the default cadence (``make bench``).
+
+Trains each agent for a short run past ``learning_starts`` and prints environment steps/s,
+updates/s, and where the time went: the environment, Prolog (plans, closures, option status
+checks), action selection (forward passes), storing transitions, updates and evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from hdreprel import prolog
+from hdreprel import train as training
+from hdreprel.config import TrainConfig
+from hdreprel.train import RunFolder, train
+
+STEPS = 6_000
+
+
+def main() -> None:
+    prolog_seconds = [0.0]
+    request = prolog._Engine.request
+
+    def timed(self: Any, payload: dict[str, Any]) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        try:
+            return request(self, payload)
+        finally:
+            prolog_seconds[0] += time.perf_counter() - t0
+
+    prolog._Engine.request = timed  # type: ignore[method-assign]
+    evaluate = training.evaluate
+
+    def untimed_evaluate(*args: Any, **kwargs: Any) -> Any:
+        # evaluation's Prolog calls are not training's: keep them out of the split
+        before = prolog_seconds[0]
+        try:
+            return evaluate(*args, **kwargs)
+        finally:
+            prolog_seconds[0] = before
+
+    training.evaluate = untimed_evaluate  # type: ignore[assignment]
+    print(f"training throughput, taxi task 1, {STEPS} env steps, default cadence, 1 thread")
+    for agent in ("hdreprel", "dqn"):
+        prolog_seconds[0] = 0.0
+        config = TrainConfig(agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / agent
+            t0 = time.perf_counter()
+            train(config, out, progress=False)
+            wall = time.perf_counter() - t0
+            summary = json.loads((out / "summary.json").read_text())
+            updates = int(RunFolder(out).metric_rows()[-1]["updates"])
+        seconds = dict(summary["seconds"])
+        train_wall = wall - seconds.get("eval", 0.0)
+        split = {
+            "env": seconds.get("env", 0.0),
+            "prolog": prolog_seconds[0],
+            "act": seconds.get("act", 0.0),
+            "store": seconds.get("observe", 0.0)
+            - (prolog_seconds[0] if agent == "hdreprel" else 0.0),
+            "updates": seconds.get("update", 0.0),
+        }
+        print(
+            f"  {agent:<9} {STEPS / train_wall:7.0f} env steps/s  "
+            f"{updates / split['updates']:6.0f} updates/s  ({updates} updates)"
+        )
+        print(
+            "            time split: "
+            + ", ".join(f"{k} {v / train_wall:.0%}" for k, v in split.items())
+        )
+
+
+if __name__ == "__main__":
+    main()
