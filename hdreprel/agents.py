@@ -222,12 +222,10 @@ class HDRePReLAgent:
         return self.executor.current is None
 
     def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
-        return self.act_with(self.executor, obs, epsilon, rng)
-
-    def act_with(
-        self, executor: OptionExecutor, obs: Observation, epsilon: float, rng: np.random.Generator
-    ) -> int:
-        dqn, image, vector = self.input_with(executor, obs)
+        dqn, image, vector = self.policy_input(obs)
+        option = self.executor.current
+        assert option is not None
+        self._pending = (option, image, vector)  # the transition observe() completes
         return dqn.act(image, vector, epsilon, rng)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
@@ -236,11 +234,11 @@ class HDRePReLAgent:
     def input_with(
         self, executor: OptionExecutor, obs: Observation
     ) -> tuple[DoubleDQN, Image | None, Vector]:
+        """The learner of ``executor``'s running option and that option's view of ``obs``."""
         option = executor.current
         if option is None:
             raise RuntimeError("no option is running: the episode should have ended")
         image, vector = self.abstract_state(option, obs)
-        self._pending = (option, image, vector)
         return self.learner(option).dqn, image, vector
 
     def observe(
@@ -328,14 +326,11 @@ class GreedyHDRePReL:
         return self.executor.current is None
 
     def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
-        return self.agent.act_with(self.executor, obs, epsilon, rng)
+        dqn, image, vector = self.policy_input(obs)
+        return dqn.act(image, vector, epsilon, rng)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        option = self.executor.current
-        if option is None:
-            raise RuntimeError("no option is running: the episode should have ended")
-        image, vector = self.agent.abstract_state(option, obs)
-        return self.agent.learner(option).dqn, image, vector
+        return self.agent.input_with(self.executor, obs)
 
     def observe(
         self,

@@ -26,7 +26,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config import TrainConfig, add_config_arguments, config_from_arguments
+from hdreprel.config import (
+    EVAL_SEED_BASE,
+    TrainConfig,
+    add_config_arguments,
+    config_from_arguments,
+)
+from hdreprel.errors import CheckpointError, TrainingInterrupted
 from hdreprel.prolog import (
     Domain,
     DomainLoadError,
@@ -37,7 +43,6 @@ from hdreprel.prolog import (
     UnknownTaskError,
     load_domain,
 )
-from hdreprel.train import EVAL_SEED_BASE, CheckpointError, TrainingInterrupted
 
 EXIT_NO_PLAN = 1
 EXIT_BAD_INPUT = 2

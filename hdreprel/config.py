@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 DOMAINS = ("taxi", "craftworld")
+EVAL_SEED_BASE = 1_000_000
+"""Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
 
 

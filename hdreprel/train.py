@@ -41,29 +41,10 @@ import numpy as np
 import torch
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions
-from hdreprel.config import TrainConfig
+from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.envs import TASKS, make_task, task_preset
+from hdreprel.errors import CheckpointError, TrainingInterrupted
 from hdreprel.prolog import load_domain
-
-EVAL_SEED_BASE = 1_000_000
-"""Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint or run folder that cannot be used."""
-
-
-class TrainingInterrupted(Exception):
-    """Training stopped on a signal after saving a checkpoint."""
-
-    def __init__(self, signum: int, step: int, checkpoint: Path) -> None:
-        self.signum = signum
-        self.step = step
-        self.checkpoint = checkpoint
-        super().__init__(
-            f"interrupted by signal {signum} at step {step}; checkpoint saved to {checkpoint}"
-        )
-
 
 Agent = HDRePReLAgent | DQNAgent
 

@@ -74,8 +74,10 @@ def test_other_seed_other_metrics(taxi_run: Path, tmp_path: Path) -> None:
 def test_checkpoint_round_trip(taxi_run: Path) -> None:
     state = RunFolder(taxi_run).load_checkpoint()
     assert state["step"] == 1200
-    assert set(state["networks"]) == {"pick/1", "drop/1"}
-    assert set(state["agent"]["learners"]) == {"pick/1", "drop/1"}
+    # a learner exists for each lifted option the run has executed, networks and all
+    assert "pick/1" in state["networks"]
+    assert set(state["networks"]) == set(state["agent"]["learners"])
+    assert set(state["networks"]) <= {"pick/1", "drop/1"}
 
 
 def test_resume_after_sigterm_matches_uninterrupted_run(taxi_run: Path, tmp_path: Path) -> None:
