@@ -198,16 +198,7 @@ class ReplayBuffer:
         with the same generator state, identical to the ones this buffer would give.
         """
         size = self._size
-        arrays = {
-            "images": self._images,
-            "next_images": self._next_images,
-            "vectors": self._vectors,
-            "next_vectors": self._next_vectors,
-            "actions": self._actions,
-            "rewards": self._rewards,
-            "dones": self._dones,
-            "steps": self._steps,
-        }
+        arrays = self._arrays()
         state: dict[str, Any] = {
             name: None if array is None else array[:size].copy() for name, array in arrays.items()
         }
@@ -235,16 +226,7 @@ class ReplayBuffer:
         size, position = int(state["size"]), int(state["position"])
         if not 0 <= size <= self.capacity or not 0 <= position < self.capacity:
             raise ValueError(f"replay state has size {size} and position {position}")
-        targets = {
-            "images": self._images,
-            "next_images": self._next_images,
-            "vectors": self._vectors,
-            "next_vectors": self._next_vectors,
-            "actions": self._actions,
-            "rewards": self._rewards,
-            "dones": self._dones,
-            "steps": self._steps,
-        }
+        targets = self._arrays()
         for name in _ARRAYS:
             target, saved = targets[name], state[name]
             if target is None:
@@ -256,6 +238,19 @@ class ReplayBuffer:
                 )
             target[:size] = saved
         self._size, self._position = size, position
+
+    def _arrays(self) -> dict[str, npt.NDArray[Any] | None]:
+        """The storage arrays by field name (see ``_ARRAYS``)."""
+        return {
+            "images": self._images,
+            "next_images": self._next_images,
+            "vectors": self._vectors,
+            "next_vectors": self._next_vectors,
+            "actions": self._actions,
+            "rewards": self._rewards,
+            "dones": self._dones,
+            "steps": self._steps,
+        }
 
     def _encode(self, image: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
         """The stored form of one or more images; a ValueError if it would not be exact."""

@@ -348,10 +348,3 @@ bridge_error(Type, Format, Args) :-
 error_reply(bridge_error(Type, Msg), _{error: _{type: Type, message: Msg}}) :- !.
 error_reply(E, _{error: _{type: prolog_error, message: Msg}}) :-
     message_text(E, Msg).
-
-message_text(E, Text) :-
-    (   catch('$messages':translate_message(E, Lines, []), _, fail)
-    ->  with_output_to(string(Text0), print_message_lines(current_output, '', Lines)),
-        split_string(Text0, "", "\n ", [Text])
-    ;   format(string(Text), "~q", [E])
-    ).

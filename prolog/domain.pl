@@ -2,7 +2,8 @@
           [ load_domain/3,              % +File, -Domain, -Problems
             domain_problem/2,           % +Domain, -Problem
             domain_slots/2,             % +Domain, -Slots
-            domain_operator/2           % +Domain, ?Name/Arity
+            domain_operator/2,          % +Domain, ?Name/Arity
+            message_text/2              % +Message, -Text
           ]).
 
 /** <module> Loading a domain knowledge file safely, and checking that it is consistent
@@ -120,7 +121,7 @@ domain_problem(D, Problem) :-
     ;   Undefined \== []
     ->  member(Problem, Undefined)
     ;   catch(clause_problem_at(D, Problem), E,
-              ( message_to_text(E, Msg),
+              ( message_text(E, Msg),
                 Problem = problem(error, File, 0, Msg)
               ))
     ).
@@ -130,10 +131,10 @@ missing_predicate(D, File, problem(error, File, 0, Msg)) :-
     \+ current_predicate(D:PI),
     format(string(Msg), "domain ~q does not define ~q", [D, PI]).
 
-message_to_text(E, Text) :-
-    message_to_codes_(E, Text).
-
-message_to_codes_(E, Text) :-
+%!  message_text(+Message, -Text:string) is det.
+%
+%   Text is Message (an error term or any message term) as SWI-Prolog would print it.
+message_text(E, Text) :-
     (   catch('$messages':translate_message(E, Lines, []), _, fail)
     ->  with_output_to(string(T0), print_message_lines(current_output, '', Lines)),
         split_string(T0, "", "\n ", [Text])
