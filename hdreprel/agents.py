@@ -345,6 +345,36 @@ class GreedyHDRePReL:
         self.executor.step(info["facts"], reward, terminated, truncated)
 
 
+class GreedyDQN:
+    """The baseline's policy for evaluation: acts with the network, stores nothing."""
+
+    gave_up = False
+
+    def __init__(self, dqn: DoubleDQN) -> None:
+        self.dqn = dqn
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        pass
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+        return self.dqn.act(obs["image"], obs["objects"], epsilon, rng)
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.dqn, obs["image"], obs["objects"]
+
+    def observe(
+        self,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        info: dict[str, Any],
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        pass
+
+
 class DQNAgent:
     """The paper's baseline: one double DQN on the CNN embedding of the image joined with
     the whole object vector, the same network sizes, the environment's reward."""
@@ -394,8 +424,8 @@ class DQNAgent:
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
         return {"q": self.learner.train(self.config, rng)}
 
-    def greedy(self) -> DQNAgent:
-        return self  # acting greedily changes nothing in the baseline
+    def greedy(self) -> GreedyDQN:
+        return GreedyDQN(self.learner.dqn)
 
     def state_dict(self) -> dict[str, Any]:
         return {"learners": {"q": self.learner.state_dict()}}

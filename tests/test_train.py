@@ -203,3 +203,13 @@ def test_dqn_cannot_take_more_passengers_than_its_vector(
     train(tiny(agent="dqn", steps=300, eval_every=300), out, progress=False)
     assert main(["eval", str(out), "--passengers", "5", "--episodes", "1"]) == EXIT_RUN
     assert "do not fit this environment" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("agent", ["hdreprel", "dqn"])
+def test_evaluation_stores_nothing(tmp_path: Path, agent: str) -> None:
+    # every transition in the buffers comes from training steps, none from evaluation
+    out = tmp_path / agent
+    train(tiny(agent=agent, steps=300, eval_every=100, n_step=1), out, progress=False)
+    learners = RunFolder(out).load_checkpoint()["agent"]["learners"]
+    stored = sum(int(v["buffer"]["size"]) + len(v["window"]) for v in learners.values())
+    assert stored == 300
