@@ -381,6 +381,7 @@ def _train(
 ) -> EvalResult:
     torch.set_num_threads(config.threads)
     folder = RunFolder(out)
+    rng = seed_everything(config.seed)  # before any network exists (a resume restores later)
     env = make_env(config)
     eval_envs = [make_env(config) for _ in range(config.eval_episodes)]
     agent = build_agent(config, env)
@@ -396,7 +397,6 @@ def _train(
         agent.load_state_dict(state["agent"])
         env = pickle.loads(state["env"])
         obs, info = state["obs"], state["info"]
-        rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]["numpy"]
         random.setstate(state["rng"]["python"])
         torch.set_rng_state(state["rng"]["torch"])
@@ -408,10 +408,12 @@ def _train(
         folder.write_metrics(rows, columns)
         config.save(folder.config_file)
     else:
+        # check the transfer source before anything is written, so a refused --from leaves
+        # no half-made run folder behind
+        networks = None if transfer is None else _transfer_networks(transfer, config)
         folder.create(config)
-        rng = seed_everything(config.seed)
-        if transfer is not None:
-            agent.transfer_from(_transfer_networks(transfer, config))
+        if networks is not None:
+            agent.transfer_from(networks)
         obs, info = env.reset(seed=config.seed)
         agent.reset(obs, info)
         step = episodes = updates = ep_length = 0

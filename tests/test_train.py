@@ -122,11 +122,15 @@ def test_eval_with_more_passengers(taxi_run: Path, capsys: pytest.CaptureFixture
     assert "5 passengers" in capsys.readouterr().out
 
 
-def test_dqn_baseline_runs(tmp_path: Path) -> None:
-    out = tmp_path / "dqn"
-    result = train(tiny(agent="dqn", steps=600, eval_every=300), out, progress=False)
+def test_dqn_baseline_runs_deterministically(tmp_path: Path) -> None:
+    config = tiny(agent="dqn", steps=600, eval_every=300)
+    result = train(config, tmp_path / "a", progress=False)
+    train(config, tmp_path / "b", progress=False)
     assert result.episodes == 2
-    assert "loss_q" in RunFolder(out).metric_rows()[0]
+    assert "loss_q" in RunFolder(tmp_path / "a").metric_rows()[0]
+    assert (tmp_path / "a" / "metrics.csv").read_text() == (
+        tmp_path / "b" / "metrics.csv"
+    ).read_text()
 
 
 def test_craftworld_runs(tmp_path: Path) -> None:
@@ -170,6 +174,7 @@ def test_transfer_from_another_domain(
     ]
     assert main(argv) == EXIT_RUN
     assert "cannot start a hdreprel run on craftworld" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 def test_corrupt_checkpoint(
