@@ -173,7 +173,7 @@ class HDRePReLAgent:
         self.inputs = AbstractionInputs(domain, slots)
         self.learners: dict[str, _Learner] = {}
         self.groundings: dict[str, Option] = {}  # the option each learner was first made for
-        self.executor = self.new_executor()
+        self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
         self._transfer: dict[str, dict[str, Any]] = {}
         self._pending: (
             tuple[Option, npt.NDArray[np.float32] | None, npt.NDArray[np.float32]] | None
@@ -214,12 +214,21 @@ class HDRePReLAgent:
 
     # --- the training episode ------------------------------------------------------------
 
+    @property
+    def executor(self) -> OptionExecutor:
+        """The executor of the training episode."""
+        return self.episode.executor
+
+    @property
+    def replans(self) -> int | None:
+        return self.executor.replans
+
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
-        self.executor.reset(info["facts"])
+        self.episode.reset(obs, info)
 
     @property
     def gave_up(self) -> bool:
-        return self.executor.current is None
+        return self.episode.gave_up
 
     def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
         dqn, image, vector = self.policy_input(obs)
@@ -229,7 +238,7 @@ class HDRePReLAgent:
         return dqn.act(image, vector, epsilon, rng)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        return self.input_with(self.executor, obs)
+        return self.episode.policy_input(obs)
 
     def input_with(
         self, executor: OptionExecutor, obs: Observation
@@ -375,30 +384,23 @@ class GreedyDQN:
         pass
 
 
-class DQNAgent:
+class DQNAgent(GreedyDQN):
     """The paper's baseline: one double DQN on the CNN embedding of the image joined with
-    the whole object vector, the same network sizes, the environment's reward."""
+    the whole object vector, the same network sizes, the environment's reward. It acts as
+    its greedy policy does (with epsilon) and also stores what it sees."""
+
+    loss_names = ("q",)
+    replans = None  # no planner
 
     def __init__(
         self, config: TrainConfig, image_shape: tuple[int, int, int], vector_dim: int
     ) -> None:
         self.config = config
         dqn = DoubleDQN(dqn_config(config), image_shape, vector_dim)
+        super().__init__(dqn)
         self.learner = _Learner(
             dqn, ReplayBuffer(config.buffer_size, image_shape, vector_dim), True, config.n_step
         )
-
-    loss_names = ("q",)
-    gave_up = False
-
-    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
-        pass
-
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
-        return self.learner.dqn.act(obs["image"], obs["objects"], epsilon, rng)
-
-    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        return self.learner.dqn, obs["image"], obs["objects"]
 
     def observe(
         self,

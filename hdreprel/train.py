@@ -439,7 +439,7 @@ def _train(
             "train_success": float(np.mean([s for _, s in recent])) if recent else "",
             "epsilon": config.epsilon(step),
             "updates": updates,
-            "replans": getattr(getattr(agent, "executor", None), "replans", ""),
+            "replans": "" if agent.replans is None else agent.replans,
         }
         for name in agent.loss_names:
             row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
