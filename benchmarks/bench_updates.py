@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hdreprel.dqn import DoubleDQN, DQNConfig
+from hdreprel.dqn import DoubleDQN, DQNConfig, configure_torch
 from hdreprel.nets import ImageShape
 from hdreprel.replay import Batch, ReplayBuffer
 
@@ -133,7 +133,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.25, help="length of one window")
     parser.add_argument("--repeats", type=int, default=12, help="windows per figure")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    configure_torch(1)
     print(f"torch {torch.__version__}, 1 thread, batch {_BATCH}; best / median of {args.repeats}")
     header = ("update/s", "sample+update/s", "plain/s", "act µs")
     print(f"{'network':<24}" + "".join(f"{h:>18}" for h in header))

@@ -42,6 +42,7 @@ import torch
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
+from hdreprel.dqn import configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
 from hdreprel.errors import CheckpointError, TrainingInterrupted
 from hdreprel.prolog import load_domain
@@ -379,7 +380,7 @@ def _train(
     progress: bool,
     stopped: Callable[[], int | None],
 ) -> EvalResult:
-    torch.set_num_threads(config.threads)
+    configure_torch(config.threads)
     folder = RunFolder(out)
     rng = seed_everything(config.seed)  # before any network exists (a resume restores later)
     env = make_env(config)
