@@ -51,9 +51,12 @@ method(break_rock, free_hands, [holding(T), {T \== hammer}], [drop(T), break_roc
 %!  operator(?Option, ?Conditions, ?Deletes, ?Adds) is nondet.
 %
 %   The planner's model of the options. drop/1 is ours, not the paper's: it lets a replan
-%   recover when the agent picked up the wrong tool.
+%   recover when the agent picked up the wrong tool. pick(X) applies only where the agent
+%   stands on an X: its abstraction (eq. 3) cannot see the agent, so the plan must bring it
+%   there, and a pick that wanders off has failed and is replanned.
 operator(go_to(X), [at(X, L)], [agent_at(_)], [agent_at(L)]).
-operator(pick(X), [holdable(X), \+ holding(_), at(X, L)], [at(X, L)], [holding(X)]).
+operator(pick(X), [holdable(X), \+ holding(_), at(X, L), agent_at(L)],
+         [at(X, L)], [holding(X)]).
 operator(drop(X), [holding(X), agent_at(L)], [holding(X)], [at(X, L)]).
 
 %!  terminates(?Option, ?Conditions) is nondet.

@@ -6,6 +6,17 @@ double DQN per *lifted* option (taxi: pick/1, drop/1), each with its own replay 
 feeds it the option's abstract state; the executor (Prolog plans, terminations, replanning)
 decides which option acts and what reward it earns (paper Def. 2). The baseline is one double
 DQN on the image and the whole object vector, with the environment's reward.
+
+Learning from every grounding (``TrainConfig.all_groundings``, ours, not the paper's): the
+groundings of a lifted option share one network, so a step taken while go_to(axe) runs is
+also a step of go_to(hammer), go_to(wheat), ...: the same action, each grounding's own
+abstract state, and the reward that grounding would have earned (t_R where the step reaches
+its beta). Each step therefore also stores a one-step transition for every other grounding
+of the running lifted option that was applicable and not yet terminated before it; Q-learning
+is off-policy, so they are exact experience (Sutton, Precup and Singh's intra-option
+learning, applied across groundings; Kaelbling's all-goals updating). They add data, not
+updates: the update budget still counts the running option's transitions alone. Where a
+lifted option has one grounding at a time (taxi with one passenger), nothing changes.
 """
 
 from __future__ import annotations
@@ -21,7 +32,7 @@ from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
 from hdreprel.merge import AbstractionInputs
-from hdreprel.prolog import Domain, Option
+from hdreprel.prolog import Domain, Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
 
 Observation = dict[str, npt.NDArray[np.float32]]
@@ -178,6 +189,7 @@ class HDRePReLAgent:
         self._pending: (
             tuple[Option, npt.NDArray[np.float32] | None, npt.NDArray[np.float32]] | None
         ) = None
+        self._statuses: dict[Option, OptionStatus] = {}  # every grounding, in this state
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -225,6 +237,8 @@ class HDRePReLAgent:
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         self.episode.reset(obs, info)
+        if self.config.all_groundings:
+            self._statuses = self.domain.groundings(info["facts"])
 
     @property
     def gave_up(self) -> bool:
@@ -269,6 +283,39 @@ class HDRePReLAgent:
         self.learner(option).store(
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
+        if self.config.all_groundings:
+            statuses = self.domain.groundings(info["facts"])
+            self._store_other_groundings(
+                option, obs, action, reward, next_obs, statuses, terminated
+            )
+            self._statuses = statuses
+
+    def _store_other_groundings(
+        self,
+        option: Option,
+        obs: Observation,
+        action: int,
+        reward: float,
+        next_obs: Observation,
+        after: dict[Option, OptionStatus],
+        terminated: bool,
+    ) -> None:
+        """The step as experience of each other grounding of ``option``'s lifted option that
+        could have been running: applicable and not terminated before it. Its reward is R_o
+        of that grounding (t_R + R if the step reaches its beta); its transition is terminal
+        at its subgoal, where its operator stops applying (it failed), or at the task's end."""
+        buffer = self.learner(option).buffer
+        for other, before in self._statuses.items():
+            if other == option or other.lifted != option.lifted:
+                continue
+            if before.terminated or not before.applicable:
+                continue
+            now = after.get(other, OptionStatus(terminated=False, applicable=False))
+            r = reward + self.config.subgoal_reward if now.terminated else reward
+            done = now.terminated or not now.applicable or terminated
+            image, vector = self.abstract_state(other, obs)
+            next_image, next_vector = self.abstract_state(other, next_obs)
+            buffer.add(image, vector, action, r, next_image, next_vector, done)
 
     # --- learning ----------------------------------------------------------------------------
 
@@ -286,6 +333,7 @@ class HDRePReLAgent:
         executor = self.executor
         return {
             "learners": {k: v.state_dict() for k, v in self.learners.items()},
+            "statuses": [(o.name, o.args, tuple(st)) for o, st in self._statuses.items()],
             "groundings": {k: (o.name, o.args) for k, o in self.groundings.items()},
             "executor": {
                 "plan": [(o.name, o.args) for o in executor.plan],
@@ -301,6 +349,9 @@ class HDRePReLAgent:
         for lifted, learner_state in state["learners"].items():
             name, args = state["groundings"][lifted]
             self.learner(Option(name, tuple(args))).load_state_dict(learner_state)
+        self._statuses = {
+            Option(name, tuple(args)): OptionStatus(*st) for name, args, st in state["statuses"]
+        }
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
         self.executor.index = e["index"]

@@ -74,6 +74,11 @@ class TrainConfig:
     epsilon_end: float = _f(0.05, "final exploration rate")
     epsilon_decay_steps: int = _f(30_000, "environment steps of linear epsilon decay")
     option_step_limit: int = _f(100, "steps an option may run before the executor replans")
+    all_groundings: bool = _f(
+        True,
+        "also learn each lifted option from every step as its other applicable groundings "
+        "would have seen it (one-step transitions; see README)",
+    )
     # --- evaluation and bookkeeping ---
     eval_every: int = _f(5_000, "environment steps between greedy evaluations")
     eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
@@ -165,6 +170,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         }
         if kind is tuple:
             kwargs.update(type=int, nargs="+")
+        elif kind is bool:
+            kwargs.update(action=argparse.BooleanOptionalAction)
         else:
             kwargs.update(type=kind)
         parser.add_argument(flag, **kwargs)

@@ -458,6 +458,15 @@ class Domain:
         reply = self._request("option_status", option=_option_text(option), facts=list(facts))
         return OptionStatus(bool(reply["terminated"]), bool(reply["applicable"]))
 
+    def groundings(self, facts: Iterable[str]) -> dict[Option, OptionStatus]:
+        """Every ground option whose operator applies or whose termination condition holds
+        over ``facts``, with its status (one Prolog call); an option missing here would fail."""
+        reply = self._request("groundings", facts=list(facts))
+        return {
+            Option(name, tuple(args)): OptionStatus(bool(done), bool(fits))
+            for name, args, done, fits in reply["groundings"]
+        }
+
     def closure(self, option: Option | str) -> Closure:
         """The relevant literals of an option (``drop(p1)``; ``drop(P)`` for the lifted one)."""
         key = _option_text(option)

@@ -21,6 +21,7 @@ Requests (`op` and its fields) and their replies:
   - lifted_closure {domain, name, arity} -> {option, literals: [literal], fired: [id]}
   - terminated {domain, option, facts} -> {terminated: bool}
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
+  - groundings {domain, facts}    -> {groundings: [[name, [arg], terminated, applicable]]}
   - layout {domain, slots}        -> {size, fields: [field]}
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text]}
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
@@ -127,6 +128,11 @@ request("option_status", Req, _{terminated: Done, applicable: Fits}) :-
     facts_of(Req, Facts),
     truth(option_terminated(D, Facts, Option), Done),
     truth(option_applicable(D, Facts, Option), Fits).
+request("groundings", Req, _{groundings: Gs}) :-
+    domain_of(Req, D),
+    facts_of(Req, Facts),
+    option_groundings(D, Facts, Statuses),
+    maplist(grounding_json, Statuses, Gs).
 request("layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
@@ -275,6 +281,12 @@ known_task(D, Task) :-
     ).
 
 % --- replies -----------------------------------------------------------------------------------
+
+% Options are ground here: their texts need none of template_text/2's work (it is most of
+% this request's time otherwise).
+grounding_json(status(O, Done, Fits), [Name, Args, Done, Fits]) :-
+    O =.. [Name|Args0],
+    maplist([A, T]>>format(string(T), "~q", [A]), Args0, Args).
 
 option_json(Option, _{name: Name, args: Args, text: Text}) :-
     Option =.. [Name|Args0],

@@ -4,7 +4,8 @@
             htn_expansion/4,            % +Domain, +Facts, +Tasks, -Steps
             primitive_task/2,           % +Domain, +Task
             option_terminated/3,        % +Domain, +Facts, +Option
-            option_applicable/3         % +Domain, +Facts, +Option
+            option_applicable/3,        % +Domain, +Facts, +Option
+            option_groundings/3         % +Domain, +Facts, -Statuses
           ]).
 
 /** <module> A domain-independent HTN planner (SHOP-style, total order)
@@ -100,6 +101,35 @@ option_applicable(D, Facts, Option) :-
     D:operator(Option, Conditions, _, _),
     holds(D, S, Conditions),
     !.
+
+%!  option_groundings(+Domain:atom, +Facts:list, -Statuses:list) is det.
+%
+%   Every ground option of Domain whose operator applies or whose termination condition
+%   holds in the state of Facts, as status(Option, Terminated, Applicable) with true/false
+%   flags, in standard order. An agent that shares one network among the groundings of a
+%   lifted option learns from the groundings it did not run with these (an option neither
+%   applicable nor terminated here is missing, as it would fail).
+option_groundings(D, Facts, Statuses) :-
+    state_from_facts(Facts, S),
+    findall(O, (D:operator(O, C, _, _), ground_instance(D, S, O, C)), Applicable),
+    findall(O, (D:terminates(O, C), ground_instance(D, S, O, C)), Terminated),
+    append(Applicable, Terminated, All),
+    sort(All, Options),
+    maplist(grounding_status(Applicable, Terminated), Options, Statuses).
+
+ground_instance(D, S, Option, Conditions) :-
+    holds(D, S, Conditions),
+    ground(Option).
+
+grounding_status(Applicable, Terminated, O, status(O, Done, Fits)) :-
+    truth(memberchk(O, Terminated), Done),
+    truth(memberchk(O, Applicable), Fits).
+
+truth(Goal, Truth) :-
+    (   call(Goal)
+    ->  Truth = true
+    ;   Truth = false
+    ).
 
 % The expansion depth bounds recursion in a domain whose methods loop without changing the
 % state; the time limit of htn_solve/5 bounds everything else.
