@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import re
 import warnings
 from collections.abc import Iterator
@@ -120,6 +121,28 @@ def test_check_env_passes_without_warnings(make: Any) -> None:
 @pytest.mark.parametrize("make", MAKERS)
 def test_same_seed_gives_the_same_rollout(make: Any) -> None:
     assert_same_trace(rollout(make(), seed=7, steps=600), rollout(make(), seed=7, steps=600))
+
+
+@pytest.mark.parametrize("make", MAKERS)
+def test_a_pickled_env_goes_on_exactly_as_the_original(make: Any) -> None:
+    """A resumed training run continues from a pickled env: its images must keep updating
+    (Craftworld once drew into a view of its image, which pickling cut loose)."""
+    env = make()
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        env.step(int(rng.integers(6)))
+    copy = pickle.loads(pickle.dumps(env))
+    for _ in range(200):
+        action = int(rng.integers(6))
+        mine, theirs = env.step(action), copy.step(action)
+        for key in ("image", "objects"):
+            np.testing.assert_array_equal(mine[0][key], theirs[0][key])
+        assert mine[1:4] == theirs[1:4] and mine[4]["facts"] == theirs[4]["facts"]
+        if mine[2] or mine[3]:
+            seed = int(rng.integers(1000))
+            env.reset(seed=seed)
+            copy.reset(seed=seed)
 
 
 @pytest.mark.parametrize("make", MAKERS)

@@ -3,6 +3,7 @@ evaluation, and the errors a user meets."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -133,12 +134,17 @@ def test_dqn_baseline_runs_deterministically(tmp_path: Path) -> None:
     ).read_text()
 
 
-def test_craftworld_runs(tmp_path: Path) -> None:
+def test_craftworld_runs_and_resumes_exactly(tmp_path: Path) -> None:
+    """Craftworld's go_to learns from every grounding: what that needs (the statuses of the
+    groundings in the current state) must survive a resume too."""
+    config = tiny(domain="craftworld", task="make_bread", steps=600, eval_every=300)
     out = tmp_path / "craft"
-    train(
-        tiny(domain="craftworld", task="make_bread", steps=600, eval_every=300), out, progress=False
-    )
+    train(config, out, progress=False)
     assert set(RunFolder(out).load_checkpoint()["networks"]) <= {"go_to/1", "pick/1", "drop/1"}
+    halves = tmp_path / "halves"
+    train(dataclasses.replace(config, steps=300), halves, progress=False)
+    train(config, halves, resume=True, progress=False)
+    assert (halves / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
 
 
 @pytest.mark.parametrize(

@@ -207,7 +207,6 @@ class CraftworldEnv(GridEnv):
         self._cell_slot = [_NOBODY] * (SIZE * SIZE)
         self._count = [0] * len(OBJECT_TYPES)
         self._image = np.zeros((1, SIZE, SIZE), dtype=np.float32)
-        self._pixels = self._image.reshape(-1)  # a flat view, indexed by cell
         self._vector = np.zeros(VECTOR_SIZE, dtype=np.float32)
         self._object_facts: tuple[str, ...] = ()
         self._facts: frozenset[str] | None = None
@@ -303,7 +302,7 @@ class CraftworldEnv(GridEnv):
         old = self._agent
         self._agent = target
         self._redraw(old)
-        self._pixels[target] = 0.5
+        self._image.flat[target] = 0.5
         self._facts = None
 
     def _can_pick(self) -> bool:
@@ -347,10 +346,10 @@ class CraftworldEnv(GridEnv):
     def _redraw(self, cell: int) -> None:
         """Recompute one image pixel: agent 0.5 over obstacle 1.0 over empty 0."""
         if cell == self._agent:
-            self._pixels[cell] = 0.5
+            self._image.flat[cell] = 0.5
             return
         slot = self._cell_slot[cell]
-        self._pixels[cell] = (
+        self._image.flat[cell] = (
             1.0 if slot != _NOBODY and slot // SLOTS_PER_TYPE in (ROCK, TREE) else 0.0
         )
 
@@ -453,7 +452,7 @@ class CraftworldEnv(GridEnv):
             self._count[holding] += 1
             self._held = slot
             self._write_slot(slot)
-        self._pixels[agent] = 0.5
+        self._image.flat[agent] = 0.5
         self._objects_changed()
 
     def _solvable(self) -> bool:
