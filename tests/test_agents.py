@@ -1,14 +1,17 @@
-"""The agents' bookkeeping: multi-step transitions and the update budget."""
+"""The agents' bookkeeping: multi-step transitions, the update budget, and the transitions
+learned from the groundings that were not running."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hdreprel.agents import _Learner
+from hdreprel.agents import HDRePReLAgent, _Learner
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
+from hdreprel.prolog import Option
 from hdreprel.replay import ReplayBuffer
+from hdreprel.train import build_agent, make_env
 
 
 def learner(n_step: int) -> _Learner:
@@ -78,3 +81,72 @@ def test_update_budget_follows_new_transitions() -> None:
     for t in range(2):
         push(lrn, t, 0.0)
     assert len(lrn.train(config, rng)) == 1
+
+
+# The agent at (0, 0) runs go_to(axe); one step right puts it on the hammer.
+CRAFT_LAYOUT = {
+    "agent": (0, 0),
+    "objects": {"axe": [(0, 3)], "hammer": [(0, 1)], "wheat": [(5, 5)]},
+}
+RIGHT = 3
+
+
+@pytest.mark.parametrize("all_groundings", [True, False])
+def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -> None:
+    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=all_groundings)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent)
+    obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
+    agent.reset(obs, info)
+    assert agent.executor.current == Option("go_to", ("axe",))
+    agent.act(obs, 0.0, np.random.default_rng(0))
+    next_obs, reward, terminated, truncated, info = env.step(RIGHT)
+    agent.observe(obs, RIGHT, float(reward), next_obs, info, terminated, truncated)
+
+    learner = agent.learners["go_to/1"]
+    assert learner.new_transitions == 0  # go_to(axe)'s own step waits in its 3-step window
+    if not all_groundings:
+        assert len(learner.buffer) == 0
+        return
+    # go_to(hammer) reached its subgoal (R + t_R, terminal); go_to(wheat) moved on (R)
+    hammer = agent.abstract_state(Option("go_to", ("hammer",)), obs)[1]
+    wheat = agent.abstract_state(Option("go_to", ("wheat",)), obs)[1]
+    b = learner.buffer
+    assert len(b) == 2
+    got = {
+        tuple(b._vectors[i]): (float(b._rewards[i]), bool(b._dones[i]), int(b._steps[i]))
+        for i in range(2)
+    }
+    assert got == {
+        tuple(hammer): (reward + config.subgoal_reward, True, 1),
+        tuple(wheat): (reward, False, 1),
+    }
+    # they add experience, not updates: only go_to(axe)'s transitions earn update credit
+    assert learner.update_credit == 0.0
+
+
+def test_groundings_change_nothing_where_an_option_has_one() -> None:
+    """Taxi with one passenger: the same seed gives the same buffers with and without."""
+    buffers = []
+    for all_groundings in (True, False):
+        config = TrainConfig(all_groundings=all_groundings, seed=3)
+        env = make_env(config)
+        agent = build_agent(config, env)
+        assert isinstance(agent, HDRePReLAgent)
+        rng = np.random.default_rng(3)
+        obs, info = env.reset(seed=3)
+        agent.reset(obs, info)
+        for _ in range(300):
+            action = agent.act(obs, 1.0, rng)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+            obs = next_obs
+            if terminated or truncated or agent.gave_up:
+                obs, info = env.reset()
+                agent.reset(obs, info)
+        buffers.append({k: lrn.buffer.state_dict() for k, lrn in agent.learners.items()})
+    assert buffers[0].keys() == buffers[1].keys()
+    for name in buffers[0]:
+        for key, value in buffers[0][name].items():
+            np.testing.assert_array_equal(value, buffers[1][name][key], err_msg=f"{name} {key}")

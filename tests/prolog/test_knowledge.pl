@@ -112,6 +112,29 @@ test(termination_go_to) :-
     option_terminated(craftworld, [agent_at(cell(3, 3)), at(bread, cell(3, 3)), holding(axe)],
                       go_to(wheat)).
 
+% Every grounding an agent could learn from, with its status: the agent stands on the axe.
+test(craftworld_groundings) :-
+    Facts = [agent_at(cell(0, 0)), at(axe, cell(0, 0)), at(hammer, cell(1, 1)),
+             at(wheat, cell(2, 2))],
+    option_groundings(craftworld, Facts, Statuses),
+    memberchk(status(go_to(axe), true, true), Statuses),
+    memberchk(status(go_to(hammer), false, true), Statuses),
+    memberchk(status(go_to(wheat), false, true), Statuses),
+    memberchk(status(pick(axe), false, true), Statuses),
+    % pick applies only on its object; nothing is held, so no drop
+    \+ memberchk(status(pick(hammer), _, _), Statuses),
+    \+ memberchk(status(drop(_), _, _), Statuses).
+
+test(taxi_groundings, [true(Statuses == [status(pick(p1), false, true),
+                                         status(pick(p2), false, true)])]) :-
+    option_groundings(taxi, [at(p1, r), dest(p1, g), at(p2, y), dest(p2, b)], Statuses).
+
+test(taxi_groundings_while_carrying) :-
+    option_groundings(taxi, [in_taxi(p1), dest(p1, g), at(p2, y), dest(p2, b)], Statuses),
+    memberchk(status(pick(p1), true, false), Statuses),   % boarded: pick(p1) is done
+    memberchk(status(drop(p1), false, true), Statuses),
+    \+ memberchk(status(pick(p2), _, _), Statuses).      % one passenger at a time
+
 :- end_tests(htn).
 
 :- begin_tests(htn_time_bound).
