@@ -4,7 +4,10 @@ The online network picks the next action, the target network values it; the loss
 the taken action's Q-value. One ``DoubleDQN`` owns both networks and their Adam optimizer and
 does one gradient step per ``update``. Training speed is bound by these updates (SPEC §7), so
 the update is written to do as few and as cheap tensor operations as it can while reading top
-to bottom like the algorithm; ``benchmarks/bench_updates.py`` measures it.
+to bottom like the algorithm: one online forward pass over ``[s; s']``, the network's
+hand-written backward (``QNetwork.gradients``) instead of autograd, one flat gradient buffer,
+and Adam's fused kernel called directly. ``benchmarks/bench_updates.py`` measures it; tests
+check it against the straightforward autograd update.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from hdreprel.nets import ImageShape, QNetwork
 from hdreprel.replay import Batch
@@ -147,6 +150,16 @@ class DoubleDQN:
         self.target.requires_grad_(False)
         self._online_params: list[Tensor] = list(self.online.parameters())
         self._target_params: list[Tensor] = list(self.target.parameters())
+        # The gradients live in one buffer, which update overwrites (one norm and one scale
+        # clip them all); each parameter's .grad is its view of it, for Optimizer.step.
+        self._grad_buffer = torch.zeros(sum(p.numel() for p in self._online_params))
+        self._grads: list[Tensor] = []
+        offset = 0
+        for p in self._online_params:
+            p.grad = self._grad_buffer[offset : offset + p.numel()].view_as(p)
+            self._grads.append(p.grad)
+            offset += p.numel()
+        self._steps: Tensor | None = None  # see _fused_adam_step
         self.optimizer = self._new_optimizer()
         self.updates = 0
         """Gradient steps taken so far (it times the target network's steps)."""
@@ -187,28 +200,90 @@ class DoubleDQN:
     # --- learning ----------------------------------------------------------------------------
 
     def update(self, batch: Batch) -> float:
-        """One gradient step on ``batch``; returns its Huber loss."""
+        """One gradient step on ``batch``; returns its Huber loss.
+
+        One online forward pass over ``[s; s']`` serves both the loss (its first half) and
+        the target's action choice (its second half: half as many, twice as large matrix
+        products as two passes); the gradient is ``QNetwork.gradients``, the hand-written
+        backward of that pass's first half; then gradient-norm clipping, Adam and the target
+        network's step. It computes what the straightforward autograd update computes, up to
+        float rounding (tests compare the two). Measured, one thread, against the autograd
+        update it replaced (index-gather im2col, ``Optimizer.step``): taxi 294 -> 380
+        updates/s, Craftworld 149 -> 178.
+        """
         config = self.config
-        q = self.online(batch.images, batch.vectors)
-        q_taken = q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
-        with torch.no_grad():
+        n = len(batch)
+        with torch.inference_mode():  # nothing here is differentiated
+            images = None
+            if batch.images is not None and batch.next_images is not None:
+                images = torch.cat((batch.images, batch.next_images))
+            vectors = torch.cat((batch.vectors, batch.next_vectors))
+            q_both, tape = self.online.forward_taped(images, vectors)
+            q = q_both[:n]
             targets = double_dqn_targets(
                 batch.rewards,
                 batch.dones,
                 torch.pow(config.gamma, batch.steps),
-                self.online(batch.next_images, batch.next_vectors),
-                self.target(batch.next_images, batch.next_vectors),
+                q_both[n:],
+                self.target.forward_taped(
+                    batch.next_images, batch.next_vectors, tape.first_patches(n)
+                )[0],
             )
-        loss = F.huber_loss(q_taken, targets, delta=config.huber_delta)
-        self.optimizer.zero_grad(set_to_none=True)
-        torch.autograd.backward(loss)
-        if config.grad_clip is not None:
-            nn.utils.clip_grad_norm_(self._online_params, config.grad_clip, foreach=True)
-        self.optimizer.step()
+            taken = batch.actions.unsqueeze(1)
+            q_taken = q.gather(1, taken).squeeze(1)
+            loss = float(F.huber_loss(q_taken, targets, delta=config.huber_delta))
+            # The mean Huber loss's derivative: each error clipped to +-delta, over n.
+            error = (q_taken - targets).clamp_(-config.huber_delta, config.huber_delta)
+            grad_q = torch.zeros_like(q).scatter_(1, taken, error.div_(n).unsqueeze(1))
+            self.online.gradients(tape, grad_q, self._grads)
+            if config.grad_clip is not None:
+                _clip_grad_norm_(self._grad_buffer, config.grad_clip)
+        with torch.no_grad():  # not in inference mode: Adam's state outlives the update
+            if not self._fused_adam_step():
+                self.optimizer.step()
         self.updates += 1
         if self.updates % config.target_update_every == 0:
             self._step_target()
-        return float(loss.item())
+        return loss
+
+    def _fused_adam_step(self) -> bool:
+        """``self.optimizer.step()`` by a direct call of its fused kernel, where the optimizer
+        is fused and has its state (else False: the caller steps it, which creates the
+        state). It is the same computation without ``Optimizer.step``'s bookkeeping: measured
+        in a taxi update, 0.10 ms against 0.25 ms.
+
+        The state stays the optimizer's, a plain ``torch.optim.Adam`` state, except that the
+        parameters' step counts are views of one tensor, so that one ``add_`` counts them all
+        (a state loaded from elsewhere is re-viewed so on its first step here).
+        """
+        optimizer = self.optimizer
+        group = optimizer.param_groups[0]
+        plain = not group["amsgrad"] and not group.get("decoupled_weight_decay")
+        if not (optimizer.state and group.get("fused") and plain):
+            return False
+        states = [optimizer.state[p] for p in self._online_params]
+        if self._steps is None or states[0]["step"]._base is not self._steps:
+            self._steps = torch.stack([s["step"] for s in states])
+            for i, s in enumerate(states):
+                s["step"] = self._steps[i]
+        self._steps.add_(1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(
+            self._online_params,
+            self._grads,
+            [s["exp_avg"] for s in states],
+            [s["exp_avg_sq"] for s in states],
+            [],
+            [s["step"] for s in states],
+            amsgrad=False,
+            lr=group["lr"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=group["maximize"],
+        )
+        return True
 
     def _step_target(self) -> None:
         with torch.no_grad():
@@ -265,6 +340,14 @@ class DoubleDQN:
         self.online.load_state_dict(other_state["online"])
         self.target.load_state_dict(other_state["target"])
         self.optimizer = self._new_optimizer()
+
+
+def _clip_grad_norm_(grads: Tensor, max_norm: float) -> None:
+    """``nn.utils.clip_grad_norm_`` of gradients kept in one flat tensor: scale them so that
+    their 2-norm is at most ``max_norm``."""
+    scale = max_norm / (float(torch.linalg.vector_norm(grads)) + 1e-6)
+    if scale < 1.0:
+        grads.mul_(scale)
 
 
 @contextlib.contextmanager

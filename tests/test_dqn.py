@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import io
 import re
 from collections.abc import Iterator
@@ -99,9 +101,9 @@ def test_encoder_is_the_convolution_in_value_and_gradient(
         torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
 
 
-def test_encoder_im2col_passes_gradcheck() -> None:
+def test_encoder_passes_gradcheck() -> None:
     encoder = ImageEncoder((2, 6, 5), (3, 2), 2).double()
-    assert all(layer.as_matmul for layer in encoder._layers)
+    assert [plan.block for _, plan in encoder.layers] == [4, 1]  # a row band, then im2col
     image = torch.rand(2, 2, 6, 5, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(encoder, (image,))
 
@@ -324,6 +326,28 @@ def test_checkpoint_round_trip_gives_same_q_values_and_same_next_update() -> Non
         assert torch.equal(a, b)
 
 
+def test_optimizer_state_stays_a_plain_adam_state() -> None:
+    """The update calls Adam's fused kernel itself; a checkpoint's optimizer state must still
+    load into, and step on, a plain torch.optim.Adam exactly as DoubleDQN steps it."""
+    batches = _random_batches(4, TAXI_IMAGE, 5)
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
+    for batch in batches[:3]:
+        dqn.update(batch)
+    saved = io.BytesIO()
+    torch.save(dqn.state_dict(), saved)
+    saved.seek(0)
+    params = [p.detach().clone().requires_grad_() for p in dqn.online.parameters()]
+    plain = torch.optim.Adam(params, lr=dqn.config.lr, eps=dqn.config.adam_eps, fused=True)
+    plain.load_state_dict(torch.load(saved, weights_only=False)["optimizer"])
+    dqn.update(batches[3])
+    for p, q in zip(params, dqn.online.parameters(), strict=True):
+        p.grad = q.grad.clone()
+    plain.step()
+    for p, q in zip(params, dqn.online.parameters(), strict=True):
+        assert torch.equal(p, q)
+        assert float(plain.state[p]["step"]) == float(dqn.optimizer.state[q]["step"]) == 4
+
+
 def test_load_networks_from_transfers_networks_with_a_fresh_optimizer() -> None:
     source = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
     for batch in _random_batches(3, TAXI_IMAGE, 5):
@@ -446,3 +470,87 @@ def test_config_defaults_are_the_papers() -> None:
     assert (config.lr, config.gamma, config.batch_size) == (3e-3, 0.99, 128)
     assert (config.hidden, config.kernel, config.n_actions) == ((256, 256), 4, 6)
     assert DQNConfig(grad_clip=None).grad_clip is None
+
+
+# --- the hand-written update against autograd ------------------------------------------------
+
+
+class _AutogradUpdate:
+    """The straightforward double-DQN update of a learner's starting networks: ``F.conv2d``
+    (``reference_forward``) and ``nn.Sequential`` forward passes, autograd, torch's clipping
+    and fused Adam, and the Polyak step. ``DoubleDQN.update`` must compute the same."""
+
+    def __init__(self, dqn: DoubleDQN) -> None:
+        self.config = dqn.config
+        self.online = copy.deepcopy(dqn.online)
+        self.target = copy.deepcopy(dqn.target)
+        for p in self.online.parameters():
+            p.grad = None
+        self.optimizer = torch.optim.Adam(
+            self.online.parameters(), lr=self.config.lr, eps=self.config.adam_eps, fused=True
+        )
+
+    @staticmethod
+    def q(network: QNetwork, image: torch.Tensor | None, vector: torch.Tensor) -> torch.Tensor:
+        features = vector
+        if network.encoder is not None:
+            assert image is not None
+            embedding = network.encoder.reference_forward(image)
+            features = torch.cat((embedding, vector), dim=1)
+        q: torch.Tensor = network.mlp(features)
+        return q
+
+    def update(self, batch: Batch) -> float:
+        config = self.config
+        q = self.q(self.online, batch.images, batch.vectors)
+        q_taken = q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+        with torch.no_grad():
+            targets = double_dqn_targets(
+                batch.rewards,
+                batch.dones,
+                config.gamma**batch.steps,
+                self.q(self.online, batch.next_images, batch.next_vectors),
+                self.q(self.target, batch.next_images, batch.next_vectors),
+            )
+        loss = torch.nn.functional.huber_loss(q_taken, targets, delta=config.huber_delta)
+        self.optimizer.zero_grad()
+        loss.backward()
+        if config.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), config.grad_clip)
+        self.optimizer.step()
+        with torch.no_grad():
+            for t, o in zip(self.target.parameters(), self.online.parameters(), strict=True):
+                t.lerp_(o, config.target_tau)
+        return loss.item()
+
+
+@pytest.mark.parametrize(
+    ("image_shape", "vector_dim", "config"),
+    [
+        (TAXI_IMAGE, 27, DQNConfig()),  # taxi: both layers as row bands
+        (CRAFT_IMAGE, 48, DQNConfig(grad_clip=None)),  # second layer as im2col
+        (CRAFT_IMAGE, 0, DQNConfig(grad_clip=0.05)),  # image only, clipping every update
+        (None, 9, DQNConfig(hidden=(32, 16, 8))),  # vector only, three hidden layers
+        ((2, 9, 7), 3, DQNConfig(channels=(4,), kernel=3, hidden=(16,))),  # one conv layer
+        ((2, 12, 11), 5, DQNConfig(channels=(4, 6, 5), kernel=3, hidden=(24,))),  # three
+    ],
+)
+def test_update_is_the_autograd_update(
+    image_shape: tuple[int, int, int] | None, vector_dim: int, config: DQNConfig
+) -> None:
+    batches = _random_batches(4, image_shape, vector_dim)
+    n_step = torch.tensor([1.0, 3.0]).repeat(16)  # n-step transitions discount by gamma**3
+    batches = [dataclasses.replace(b, steps=n_step) for b in batches]
+    dqn = DoubleDQN(config, image_shape, vector_dim, seed=0)
+    reference = _AutogradUpdate(dqn)
+    for i, batch in enumerate(batches):
+        assert dqn.update(batch) == pytest.approx(reference.update(batch), rel=1e-5)
+        # Adam's first step hardly depends on the gradient's size: compare the gradients too.
+        expected_grads = {k: p.grad for k, p in reference.online.named_parameters()}
+        for key, value in dqn.online.named_parameters():
+            torch.testing.assert_close(value.grad, expected_grads[key], rtol=1e-4, atol=1e-7)
+        tolerance = {"rtol": 1e-4, "atol": 1e-6} if i == 0 else {"rtol": 1e-3, "atol": 1e-5}
+        for name, network in (("online", dqn.online), ("target", dqn.target)):
+            expected = dict(getattr(reference, name).named_parameters())
+            for key, value in network.named_parameters():
+                torch.testing.assert_close(value, expected[key], **tolerance)
