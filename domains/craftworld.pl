@@ -51,10 +51,12 @@ method(break_rock, free_hands, [holding(T), {T \== hammer}], [drop(T), break_roc
 %!  operator(?Option, ?Conditions, ?Deletes, ?Adds) is nondet.
 %
 %   The planner's model of the options. drop/1 is ours, not the paper's: it lets a replan
-%   recover when the agent picked up the wrong tool. pick(X) applies only where the agent
+%   recover when the agent picked up the wrong tool. go_to(X) needs X reachable: rocks and
+%   trees block the agent unless it holds a hammer. pick(X) applies only where the agent
 %   stands on an X: its abstraction (eq. 3) cannot see the agent, so the plan must bring it
 %   there, and a pick that wanders off has failed and is replanned.
-operator(go_to(X), [at(X, L)], [agent_at(_)], [agent_at(L)]).
+operator(go_to(X), [at(X, L), \+ blocks(X)], [agent_at(_)], [agent_at(L)]).
+operator(go_to(X), [at(X, L), blocks(X), holding(hammer)], [agent_at(_)], [agent_at(L)]).
 operator(pick(X), [holdable(X), \+ holding(_), at(X, L), agent_at(L)],
          [at(X, L)], [holding(X)]).
 operator(drop(X), [holding(X), agent_at(L)], [holding(X)], [at(X, L)]).
@@ -99,11 +101,18 @@ latent(agent_at(_)).
 %
 %   Knowledge about types that no observation carries; the facts are below.
 static(holdable(_)).
+static(blocks(_)).
 
 %!  holdable(?Type) is nondet.
 holdable(axe).
 holdable(hammer).
 holdable(wood).
+
+%!  blocks(?Type) is nondet.
+%
+%   Types the agent cannot walk into without a hammer.
+blocks(rock).
+blocks(tree).
 
 % --- observation vector ------------------------------------------------------------------------
 

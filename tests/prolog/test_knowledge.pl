@@ -115,12 +115,17 @@ test(termination_go_to) :-
 % Every grounding an agent could learn from, with its status: the agent stands on the axe.
 test(craftworld_groundings) :-
     Facts = [agent_at(cell(0, 0)), at(axe, cell(0, 0)), at(hammer, cell(1, 1)),
-             at(wheat, cell(2, 2))],
+             at(wheat, cell(2, 2)), at(rock, cell(5, 5))],
     option_groundings(craftworld, Facts, Statuses),
     memberchk(status(go_to(axe), true, true), Statuses),
     memberchk(status(go_to(hammer), false, true), Statuses),
     memberchk(status(go_to(wheat), false, true), Statuses),
     memberchk(status(pick(axe), false, true), Statuses),
+    % rocks and trees are out of reach without a hammer
+    Facts2 = [at(rock, cell(5, 5)), holding(hammer) | Facts],
+    \+ memberchk(status(go_to(rock), _, _), Statuses),
+    option_groundings(craftworld, Facts2, Statuses2),
+    memberchk(status(go_to(rock), false, true), Statuses2),
     % pick applies only on its object; nothing is held, so no drop
     \+ memberchk(status(pick(hammer), _, _), Statuses),
     \+ memberchk(status(drop(_), _, _), Statuses).
