@@ -304,16 +304,22 @@ def test_seeded_construction_leaves_the_global_generator_alone() -> None:
     assert torch.equal(torch.rand(3), expected)
 
 
+def _through_a_file(state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` saved by torch.save and loaded back, as a checkpoint is."""
+    saved = io.BytesIO()
+    torch.save(state, saved)
+    saved.seek(0)
+    loaded: dict[str, Any] = torch.load(saved, weights_only=False)
+    return loaded
+
+
 def test_checkpoint_round_trip_gives_same_q_values_and_same_next_update() -> None:
     batches = _random_batches(6, CRAFT_IMAGE, 8)
     dqn = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=0)
     for batch in batches[:5]:
         dqn.update(batch)
-    saved = io.BytesIO()
-    torch.save(dqn.state_dict(), saved)
-    saved.seek(0)
     resumed = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=99)
-    resumed.load_state_dict(torch.load(saved, weights_only=False))
+    resumed.load_state_dict(_through_a_file(dqn.state_dict()))
     assert resumed.updates == 5
     image = np.full(CRAFT_IMAGE, 0.5, dtype=np.float32)
     vector = np.linspace(0, 1, 8, dtype=np.float32)
@@ -333,12 +339,9 @@ def test_optimizer_state_stays_a_plain_adam_state() -> None:
     dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
     for batch in batches[:3]:
         dqn.update(batch)
-    saved = io.BytesIO()
-    torch.save(dqn.state_dict(), saved)
-    saved.seek(0)
     params = [p.detach().clone().requires_grad_() for p in dqn.online.parameters()]
     plain = torch.optim.Adam(params, lr=dqn.config.lr, eps=dqn.config.adam_eps, fused=True)
-    plain.load_state_dict(torch.load(saved, weights_only=False)["optimizer"])
+    plain.load_state_dict(_through_a_file(dqn.state_dict())["optimizer"])
     dqn.update(batches[3])
     for p, q in zip(params, dqn.online.parameters(), strict=True):
         p.grad = q.grad.clone()
