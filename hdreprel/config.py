@@ -71,8 +71,10 @@ class TrainConfig:
     )
     learning_starts: int = _f(1_000, "transitions an agent's buffer holds before it trains")
     epsilon_start: float = _f(1.0, "initial exploration rate")
-    epsilon_end: float = _f(0.05, "final exploration rate")
-    epsilon_decay_steps: int = _f(30_000, "environment steps of linear epsilon decay")
+    epsilon_end: float = _f(
+        0.1, "final exploration rate (0.05 left whole depot pairs unlearned; see README)"
+    )
+    epsilon_decay_steps: int = _f(50_000, "environment steps of linear epsilon decay")
     option_step_limit: int = _f(100, "steps an option may run before the executor replans")
     all_groundings: bool = _f(
         True,
