@@ -88,6 +88,14 @@ def main() -> None:
             "termination check craftworld (per step)",
             median_us(lambda: craft.terminated("go_to(axe)", craft_facts), 5000),
         ),
+        (
+            "groundings + status, taxi 3 (per step)",
+            median_us(lambda: taxi.groundings(taxi_facts(3)), 5000),
+        ),
+        (
+            "groundings + status, craftworld (per step)",
+            median_us(lambda: craft.groundings(craft_facts), 5000),
+        ),
     ]
     print("Prolog knowledge layer latency (median, microseconds)")
     for name, us in rows:
