@@ -349,8 +349,9 @@ class HDRePReLAgent:
         for lifted, learner_state in state["learners"].items():
             name, args = state["groundings"][lifted]
             self.learner(Option(name, tuple(args))).load_state_dict(learner_state)
-        self._statuses = {
-            Option(name, tuple(args)): OptionStatus(*st) for name, args, st in state["statuses"]
+        self._statuses = {  # absent from checkpoints of runs before all_groundings existed
+            Option(name, tuple(args)): OptionStatus(*st)
+            for name, args, st in state.get("statuses", [])
         }
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
