@@ -434,3 +434,24 @@ def test_option_status(taxi: Domain) -> None:
     status = taxi.option_status("pick(p1)", ["at(p1,r)", "dest(p1,g)", "in_taxi(p2)"])
     assert not status.terminated and not status.applicable
     assert taxi.option_status("pick(p1)", ["in_taxi(p1)", "dest(p1,g)"]).terminated
+
+
+def test_groundings_list_every_option_that_could_run(taxi: Domain, craft: Domain) -> None:
+    waiting = ["at(p1,r)", "dest(p1,g)", "at(p2,y)", "dest(p2,b)"]
+    assert taxi.groundings(waiting) == {
+        Option("pick", ("p1",)): (False, True),
+        Option("pick", ("p2",)): (False, True),
+    }
+    # p1 aboard: pick(p1) is done, drop(p1) runs, nobody else can board
+    riding = ["in_taxi(p1)", "dest(p1,g)", "at(p2,y)", "dest(p2,b)"]
+    assert taxi.groundings(riding) == {
+        Option("pick", ("p1",)): (True, False),
+        Option("drop", ("p1",)): (False, True),
+    }
+    on_axe = ["agent_at(cell(1,1))", "at(axe,cell(1,1))", "at(rock,cell(2,2))"]
+    assert craft.groundings(on_axe) == {
+        Option("go_to", ("axe",)): (True, True),
+        Option("pick", ("axe",)): (False, True),  # no go_to(rock): no hammer in hand
+    }
+    with pytest.raises(MalformedFactError):
+        taxi.groundings(["at(p1,"])
