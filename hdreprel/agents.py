@@ -277,22 +277,46 @@ class HDRePReLAgent:
         assert self._pending is not None, "observe() follows act()"
         option, image, vector = self._pending
         self._pending = None
-        step: OptionStep = self.executor.step(info["facts"], reward, terminated, truncated)
+        others: list[Option] = []
+        statuses: dict[Option, OptionStatus] | None = None
+        if self.config.all_groundings:
+            # one Prolog call gives the running option's status and its siblings'
+            others = self._other_groundings(option)
+            statuses = self.domain.groundings(info["facts"], [option, *others])
+        step: OptionStep = self.executor.step(
+            info["facts"],
+            reward,
+            terminated,
+            truncated,
+            None if statuses is None else statuses[option],
+        )
         next_image, next_vector = self.abstract_state(option, next_obs)
         ends = step.end is not OptionEnd.RUNNING or self.executor.current is None
         self.learner(option).store(
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
-        if self.config.all_groundings:
-            statuses = self.domain.groundings(info["facts"])
+        if statuses is not None:
             self._store_other_groundings(
-                option, obs, action, reward, next_obs, statuses, terminated
+                option, others, obs, action, reward, next_obs, statuses, terminated
             )
             self._statuses = statuses
+
+    def _other_groundings(self, option: Option) -> list[Option]:
+        """The other groundings of ``option``'s lifted option that could have been running in
+        this state: applicable and not terminated."""
+        return [
+            other
+            for other, status in self._statuses.items()
+            if other != option
+            and other.lifted == option.lifted
+            and status.applicable
+            and not status.terminated
+        ]
 
     def _store_other_groundings(
         self,
         option: Option,
+        others: list[Option],
         obs: Observation,
         action: int,
         reward: float,
@@ -300,17 +324,12 @@ class HDRePReLAgent:
         after: dict[Option, OptionStatus],
         terminated: bool,
     ) -> None:
-        """The step as experience of each other grounding of ``option``'s lifted option that
-        could have been running: applicable and not terminated before it. Its reward is R_o
-        of that grounding (t_R + R if the step reaches its beta); its transition is terminal
-        at its subgoal, where its operator stops applying (it failed), or at the task's end."""
+        """The step as experience of each of ``others``. Its reward is R_o of that grounding
+        (t_R + R if the step reaches its beta); its transition is terminal at its subgoal,
+        where its operator stops applying (it failed), or at the task's end."""
         buffer = self.learner(option).buffer
-        for other, before in self._statuses.items():
-            if other == option or other.lifted != option.lifted:
-                continue
-            if before.terminated or not before.applicable:
-                continue
-            now = after.get(other, OptionStatus(terminated=False, applicable=False))
+        for other in others:
+            now = after[other]
             r = reward + self.config.subgoal_reward if now.terminated else reward
             done = now.terminated or not now.applicable or terminated
             image, vector = self.abstract_state(other, obs)

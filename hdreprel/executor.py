@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from hdreprel.prolog import Domain, NoPlanError, Option
+from hdreprel.prolog import Domain, NoPlanError, Option, OptionStatus
 
 
 class OptionEnd(str, Enum):
@@ -68,19 +68,27 @@ class OptionExecutor:
         return self.current
 
     def step(
-        self, facts: Iterable[str], reward: float, terminated: bool, truncated: bool
+        self,
+        facts: Iterable[str],
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+        status: OptionStatus | None = None,
     ) -> OptionStep:
         """Account for one environment step taken by the current option, then move on.
 
-        ``facts`` are the facts after the step; ``reward`` is the environment's. Returns the
-        option's view of the transition; afterwards ``current`` is the option for the next step.
+        ``facts`` are the facts after the step; ``reward`` is the environment's; ``status``
+        is the current option's over ``facts`` where the caller already asked Prolog for it.
+        Returns the option's view of the transition; afterwards ``current`` is the option for
+        the next step.
         """
         option = self.current
         if option is None:
             raise RuntimeError("the executor has no option to run: reset it, or end the episode")
         facts = list(facts)
         self.option_steps += 1
-        status = self.domain.option_status(option, facts)
+        if status is None:
+            status = self.domain.option_status(option, facts)
         if status.terminated or terminated:
             # the task being done completes whatever option was running (break_rock's rock
             # vanishes under the agent, so go_to(rock) can only end this way)

@@ -458,10 +458,14 @@ class Domain:
         reply = self._request("option_status", option=_option_text(option), facts=list(facts))
         return OptionStatus(bool(reply["terminated"]), bool(reply["applicable"]))
 
-    def groundings(self, facts: Iterable[str]) -> dict[Option, OptionStatus]:
-        """Every ground option whose operator applies or whose termination condition holds
-        over ``facts``, with its status (one Prolog call); an option missing here would fail."""
-        reply = self._request("groundings", facts=list(facts))
+    def groundings(
+        self, facts: Iterable[str], known: Iterable[Option | str] = ()
+    ) -> dict[Option, OptionStatus]:
+        """The status over ``facts`` of every ground option whose operator applies there, and
+        of each ground option in ``known`` (one Prolog call)."""
+        reply = self._request(
+            "groundings", facts=list(facts), known=[_option_text(o) for o in known]
+        )
         return {
             Option(name, tuple(args)): OptionStatus(bool(done), bool(fits))
             for name, args, done, fits in reply["groundings"]

@@ -21,7 +21,8 @@ Requests (`op` and its fields) and their replies:
   - lifted_closure {domain, name, arity} -> {option, literals: [literal], fired: [id]}
   - terminated {domain, option, facts} -> {terminated: bool}
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
-  - groundings {domain, facts}    -> {groundings: [[name, [arg], terminated, applicable]]}
+  - groundings {domain, facts, known: [option]} -> {groundings: [[name, [arg], terminated,
+                                      applicable]]} (known: ground options to report too)
   - layout {domain, slots}        -> {size, fields: [field]}
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text]}
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
@@ -131,7 +132,9 @@ request("option_status", Req, _{terminated: Done, applicable: Fits}) :-
 request("groundings", Req, _{groundings: Gs}) :-
     domain_of(Req, D),
     facts_of(Req, Facts),
-    option_groundings(D, Facts, Statuses),
+    field(Req, known, Texts),
+    maplist(ground_option(D), Texts, Known),
+    option_groundings(D, Facts, Known, Statuses),
     maplist(grounding_json, Statuses, Gs).
 request("layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
@@ -253,6 +256,15 @@ option_of(Req, D, Option) :-
     functor(Option0, Name, Arity),
     known_option(D, Name/Arity),
     bind_roles(Option0, Option).
+
+ground_option(D, Text, Option) :-
+    parse_term(Text, option, Option),
+    functor(Option, Name, Arity),
+    known_option(D, Name/Arity),
+    (   ground(Option)
+    ->  true
+    ;   bridge_error(unknown_option, "option ~w is not ground", [Text])
+    ).
 
 % An option given with variables (drop(P)) stands for its lifted form.
 bind_roles(Option0, Option) :-

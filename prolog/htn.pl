@@ -5,7 +5,7 @@
             primitive_task/2,           % +Domain, +Task
             option_terminated/3,        % +Domain, +Facts, +Option
             option_applicable/3,        % +Domain, +Facts, +Option
-            option_groundings/3         % +Domain, +Facts, -Statuses
+            option_groundings/4         % +Domain, +Facts, +Known, -Statuses
           ]).
 
 /** <module> A domain-independent HTN planner (SHOP-style, total order)
@@ -87,9 +87,7 @@ primitive_task(D, Task) :-
 %   The termination condition beta(Option) of Domain holds in the state of Facts.
 option_terminated(D, Facts, Option) :-
     state_from_facts(Facts, S),
-    D:terminates(Option, Conditions),
-    holds(D, S, Conditions),
-    !.
+    terminated_in(D, S, Option).
 
 %!  option_applicable(+Domain:atom, +Facts:list, +Option) is semidet.
 %
@@ -98,32 +96,37 @@ option_terminated(D, Facts, Option) :-
 %   passenger than pick(p1)'s) replans.
 option_applicable(D, Facts, Option) :-
     state_from_facts(Facts, S),
+    applicable_in(D, S, Option).
+
+terminated_in(D, S, Option) :-
+    D:terminates(Option, Conditions),
+    holds(D, S, Conditions),
+    !.
+
+applicable_in(D, S, Option) :-
     D:operator(Option, Conditions, _, _),
     holds(D, S, Conditions),
     !.
 
-%!  option_groundings(+Domain:atom, +Facts:list, -Statuses:list) is det.
+%!  option_groundings(+Domain:atom, +Facts:list, +Known:list, -Statuses:list) is det.
 %
-%   Every ground option of Domain whose operator applies or whose termination condition
-%   holds in the state of Facts, as status(Option, Terminated, Applicable) with true/false
-%   flags, in standard order. An agent that shares one network among the groundings of a
-%   lifted option learns from the groundings it did not run with these (an option neither
-%   applicable nor terminated here is missing, as it would fail).
-option_groundings(D, Facts, Statuses) :-
+%   The status, as status(Option, Terminated, Applicable) with true/false flags, of every
+%   ground option of Domain whose operator applies in the state of Facts, and of each ground
+%   option in Known, in standard order. An agent that shares one network among the
+%   groundings of a lifted option learns from the groundings it did not run with these: the
+%   ones that applied before a step are Known after it. Each status is tested on the ground
+%   option, as option_terminated/3 and option_applicable/3 test it: a condition such as
+%   `\+ in_taxi(P)` cannot enumerate the P it holds for.
+option_groundings(D, Facts, Known, Statuses) :-
     state_from_facts(Facts, S),
-    findall(O, (D:operator(O, C, _, _), ground_instance(D, S, O, C)), Applicable),
-    findall(O, (D:terminates(O, C), ground_instance(D, S, O, C)), Terminated),
-    append(Applicable, Terminated, All),
+    findall(O, (D:operator(O, C, _, _), holds(D, S, C), ground(O)), Applicable),
+    append(Known, Applicable, All),
     sort(All, Options),
-    maplist(grounding_status(Applicable, Terminated), Options, Statuses).
+    maplist(grounding_status(D, S), Options, Statuses).
 
-ground_instance(D, S, Option, Conditions) :-
-    holds(D, S, Conditions),
-    ground(Option).
-
-grounding_status(Applicable, Terminated, O, status(O, Done, Fits)) :-
-    truth(memberchk(O, Terminated), Done),
-    truth(memberchk(O, Applicable), Fits).
+grounding_status(D, S, O, status(O, Done, Fits)) :-
+    truth(terminated_in(D, S, O), Done),
+    truth(applicable_in(D, S, O), Fits).
 
 truth(Goal, Truth) :-
     (   call(Goal)

@@ -444,12 +444,12 @@ def test_groundings_list_every_option_that_could_run(taxi: Domain, craft: Domain
     }
     # p1 aboard: pick(p1) is done, drop(p1) runs, nobody else can board
     riding = ["in_taxi(p1)", "dest(p1,g)", "at(p2,y)", "dest(p2,b)"]
-    assert taxi.groundings(riding) == {
+    assert taxi.groundings(riding, ["pick(p1)"]) == {
         Option("pick", ("p1",)): (True, False),
         Option("drop", ("p1",)): (False, True),
     }
     on_axe = ["agent_at(cell(1,1))", "at(axe,cell(1,1))", "at(rock,cell(2,2))"]
-    assert craft.groundings(on_axe) == {
+    assert craft.groundings(on_axe, ["go_to(axe)"]) == {
         Option("go_to", ("axe",)): (True, True),
         Option("pick", ("axe",)): (False, True),  # no go_to(rock): no hammer in hand
     }

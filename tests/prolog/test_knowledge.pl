@@ -116,7 +116,7 @@ test(termination_go_to) :-
 test(craftworld_groundings) :-
     Facts = [agent_at(cell(0, 0)), at(axe, cell(0, 0)), at(hammer, cell(1, 1)),
              at(wheat, cell(2, 2)), at(rock, cell(5, 5))],
-    option_groundings(craftworld, Facts, Statuses),
+    option_groundings(craftworld, Facts, [], Statuses),
     memberchk(status(go_to(axe), true, true), Statuses),
     memberchk(status(go_to(hammer), false, true), Statuses),
     memberchk(status(go_to(wheat), false, true), Statuses),
@@ -124,7 +124,7 @@ test(craftworld_groundings) :-
     % rocks and trees are out of reach without a hammer
     Facts2 = [at(rock, cell(5, 5)), holding(hammer) | Facts],
     \+ memberchk(status(go_to(rock), _, _), Statuses),
-    option_groundings(craftworld, Facts2, Statuses2),
+    option_groundings(craftworld, Facts2, [], Statuses2),
     memberchk(status(go_to(rock), false, true), Statuses2),
     % pick applies only on its object; nothing is held, so no drop
     \+ memberchk(status(pick(hammer), _, _), Statuses),
@@ -132,13 +132,19 @@ test(craftworld_groundings) :-
 
 test(taxi_groundings, [true(Statuses == [status(pick(p1), false, true),
                                          status(pick(p2), false, true)])]) :-
-    option_groundings(taxi, [at(p1, r), dest(p1, g), at(p2, y), dest(p2, b)], Statuses).
+    option_groundings(taxi, [at(p1, r), dest(p1, g), at(p2, y), dest(p2, b)], [], Statuses).
 
 test(taxi_groundings_while_carrying) :-
-    option_groundings(taxi, [in_taxi(p1), dest(p1, g), at(p2, y), dest(p2, b)], Statuses),
+    option_groundings(taxi, [in_taxi(p1), dest(p1, g), at(p2, y), dest(p2, b)], [pick(p1)],
+                      Statuses),
     memberchk(status(pick(p1), true, false), Statuses),   % boarded: pick(p1) is done
     memberchk(status(drop(p1), false, true), Statuses),
     \+ memberchk(status(pick(p2), _, _), Statuses).      % one passenger at a time
+
+% beta(drop(P)) is negated ([\+ in_taxi(P), \+ at(P, _)]): only the ground option can be tested
+test(taxi_groundings_just_delivered) :-
+    option_groundings(taxi, [at(p2, y), dest(p2, b)], [drop(p1)], Statuses),
+    memberchk(status(drop(p1), true, false), Statuses).
 
 :- end_tests(htn).
 
