@@ -97,6 +97,12 @@ influence(drop(P) : [holding(P)] -> reward).
 %!  latent(?Fact) is nondet.
 latent(agent_at(_)).
 
+%!  latent_field(?Codec) is nondet.
+%
+%   How a grounding network reads the latent facts off the image: the agent's cell, as
+%   ((row+1)/10, (col+1)/10).
+latent_field(cell(L, agent_at(L), 10)).
+
 %!  static(?Literal) is nondet.
 %
 %   Knowledge about types that no observation carries; the facts are below.

@@ -64,8 +64,14 @@ influence(drop(P) : [action, img:taxi_at(_X), at(P, _Y), in_taxi(P)] +1> at(P, _
 %!  latent(?Fact) is nondet.
 %
 %   Truths behind the img: literals: the option-termination check and the tests may read
-%   them, an agent's input never does.
+%   them, an agent's input never does (training may use them to teach the grounding network).
 latent(taxi_at(_)).
+
+%!  latent_field(?Codec) is nondet.
+%
+%   How a grounding network reads the latent facts off the image: the taxi's cell, as
+%   ((row+1)/8, (col+1)/8).
+latent_field(cell(L, taxi_at(L), 8)).
 
 %!  derived(?Literal, ?Conditions) is nondet.
 derived(at_dest(P), [at(P, D), dest(P, D)]).

@@ -402,7 +402,10 @@ class Domain:
     file: Path
     _closures: dict[str, Closure] = field(default_factory=dict, repr=False)
     _layouts: dict[int, ObservationLayout] = field(default_factory=dict, repr=False)
-    _inputs: dict[tuple[str, int], tuple[int, ...]] = field(default_factory=dict, repr=False)
+    _inputs: dict[tuple[str, int], tuple[tuple[int, ...], tuple[int, ...]]] = field(
+        default_factory=dict, repr=False
+    )
+    _latent_layout: ObservationLayout | None = field(default=None, repr=False)
 
     def _request(self, op: str, **fields: Any) -> dict[str, Any]:
         return _get_engine().request({"op": op, "domain": self.name, **fields})
@@ -501,28 +504,34 @@ class Domain:
         """The observation layout for ``slots`` object slots (default: the domain's)."""
         n = self.default_slots if slots is None else slots
         if n not in self._layouts:
-            reply = self._request("layout", slots=n)
-            fields = tuple(
-                Field(
-                    f["index"],
-                    f["offset"],
-                    f["width"],
-                    f["codec"],
-                    tuple(str(e) for e in f["entries"]),
-                    f["held"],
-                )
-                for f in reply["fields"]
-            )
-            self._layouts[n] = ObservationLayout(int(reply["size"]), fields)
+            self._layouts[n] = _layout(self._request("layout", slots=n))
         return self._layouts[n]
+
+    def latent_layout(self) -> ObservationLayout:
+        """How a grounding network encodes the domain's latent facts (latent_field/1 of the
+        domain file; size 0 when it declares none). Its ``encode`` turns the facts of a
+        state into the values the network learns to read off the image."""
+        if self._latent_layout is None:
+            self._latent_layout = _layout(self._request("latent_layout"))
+        return self._latent_layout
 
     def input_fields(self, option: Option | str, slots: int | None = None) -> tuple[int, ...]:
         """The observation fields that form ``option``'s structured input, role-first."""
+        return self._input_reply(option, slots)[0]
+
+    def latent_fields(self, option: Option | str) -> tuple[int, ...]:
+        """The fields of ``latent_layout()`` that the ``img:`` literals of ``option``'s
+        closure name (the same for every grounding of a lifted option)."""
+        return self._input_reply(option, None)[1]
+
+    def _input_reply(
+        self, option: Option | str, slots: int | None
+    ) -> tuple[tuple[int, ...], tuple[int, ...]]:
         n = self.default_slots if slots is None else slots
         key = (_option_text(option), n)
         if key not in self._inputs:
             reply = self._request("input_fields", option=key[0], slots=n)
-            self._inputs[key] = tuple(reply["fields"])
+            self._inputs[key] = (tuple(reply["fields"]), tuple(reply["latent"]))
         return self._inputs[key]
 
     def fact_kinds(self, facts: Iterable[str], slots: int | None = None) -> dict[str, str]:
@@ -532,6 +541,21 @@ class Domain:
         listed = list(facts)
         kinds = self._request("fact_kinds", facts=listed, slots=n)["kinds"]
         return dict(zip(listed, kinds, strict=True))
+
+
+def _layout(reply: dict[str, Any]) -> ObservationLayout:
+    fields = tuple(
+        Field(
+            f["index"],
+            f["offset"],
+            f["width"],
+            f["codec"],
+            tuple(str(e) for e in f["entries"]),
+            f["held"],
+        )
+        for f in reply["fields"]
+    )
+    return ObservationLayout(int(reply["size"]), fields)
 
 
 def _closure(reply: dict[str, Any]) -> Closure:

@@ -24,7 +24,9 @@ Requests (`op` and its fields) and their replies:
   - groundings {domain, facts, known: [option]} -> {groundings: [[name, [arg], terminated,
                                       applicable]]} (known: ground options to report too)
   - layout {domain, slots}        -> {size, fields: [field]}
-  - input_fields {domain, slots, option} -> {fields: [index], templates: [text]}
+  - input_fields {domain, slots, option} -> {fields: [index], templates: [text],
+                                      latent: [index] (its fields of latent_layout)}
+  - latent_layout {domain}        -> {size, fields: [field]}
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
                                       unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
@@ -145,12 +147,21 @@ request("layout", Req, _{size: Size, fields: Fs}) :-
     ->  Size is Off + W
     ;   Size = 0
     ).
-request("input_fields", Req, _{fields: Fields, templates: Ts}) :-
+request("input_fields", Req, _{fields: Fields, templates: Ts, latent: Latent}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     option_of(Req, D, Option),
     option_input_fields(D, Slots, Option, Fields, Templates),
-    maplist(template_text, Templates, Ts).
+    maplist(template_text, Templates, Ts),
+    option_latent_fields(D, Option, Latent).
+request("latent_layout", Req, _{size: Size, fields: Fs}) :-
+    domain_of(Req, D),
+    latent_layout(D, Fields),
+    maplist(field_json, Fields, Fs),
+    (   last(Fields, field(_, Off, W, _))
+    ->  Size is Off + W
+    ;   Size = 0
+    ).
 request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
@@ -338,6 +349,9 @@ codec_json(cell(V, Template, Held, Scale), cell, [T, Scale], HeldText) :-
     V = '$CELL',
     template_text(Template, T),
     template_text(Held, HeldText).
+codec_json(cell(V, Template, Scale), cell, [T, Scale], "") :-
+    V = '$CELL',
+    template_text(Template, T).
 
 problem_json(problem(Kind, File, Line, Msg0), _{kind: Kind, file: File, line: Line, message: Msg}) :-
     (   string(Msg0)

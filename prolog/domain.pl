@@ -14,7 +14,7 @@ A domain file is a module (`:- module(taxi, []).`) that defines
   - method/4, operator/4, terminates/2   the HTN knowledge (see htn.pl);
   - influence/1       the D-FOCI statements (see dfoci.pl);
   - observation_field/2, default_slots/1, latent/1   the observation declaration (see
-    observation.pl); optionally derived/2 and static/1.
+    observation.pl); optionally derived/2, static/1 and latent_field/1.
 
 load_domain/3 never prints a tracer prompt and never leaves a half-loaded file unnoticed: the
 errors and warnings that loading prints (a syntax error, a singleton variable) are captured
@@ -28,6 +28,7 @@ to an undefined predicate.
 :- use_module(library(apply)).
 :- use_module(library(error)).
 :- use_module(library(prolog_codewalk)).
+:- use_module(library(occurs)).
 :- use_module(dfoci).
 :- use_module(observation).
 
@@ -188,9 +189,21 @@ clause_problem(D, Ref, Msg) :-
         format(string(Msg), "terminates/2 names ~q, which is not an option (no operator/4)", [Op])
     ).
 clause_problem(D, Ref, Msg) :-
+    current_predicate(D:latent_field/1),
+    clause(D:latent_field(Codec), true, Ref),
+    latent_field_problem(D, Codec, Msg).
+clause_problem(D, Ref, Msg) :-
     current_predicate(D:derived/2),
     clause(D:derived(_, Body), true, Ref),
     condition_problem(D, Body, Msg).
+
+latent_field_problem(D, Codec, Msg) :-
+    (   Codec = cell(V, T, S), var(V), callable(T), occurrences_of_var(V, T, 1),
+        integer(S), S > 0
+    ->  \+ (current_predicate(D:latent/1), \+ \+ D:latent(T)),
+        format(string(Msg), "latent_field/1 reads ~q, which is not declared with latent/1", [T])
+    ;   format(string(Msg), "latent_field(~q) is not cell(Var, Template, Scale): Var once in Template, Scale a positive integer", [Codec])
+    ).
 
 primitive(D, Op) :-
     functor(Op, N, A),

@@ -3,6 +3,8 @@
             field_literals/2,           % +Codec, -Literals
             literal_kind/4,             % +Domain, +Slots, +Literal, -Kind
             option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
+            latent_layout/2,            % +Domain, -Fields
+            option_latent_fields/3,     % +Domain, +Option, -Fields
             known_fact/3                % +Domain, +Slots, +Fact
           ]).
 
@@ -26,6 +28,16 @@ stand for:
 The other literals of a domain are latent (latent/1: the truths behind `img:` literals),
 derived (derived/2) or static (static/1). From the declaration alone, any closure turns into
 the input of an option's network: option_input_fields/5.
+
+A domain may also say how a grounding network should read its latent facts off the image,
+
+    latent_field(-Codec)
+
+with `cell(Var, Template, Scale)`: two entries ((R+1)/Scale, (C+1)/Scale) for the cell
+where Template with Var = cell(R, C) holds, (0, 0) when it holds nowhere. The latent fields
+of an option are those whose template an `img:` literal of its lifted closure names:
+option_latent_fields/3. Training reads the true values from the facts, acting reads the
+network's prediction; the image alone is what the agent sees.
 */
 
 :- use_module(library(lists)).
@@ -54,6 +66,7 @@ layout_([Codec|Codecs], Index, Offset, [field(Index, Offset, Width, Codec)|Field
 codec_width(flag(_), 1) :- !.
 codec_width(one_hot(_, Values, _), W) :- !, length(Values, W).
 codec_width(cell(_, _, _, _), 2) :- !.
+codec_width(cell(_, _, _), 2) :- !.
 codec_width(Codec, _) :- domain_error(observation_codec, Codec).
 
 %!  field_literals(+Codec, -Literals:list) is det.
@@ -62,6 +75,7 @@ codec_width(Codec, _) :- domain_error(observation_codec, Codec).
 field_literals(flag(L), [L]).
 field_literals(one_hot(_, _, T), [T]).
 field_literals(cell(_, T, Held, _), [T, Held]).
+field_literals(cell(_, T, _), [T]).
 
 %!  literal_kind(+Domain:atom, +Slots:integer, +Literal, -Kind) is det.
 %
@@ -142,6 +156,37 @@ option_input_fields(D, Slots, Option, Fields, Templates) :-
     sort(Free0, FreeFields),
     append(RoleFields, FreeFields, Fields),
     append(RoleTemplates, FreeLiterals, Templates).
+
+%!  latent_layout(+Domain:atom, -Fields:list) is det.
+%
+%   Fields are Domain's latent fields (latent_field/1) in declaration order, as
+%   `field(Index, Offset, Width, Codec)`; [] when the domain declares none.
+latent_layout(D, Fields) :-
+    (   current_predicate(D:latent_field/1)
+    ->  findall(Codec, D:latent_field(Codec), Codecs)
+    ;   Codecs = []
+    ),
+    layout_(Codecs, 0, 0, Fields).
+
+%!  option_latent_fields(+Domain:atom, +Option, -Fields:list(integer)) is det.
+%
+%   Fields are the indices of the latent fields whose template an `img:` literal of the
+%   lifted closure of Option names, in layout order. They mention no option argument, so
+%   every grounding of a lifted option reads the same ones.
+option_latent_fields(D, Option, Fields) :-
+    must_be(callable, Option),
+    functor(Option, Name, Arity),
+    lifted_option_closure(D, Name/Arity, _, Literals),
+    latent_layout(D, Layout),
+    findall(I,
+            ( member(field(I, _, _, Codec), Layout),
+              field_literals(Codec, [T]),
+              member(Img, Literals),
+              Img = img:L,
+              \+ L \= T
+            ),
+            Fields0),
+    sort(Fields0, Fields).
 
 mentions_role(T) :-
     sub_term(S, T),

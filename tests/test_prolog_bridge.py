@@ -325,6 +325,14 @@ def test_singleton_variable_is_reported(tmp_path: Path) -> None:
         (("img:taxi_at(X)] +1>", "img:taxi_pos(X)] +1>"), "latent literal img:taxi_pos"),
         (("terminates(pick(P), [in_taxi(P)]).", ""), "option pick"),
         (
+            ("latent_field(cell(L, taxi_at(L), 8)).", "latent_field(cell(L, taxi_pos(L), 8))."),
+            "latent_field/1 reads taxi_pos",
+        ),
+        (
+            ("latent_field(cell(L, taxi_at(L), 8)).", "latent_field(cell(L, taxi_at(L), 0))."),
+            r"latent_field\(.*\) is not cell\(Var, Template, Scale\)",
+        ),
+        (
             ("influence(pick(P) : [in_taxi(P)] -> reward).", "influence(pick(_) -> reward)."),
             "is not a D-FOCI statement",
         ),

@@ -242,6 +242,16 @@ test(go_to_role_first, [true(Role == [9, 10, 11])]) :-
     length(Role, 3),
     append(Role, _, Fs).
 
+test(latent_layouts) :-
+    latent_layout(taxi, [field(0, 0, 2, cell(_, taxi_at(_), 8))]),
+    latent_layout(craftworld, [field(0, 0, 2, cell(_, agent_at(_), 10))]).
+
+test(latent_fields_follow_img_literals) :-
+    option_latent_fields(taxi, pick(p1), [0]),
+    option_latent_fields(taxi, drop(p3), [0]),
+    option_latent_fields(craftworld, go_to(wheat), [0]),
+    option_latent_fields(craftworld, pick(axe), []).
+
 test(literal_kinds) :-
     literal_kind(taxi, 3, at(p1, _), structured([0])),
     literal_kind(taxi, 3, at_dest(p1), derived),

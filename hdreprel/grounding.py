@@ -1,0 +1,246 @@
+"""The grounding network: reads a domain's latent facts off the image (ours, not the paper's).
+
+The paper lets the CNN embedding stand for an option's ``img:`` literals and learns it from
+the TD error alone. On Craftworld that is not enough: go_to(X) must compare the agent's cell,
+which only the image shows, with X's cell in the vector, and TD learning never found the
+agent in the embedding precisely enough (README, "Craftworld"). The facts that the executor
+reads anyway during training say where the agent is, so a small network can learn it by
+supervision: the domain file declares what (``latent_field/1``, a cell codec per latent
+fact), ``LatentGrounder`` learns to classify the row and the column of each latent cell from
+the image, and every option whose closure names the ``img:`` literal gets that reading as
+more input entries (a one-hot row and column).
+
+Training and acting read them differently: a stored transition holds the true values (from
+the facts), so the Q-networks learn on exact inputs from the first step; acting and
+evaluation use the network's reading of the image, never the facts. ``error_rate`` measures
+how often the two differ while the agent acts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from hdreprel.nets import ImageShape
+from hdreprel.prolog import ObservationLayout
+from hdreprel.replay import image_codes
+
+GROUNDING = "grounding"
+"""The name of the grounding network's losses among an agent's training losses."""
+
+
+class GroundingNetwork(nn.Module):
+    """Image -> a map of logits, one per pixel and latent field -> per field, the logits of
+    its row and of its column, each with one more class: absent.
+
+    It is fully convolutional: a 3x3 layer (the image padded by one pixel), then two 1x1
+    layers, the same weights at every pixel, so it finds the taxi or the agent wherever it
+    stands on whatever map. The Q-networks' CNN (Table I) flattens positions into features;
+    trained to classify the cell it learned the maps it had seen rather than the pixel
+    (measured: README, "Grounding"). A cell field's scale must be the image's height and
+    width: one pixel per cell. A row's logit is the log-sum-exp of its pixels' logits, a
+    column's likewise; "absent" has a learned logit of its own.
+    """
+
+    def __init__(self, image_shape: ImageShape, scales: tuple[int, ...], width: int = 16) -> None:
+        super().__init__()
+        c, h, w = image_shape
+        for s in scales:
+            if (s, s) != (h, w):
+                raise ValueError(
+                    f"a latent cell field of scale {s} needs an image of {s}x{s} pixels "
+                    f"(one per cell); the image is {h}x{w}"
+                )
+        self.fields = len(scales)
+        self.heads = tuple(s + 1 for s in scales for _ in range(2))
+        self.pixels = nn.Sequential(
+            nn.Linear(c * 9, width),  # the 3x3 layer, on each pixel's neighbourhood
+            nn.ReLU(),
+            nn.Linear(width, width),
+            nn.ReLU(),
+            nn.Linear(width, self.fields),
+        )
+        self.absent = nn.Parameter(torch.zeros(self.fields))
+
+    def forward(self, images: Tensor) -> list[Tensor]:
+        """Per head, the logits ``(B, scale + 1)`` of a batch of images."""
+        n, _, h, w = images.shape
+        patches = F.unfold(images, 3, padding=1).transpose(1, 2)  # (n, h * w, c * 9)
+        maps = self.pixels(patches).view(n, h, w, self.fields)
+        out = []
+        for f in range(self.fields):
+            absent = self.absent[f].expand(n, 1)
+            out.append(torch.cat((maps[..., f].logsumexp(dim=2), absent), dim=1))  # rows
+            out.append(torch.cat((maps[..., f].logsumexp(dim=1), absent), dim=1))  # columns
+        return out
+
+
+class LatentGrounder:
+    """A grounding network, its training examples (image, true classes) and its optimizer.
+
+    ``layout`` is the domain's latent layout (``Domain.latent_layout``); only cell fields are
+    supported. The *latent vector* that options read has, per field, a one-hot row and a
+    one-hot column (``2 * scale`` entries, all zero where the fact holds nowhere): a cell as
+    an index, not as two scalars, which is what the Q-networks learn from fastest (measured:
+    README, "Grounding"). ``capacity`` examples are kept in a ring, images as the replay
+    buffers keep them (uint8 codes ``value * image_scale``, exact or refused); ``update``
+    draws ``batch_size`` of them uniformly with the caller's generator.
+    """
+
+    def __init__(
+        self,
+        layout: ObservationLayout,
+        image_shape: ImageShape,
+        *,
+        lr: float = 1e-3,
+        batch_size: int = 128,
+        capacity: int = 100_000,
+        image_scale: int = 2,
+    ) -> None:
+        if not layout.fields:
+            raise ValueError("the domain declares no latent_field/1: there is nothing to ground")
+        for f in layout.fields:
+            if f.codec != "cell":
+                raise ValueError(f"latent field {f.entries[0]}: only cell codecs can be grounded")
+        self.layout = layout
+        self.scales = tuple(f.scale for f in layout.fields)
+        self.image_shape = image_shape
+        self.batch_size = batch_size
+        self.capacity = capacity
+        self.image_scale = image_scale
+        self.network = GroundingNetwork(image_shape, self.scales)
+        self.optimizer = torch.optim.Adam(self.network.parameters(), lr=lr)
+        # head h (a row or a column) has scales[h // 2] values and its one-hot starts here
+        self._head_sizes = np.repeat(np.asarray(self.scales, dtype=np.int64), 2)
+        self._head_offsets = np.concatenate(([0], np.cumsum(self._head_sizes)[:-1]))
+        self._field_offsets = self._head_offsets[::2]
+        self._images = np.zeros((capacity, *image_shape), dtype=np.uint8)
+        self._classes = np.zeros((capacity, len(self._head_sizes)), dtype=np.int64)
+        self._size = 0
+        self._position = 0
+        self._reads = 0
+        self._misreads = 0
+
+    @property
+    def dim(self) -> int:
+        """Entries of the latent vector."""
+        return int(self._head_sizes.sum())
+
+    def entries(self, fields: Iterable[int]) -> npt.NDArray[np.int64]:
+        """The latent-vector entries of the given latent fields, in the given order."""
+        idx = [
+            i
+            for f in fields
+            for i in range(self._field_offsets[f], self._field_offsets[f] + 2 * self.scales[f])
+        ]
+        return np.asarray(idx, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return self._size
+
+    # --- the values ---------------------------------------------------------------------------
+
+    def classes(self, facts: Iterable[str]) -> npt.NDArray[np.int64]:
+        """Per head, the class the facts give: the row or column index, or the head's size
+        when the fact holds nowhere."""
+        values = self.layout.encode(facts).astype(np.float64)
+        index = np.rint(values * self._head_sizes) - 1
+        return np.where(values > 0, index, self._head_sizes).astype(np.int64)
+
+    def encode(self, classes: npt.NDArray[np.int64]) -> npt.NDArray[np.float32]:
+        """The latent vectors ``(B, dim)`` of per-head classes ``(B, heads)``."""
+        out = np.zeros((len(classes), self.dim), dtype=np.float32)
+        rows, heads = np.nonzero(classes < self._head_sizes)
+        out[rows, self._head_offsets[heads] + classes[rows, heads]] = 1.0
+        return out
+
+    def truth(self, facts: Iterable[str]) -> npt.NDArray[np.float32]:
+        """The latent vector the facts give (what a stored transition holds)."""
+        truth: npt.NDArray[np.float32] = self.encode(self.classes(facts)[None])[0]
+        return truth
+
+    def read(self, images: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """The latent vectors the network reads off a batch of images ``(B, C, H, W)``."""
+        with torch.inference_mode():
+            heads = self.network(torch.from_numpy(images))
+            classes = torch.stack([h.argmax(dim=1) for h in heads], dim=1).numpy()
+        return self.encode(classes)
+
+    def read_one(
+        self, image: npt.NDArray[np.float32], truth: npt.NDArray[np.float32] | None = None
+    ) -> npt.NDArray[np.float32]:
+        """The latent vector of one image; with ``truth`` (training), count a misread."""
+        value: npt.NDArray[np.float32] = self.read(image[None])[0]
+        if truth is not None:
+            self._reads += 1
+            self._misreads += int(not np.array_equal(value, truth))
+        return value
+
+    def error_rate(self) -> float | None:
+        """The fraction of reads since the last call that differed from the facts (None when
+        there were none), and start counting anew."""
+        rate = self._misreads / self._reads if self._reads else None
+        self._reads = self._misreads = 0
+        return rate
+
+    # --- learning -----------------------------------------------------------------------------
+
+    def add(self, image: npt.NDArray[np.float32], classes: npt.NDArray[np.int64]) -> None:
+        """Keep one training example: an image and its true classes (``classes``)."""
+        self._images[self._position] = image_codes(image, self.image_scale)
+        self._classes[self._position] = classes
+        self._position = (self._position + 1) % self.capacity
+        self._size = min(self._size + 1, self.capacity)
+
+    def update(self, rng: np.random.Generator) -> float | None:
+        """One Adam step on the summed cross-entropy of a sampled batch; None until the
+        examples fill a batch."""
+        if self._size < self.batch_size:
+            return None
+        idx = rng.integers(self._size, size=self.batch_size)
+        images = torch.from_numpy(self._images[idx]).float().div_(self.image_scale)
+        classes = torch.from_numpy(self._classes[idx])
+        heads = self.network(images)
+        loss = sum(
+            (F.cross_entropy(h, classes[:, i]) for i, h in enumerate(heads)),
+            torch.zeros(()),
+        )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        self.optimizer.step()
+        return float(loss.detach())
+
+    # --- checkpoints and transfer -------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "network": self.network.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "images": self._images[: self._size].copy(),
+            "classes": self._classes[: self._size].copy(),
+            "position": self._position,
+            "reads": (self._reads, self._misreads),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.network.load_state_dict(state["network"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        size = len(state["images"])
+        self._images[:size] = state["images"]
+        self._classes[:size] = state["classes"]
+        self._size = size
+        self._position = int(state["position"])
+        self._reads, self._misreads = state["reads"]
+
+    def network_state(self) -> dict[str, Any]:
+        """A copy of the network's parameters: what a transfer takes along."""
+        return {k: v.detach().clone() for k, v in self.network.state_dict().items()}
+
+    def load_network(self, state: dict[str, Any]) -> None:
+        self.network.load_state_dict(state)

@@ -1,0 +1,148 @@
+"""The grounding network: what it learns from, what it reads, and where its reading goes."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hdreprel.agents import DQNAgent, HDRePReLAgent
+from hdreprel.config import TrainConfig
+from hdreprel.errors import CheckpointError
+from hdreprel.grounding import LatentGrounder
+from hdreprel.prolog import Option, load_domain
+from hdreprel.train import build_agent, make_env, train
+
+
+def test_latent_layout_and_truth() -> None:
+    taxi = load_domain("taxi")
+    layout = taxi.latent_layout()
+    assert [(f.codec, f.entries, f.width) for f in layout.fields] == [
+        ("cell", ("taxi_at('$CELL')", "8"), 2)
+    ]
+    grounder = LatentGrounder(layout, (1, 8, 8), batch_size=4, capacity=10)
+    facts = ["taxi_at(cell(7,0))", "at(p1,r)"]
+    np.testing.assert_array_equal(grounder.classes(facts), [7, 0])
+    truth = grounder.truth(facts)  # one-hot row 7, then one-hot column 0
+    assert grounder.dim == 16 and truth.shape == (16,)
+    np.testing.assert_array_equal(np.flatnonzero(truth), [7, 8])
+    # a latent fact that holds nowhere is the last class of each head, all zeros as input
+    np.testing.assert_array_equal(grounder.classes([]), [8, 8])
+    np.testing.assert_array_equal(grounder.truth([]), np.zeros(16))
+    np.testing.assert_array_equal(grounder.entries([0]), np.arange(16))
+
+
+def test_options_read_the_latent_entries_their_closure_names() -> None:
+    taxi, craft = load_domain("taxi"), load_domain("craftworld")
+    assert taxi.latent_fields("pick(p1)") == taxi.latent_fields("drop(p3)") == (0,)
+    assert craft.latent_fields("go_to(axe)") == (0,)
+    assert craft.latent_fields("pick(axe)") == ()  # eq. 3: pick sees no img: literal
+
+
+def test_grounder_learns_where_the_craftworld_agent_is() -> None:
+    """Supervised by the facts of random states, it reads the agent's cell off held-out
+    images of other maps."""
+    config = TrainConfig(domain="craftworld", task="make_bread")
+    env = make_env(config)
+    domain = load_domain("craftworld")
+    grounder = LatentGrounder(domain.latent_layout(), (1, 10, 10), lr=3e-3, capacity=5000)
+    rng = np.random.default_rng(0)
+
+    def states(n: int, seed: int) -> list[tuple[np.ndarray, frozenset[str]]]:
+        out = []
+        obs, info = env.reset(seed=seed)
+        for t in range(n):
+            out.append((obs["image"], info["facts"]))
+            obs, _, terminated, truncated, info = env.step(int(rng.integers(4)))
+            if terminated or truncated or t % 20 == 19:
+                obs, info = env.reset()
+        return out
+
+    for image, facts in states(4000, 0):
+        grounder.add(image, grounder.classes(facts))
+    losses = [grounder.update(rng) for _ in range(500)]
+    assert losses[-1] is not None and losses[0] is not None and losses[-1] < 0.1 * losses[0]
+    held_out = states(400, 12345)
+    images = np.stack([image for image, _ in held_out])
+    truths = np.stack([grounder.truth(facts) for _, facts in held_out])
+    accuracy = np.mean(np.all(grounder.read(images) == truths, axis=1))
+    assert accuracy >= 0.95, accuracy
+
+
+def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
+    config = TrainConfig(seed=0)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent) and agent.grounding is not None
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    option = agent.executor.current
+    assert option is not None
+    truth = agent.grounding.truth
+    # the untrained network misreads; the acting input carries its reading
+    read = agent.grounder.read_one(obs["image"]) if agent.grounder else None
+    acting = agent.policy_input(obs)[2]
+    assert read is not None
+    np.testing.assert_array_equal(acting[:16], read)
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # fill the 3-step window and move on
+        action = agent.act(obs, 1.0, rng)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+        obs = next_obs
+    buffer = agent.learner(option).buffer
+    assert len(buffer) >= 1
+    np.testing.assert_array_equal(buffer._vectors[0, :16], truth)
+    assert agent.grounder is not None and len(agent.grounder) == 6  # reset + 5 steps
+    # the reads were counted against the facts
+    assert agent.grounder.error_rate() is not None
+
+
+def test_dqn_baseline_reads_the_latent_vector_first() -> None:
+    config = TrainConfig(agent="dqn", seed=0)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, DQNAgent) and agent.grounding is not None
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    truth = agent.grounding.truth
+    vector = agent.policy_input(obs)[2]
+    assert vector.shape == (16 + obs["objects"].shape[0],)
+    np.testing.assert_array_equal(vector[16:], obs["objects"])
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        action = agent.act(obs, 1.0, rng)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+        obs = next_obs
+    np.testing.assert_array_equal(agent.learner.buffer._vectors[0, :16], truth)
+
+
+def test_switched_off_gives_the_papers_inputs() -> None:
+    config = TrainConfig(ground_latents=False)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent) and agent.grounder is None
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    drop = Option("drop", ("p1",))
+    np.testing.assert_array_equal(
+        agent.abstract_state(drop, obs)[1], agent.inputs.select(drop, obs["objects"])
+    )
+    assert "grounding" not in agent.loss_names
+
+
+def test_saved_configs_without_the_field_were_not_grounded() -> None:
+    data = TrainConfig().to_json()
+    del data["ground_latents"]
+    assert TrainConfig.from_json(data).ground_latents is False
+
+
+def test_transfer_needs_the_same_grounding(tmp_path: Path) -> None:
+    base = TrainConfig(steps=200, eval_every=200, eval_episodes=1, learning_starts=128)
+    train(dataclasses.replace(base, ground_latents=False), tmp_path / "a", progress=False)
+    with pytest.raises(CheckpointError, match="ground_latents=False"):
+        train(base, tmp_path / "b", transfer=tmp_path / "a", progress=False)
+    assert not (tmp_path / "b").exists()
