@@ -17,6 +17,12 @@ is off-policy, so they are exact experience (Sutton, Precup and Singh's intra-op
 learning, applied across groundings; Kaelbling's all-goals updating). They add data, not
 updates: the update budget still counts the running option's transitions alone. Where a
 lifted option has one grounding at a time (taxi with one passenger), nothing changes.
+
+Grounding the latent facts (``TrainConfig.ground_latents``, ours): both agents can also
+train a grounding network (hdreprel.grounding) on the latent facts of their training steps.
+Its reading of the image (where the taxi or the Craftworld agent is) joins the inputs of the
+options whose closure has the ``img:`` literal, and the front of the baseline's vector;
+stored transitions hold the true values, acting reads the image.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import torch
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
+from hdreprel.grounding import GROUNDING, LatentGrounder
 from hdreprel.merge import AbstractionInputs
 from hdreprel.prolog import Domain, Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
@@ -166,6 +173,63 @@ class _Learner:
         self.window = list(state["window"])
 
 
+def make_grounder(
+    config: TrainConfig, domain: Domain | None, image_shape: tuple[int, int, int]
+) -> LatentGrounder | None:
+    """The grounding network a config asks for, or None (switched off, or a domain that
+    declares no latent_field/1)."""
+    if not config.ground_latents or domain is None or not domain.latent_layout().fields:
+        return None
+    return LatentGrounder(
+        domain.latent_layout(),
+        image_shape,
+        lr=config.grounding_lr,
+        batch_size=config.batch_size,
+        capacity=config.buffer_size,
+    )
+
+
+@dataclass
+class _Grounding:
+    """An agent's grounding network during training: the true latent vector of the current
+    state, the examples it collects, and its share of the training phases (one update per
+    ``every`` environment steps)."""
+
+    grounder: LatentGrounder
+    every: int
+    truth: Vector = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+    steps: int = 0
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        classes = self.grounder.classes(info["facts"])
+        self.truth = self.grounder.encode(classes[None])[0]
+        self.grounder.add(obs["image"], classes)
+
+    def read(self, obs: Observation) -> Vector:
+        """The network's reading of the current state (counted against the truth)."""
+        return self.grounder.read_one(obs["image"], self.truth)
+
+    def observe(self, next_obs: Observation, info: dict[str, Any]) -> tuple[Vector, Vector]:
+        """The true latent vectors before and after a step."""
+        before = self.truth
+        self.reset(next_obs, info)
+        self.steps += 1
+        return before, self.truth
+
+    def train(self, rng: np.random.Generator) -> list[float]:
+        n, self.steps = divmod(self.steps, self.every)
+        losses = [self.grounder.update(rng) for _ in range(n)]
+        return [x for x in losses if x is not None]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"grounder": self.grounder.state_dict(), "truth": self.truth, "steps": self.steps}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.grounder.load_state_dict(state["grounder"])
+        self.truth = state["truth"]
+        self.steps = int(state["steps"])
+
+
 class HDRePReLAgent:
     """Planner + reasoner + one double DQN per lifted option (paper Fig. 3)."""
 
@@ -181,7 +245,11 @@ class HDRePReLAgent:
         self.domain = domain
         self.goal = goal
         self.image_shape = image_shape
-        self.inputs = AbstractionInputs(domain, slots)
+        self.grounder = make_grounder(config, domain, image_shape)
+        self.grounding = (
+            None if self.grounder is None else _Grounding(self.grounder, config.grounding_every)
+        )
+        self.inputs = AbstractionInputs(domain, slots, self.grounder)
         self.learners: dict[str, _Learner] = {}
         self.groundings: dict[str, Option] = {}  # the option each learner was first made for
         self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
@@ -193,7 +261,8 @@ class HDRePReLAgent:
 
     @property
     def loss_names(self) -> tuple[str, ...]:
-        return tuple(o.split("/")[0] for o in self.domain.options)
+        names = tuple(o.split("/")[0] for o in self.domain.options)
+        return names if self.grounder is None else (*names, GROUNDING)
 
     def new_executor(self) -> OptionExecutor:
         return OptionExecutor(
@@ -216,13 +285,17 @@ class HDRePReLAgent:
         return self.learners[lifted]
 
     def abstract_state(
-        self, option: Option, obs: Observation
+        self, option: Option, obs: Observation, latent: Vector | None = None
     ) -> tuple[npt.NDArray[np.float32] | None, npt.NDArray[np.float32]]:
         """``option``'s view of an observation: the image if its closure has latent
-        literals, and the structured entries its closure selects."""
+        literals, and the vector: its entries of the latent vector ``latent`` (with a
+        grounding network; None: read it off the image), then the structured entries its
+        closure selects."""
         learner = self.learner(option)
         image = obs["image"] if learner.uses_image else None
-        return image, self.inputs.select(option, obs["objects"])
+        if self.grounder is not None and latent is None:
+            latent = self.grounder.read_one(obs["image"])
+        return image, self.inputs.select(option, obs["objects"], latent)
 
     # --- the training episode ------------------------------------------------------------
 
@@ -237,6 +310,8 @@ class HDRePReLAgent:
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         self.episode.reset(obs, info)
+        if self.grounding is not None:
+            self.grounding.reset(obs, info)
         if self.config.all_groundings:
             self._statuses = self.domain.groundings(info["facts"])
 
@@ -245,23 +320,28 @@ class HDRePReLAgent:
         return self.episode.gave_up
 
     def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
-        dqn, image, vector = self.policy_input(obs)
+        read = None if self.grounding is None else self.grounding.read(obs)
+        dqn, image, vector = self.input_with(self.executor, obs, read)
         option = self.executor.current
         assert option is not None
-        self._pending = (option, image, vector)  # the transition observe() completes
+        stored = vector  # the transition observe() completes holds the true latent values
+        if self.grounding is not None:
+            stored = self.inputs.select(option, obs["objects"], self.grounding.truth)
+        self._pending = (option, image, stored)
         return dqn.act(image, vector, epsilon, rng)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         return self.episode.policy_input(obs)
 
     def input_with(
-        self, executor: OptionExecutor, obs: Observation
+        self, executor: OptionExecutor, obs: Observation, latent: Vector | None = None
     ) -> tuple[DoubleDQN, Image | None, Vector]:
-        """The learner of ``executor``'s running option and that option's view of ``obs``."""
+        """The learner of ``executor``'s running option and that option's view of ``obs``
+        (``latent``: see ``abstract_state``)."""
         option = executor.current
         if option is None:
             raise RuntimeError("no option is running: the episode should have ended")
-        image, vector = self.abstract_state(option, obs)
+        image, vector = self.abstract_state(option, obs, latent)
         return self.learner(option).dqn, image, vector
 
     def observe(
@@ -277,6 +357,9 @@ class HDRePReLAgent:
         assert self._pending is not None, "observe() follows act()"
         option, image, vector = self._pending
         self._pending = None
+        before = after = None
+        if self.grounding is not None:
+            before, after = self.grounding.observe(next_obs, info)
         others: list[Option] = []
         statuses: dict[Option, OptionStatus] | None = None
         if self.config.all_groundings:
@@ -290,14 +373,21 @@ class HDRePReLAgent:
             truncated,
             None if statuses is None else statuses[option],
         )
-        next_image, next_vector = self.abstract_state(option, next_obs)
+        next_image, next_vector = self.abstract_state(option, next_obs, after)
         ends = step.end is not OptionEnd.RUNNING or self.executor.current is None
         self.learner(option).store(
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
         if statuses is not None:
             self._store_other_groundings(
-                option, others, obs, action, reward, next_obs, statuses, terminated
+                option,
+                others,
+                (obs, before),
+                action,
+                reward,
+                (next_obs, after),
+                statuses,
+                terminated,
             )
             self._statuses = statuses
 
@@ -317,33 +407,38 @@ class HDRePReLAgent:
         self,
         option: Option,
         others: list[Option],
-        obs: Observation,
+        state: tuple[Observation, Vector | None],
         action: int,
         reward: float,
-        next_obs: Observation,
+        next_state: tuple[Observation, Vector | None],
         after: dict[Option, OptionStatus],
         terminated: bool,
     ) -> None:
-        """The step as experience of each of ``others``. Its reward is R_o of that grounding
-        (t_R + R if the step reaches its beta); its transition is terminal at its subgoal,
-        where its operator stops applying (it failed), or at the task's end."""
+        """The step as experience of each of ``others`` (each state: the observation and its
+        true latent vector). Its reward is R_o of that grounding (t_R + R if the step reaches
+        its beta); its transition is terminal at its subgoal, where its operator stops
+        applying (it failed), or at the task's end."""
         buffer = self.learner(option).buffer
         for other in others:
             now = after[other]
             r = reward + self.config.subgoal_reward if now.terminated else reward
             done = now.terminated or not now.applicable or terminated
-            image, vector = self.abstract_state(other, obs)
-            next_image, next_vector = self.abstract_state(other, next_obs)
+            image, vector = self.abstract_state(other, *state)
+            next_image, next_vector = self.abstract_state(other, *next_state)
             buffer.add(image, vector, action, r, next_image, next_vector, done)
 
     # --- learning ----------------------------------------------------------------------------
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        """A training phase: each option's learner does its share of the updates."""
-        return {
+        """A training phase: each option's learner does its share of the updates, then the
+        grounding network its own."""
+        losses = {
             lifted.split("/")[0]: learner.train(self.config, rng)
             for lifted, learner in sorted(self.learners.items())
         }
+        if self.grounding is not None:
+            losses[GROUNDING] = self.grounding.train(rng)
+        return losses
 
     def greedy(self) -> GreedyHDRePReL:
         return GreedyHDRePReL(self)
@@ -361,10 +456,13 @@ class HDRePReLAgent:
                 "replans": executor.replans,
                 "stuck": executor.stuck,
             },
+            "grounding": None if self.grounding is None else self.grounding.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore the learners and the executor of a checkpoint."""
+        """Restore the learners, the grounding network and the executor of a checkpoint."""
+        if self.grounding is not None:
+            self.grounding.load_state_dict(state["grounding"])
         for lifted, learner_state in state["learners"].items():
             name, args = state["groundings"][lifted]
             self.learner(Option(name, tuple(args))).load_state_dict(learner_state)
@@ -380,15 +478,17 @@ class HDRePReLAgent:
         self.executor.stuck = e["stuck"]
 
     def network_states(self) -> dict[str, dict[str, Any]]:
-        """The networks alone, by lifted option: what a transfer (+T) takes along."""
-        return {k: v.dqn.network_state() for k, v in self.learners.items()}
+        """The networks alone, by lifted option (and the grounding network): what a transfer
+        (+T) takes along."""
+        networks = {k: v.dqn.network_state() for k, v in self.learners.items()}
+        return _with_grounder(networks, self.grounder)
 
     def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
         """Start each lifted option's network from ``networks`` (fresh buffers)."""
-        self._transfer = dict(networks)
+        self._transfer = _load_grounder(dict(networks), self.grounder)
         for lifted, learner in self.learners.items():
-            if lifted in networks:
-                learner.dqn.load_networks_from(networks[lifted])
+            if lifted in self._transfer:
+                learner.dqn.load_networks_from(self._transfer[lifted])
 
 
 class GreedyHDRePReL:
@@ -430,17 +530,21 @@ class GreedyDQN:
 
     gave_up = False
 
-    def __init__(self, dqn: DoubleDQN) -> None:
+    def __init__(self, dqn: DoubleDQN, grounder: LatentGrounder | None = None) -> None:
         self.dqn = dqn
+        self.grounder = grounder
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         pass
 
     def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
-        return self.dqn.act(obs["image"], obs["objects"], epsilon, rng)
+        dqn, image, vector = self.policy_input(obs)
+        return dqn.act(image, vector, epsilon, rng)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        return self.dqn, obs["image"], obs["objects"]
+        if self.grounder is None:
+            return self.dqn, obs["image"], obs["objects"]
+        return self.dqn, obs["image"], _joined(self.grounder.read_one(obs["image"]), obs)
 
     def observe(
         self,
@@ -458,20 +562,41 @@ class GreedyDQN:
 class DQNAgent(GreedyDQN):
     """The paper's baseline: one double DQN on the CNN embedding of the image joined with
     the whole object vector, the same network sizes, the environment's reward. It acts as
-    its greedy policy does (with epsilon) and also stores what it sees."""
+    its greedy policy does (with epsilon) and also stores what it sees. With a grounding
+    network, the vector starts with the whole latent vector (true values when stored, the
+    network's reading when acting)."""
 
-    loss_names = ("q",)
     replans = None  # no planner
 
     def __init__(
-        self, config: TrainConfig, image_shape: tuple[int, int, int], vector_dim: int
+        self,
+        config: TrainConfig,
+        image_shape: tuple[int, int, int],
+        vector_dim: int,
+        grounder: LatentGrounder | None = None,
     ) -> None:
         self.config = config
-        dqn = DoubleDQN(dqn_config(config), image_shape, vector_dim)
-        super().__init__(dqn)
+        dim = vector_dim + (0 if grounder is None else grounder.dim)
+        dqn = DoubleDQN(dqn_config(config), image_shape, dim)
+        super().__init__(dqn, grounder)
+        self.grounding = None if grounder is None else _Grounding(grounder, config.grounding_every)
         self.learner = _Learner(
-            dqn, ReplayBuffer(config.buffer_size, image_shape, vector_dim), True, config.n_step
+            dqn, ReplayBuffer(config.buffer_size, image_shape, dim), True, config.n_step
         )
+
+    @property
+    def loss_names(self) -> tuple[str, ...]:
+        return ("q",) if self.grounding is None else ("q", GROUNDING)
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        if self.grounding is not None:
+            self.grounding.reset(obs, info)
+
+    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+        if self.grounding is None:
+            return super().act(obs, epsilon, rng)
+        vector = _joined(self.grounding.read(obs), obs)
+        return self.dqn.act(obs["image"], vector, epsilon, rng)
 
     def observe(
         self,
@@ -483,31 +608,68 @@ class DQNAgent(GreedyDQN):
         terminated: bool,
         truncated: bool,
     ) -> None:
+        vector, next_vector = obs["objects"], next_obs["objects"]
+        if self.grounding is not None:
+            before, after = self.grounding.observe(next_obs, info)
+            vector, next_vector = _joined(before, obs), _joined(after, next_obs)
         self.learner.store(
             obs["image"],
-            obs["objects"],
+            vector,
             action,
             reward,
             next_obs["image"],
-            next_obs["objects"],
+            next_vector,
             terminated,
             terminated or truncated,
         )
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        return {"q": self.learner.train(self.config, rng)}
+        losses = {"q": self.learner.train(self.config, rng)}
+        if self.grounding is not None:
+            losses[GROUNDING] = self.grounding.train(rng)
+        return losses
 
     def greedy(self) -> GreedyDQN:
-        return GreedyDQN(self.learner.dqn)
+        return GreedyDQN(self.learner.dqn, self.grounder)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"learners": {"q": self.learner.state_dict()}}
+        return {
+            "learners": {"q": self.learner.state_dict()},
+            "grounding": None if self.grounding is None else self.grounding.state_dict(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learner.load_state_dict(state["learners"]["q"])
+        if self.grounding is not None:
+            self.grounding.load_state_dict(state["grounding"])
 
     def network_states(self) -> dict[str, dict[str, Any]]:
-        return {"q": self.learner.dqn.network_state()}
+        return _with_grounder({"q": self.learner.dqn.network_state()}, self.grounder)
 
     def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
-        self.learner.dqn.load_networks_from(networks["q"])
+        rest = _load_grounder(dict(networks), self.grounder)
+        self.learner.dqn.load_networks_from(rest["q"])
+
+
+def _joined(latent: Vector, obs: Observation) -> Vector:
+    """The baseline's vector with a grounding network: the latent vector, then the objects."""
+    return np.concatenate((latent, obs["objects"]))
+
+
+def _with_grounder(
+    networks: dict[str, dict[str, Any]], grounder: LatentGrounder | None
+) -> dict[str, dict[str, Any]]:
+    if grounder is not None:
+        networks[GROUNDING] = grounder.network_state()
+    return networks
+
+
+def _load_grounder(
+    networks: dict[str, dict[str, Any]], grounder: LatentGrounder | None
+) -> dict[str, dict[str, Any]]:
+    """Load the grounding network of ``networks`` (if both sides have one) into
+    ``grounder``; the other networks."""
+    state = networks.pop(GROUNDING, None)
+    if grounder is not None and state is not None:
+        grounder.load_network(state)
+    return networks

@@ -18,6 +18,8 @@ DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
+LEGACY_DEFAULTS = {"ground_latents": False}
+"""What a saved config that lacks a field was trained with (the field came later)."""
 
 
 def _f(default: Any, help: str) -> Any:
@@ -81,6 +83,14 @@ class TrainConfig:
         "also learn each lifted option from every step as its other applicable groundings "
         "would have seen it (one-step transitions; see README)",
     )
+    ground_latents: bool = _f(
+        True,
+        "train a grounding network on the latent facts of training steps (where the taxi or "
+        "the agent is); options with the img: literal, and the baseline, get its reading of "
+        "the image as input (see README)",
+    )
+    grounding_every: int = _f(8, "environment steps per update of the grounding network")
+    grounding_lr: float = _f(3e-3, "Adam learning rate of the grounding network")
     # --- evaluation and bookkeeping ---
     eval_every: int = _f(5_000, "environment steps between greedy evaluations")
     eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
@@ -118,6 +128,8 @@ class TrainConfig:
             ("epsilon_end", 0.0 <= self.epsilon_end <= self.epsilon_start, "in [0, epsilon_start]"),
             ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
             ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+            ("grounding_every", self.grounding_every >= 1, "at least 1"),
+            ("grounding_lr", self.grounding_lr > 0, "positive"),
             ("eval_every", self.eval_every >= 1, "at least 1"),
             ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
             ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
@@ -144,7 +156,8 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown config fields {unknown}")
         values: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
+            k: tuple(v) if isinstance(v, list) else v
+            for k, v in {**LEGACY_DEFAULTS, **data}.items()
         }
         return cls(**values)
 

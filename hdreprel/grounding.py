@@ -6,9 +6,9 @@ which only the image shows, with X's cell in the vector, and TD learning never f
 agent in the embedding precisely enough (README, "Craftworld"). The facts that the executor
 reads anyway during training say where the agent is, so a small network can learn it by
 supervision: the domain file declares what (``latent_field/1``, a cell codec per latent
-fact), ``LatentGrounder`` learns to classify the row and the column of each latent cell from
-the image, and every option whose closure names the ``img:`` literal gets that reading as
-more input entries (a one-hot row and column).
+fact), ``LatentGrounder`` learns to classify the cell of each latent fact from the image,
+and every option whose closure names the ``img:`` literal gets that reading as more input
+entries (a one-hot row and column).
 
 Training and acting read them differently: a stored transition holds the true values (from
 the facts), so the Q-networks learn on exact inputs from the first step; acting and
@@ -44,8 +44,9 @@ class GroundingNetwork(nn.Module):
     stands on whatever map. The Q-networks' CNN (Table I) flattens positions into features;
     trained to classify the cell it learned the maps it had seen rather than the pixel
     (measured: README, "Grounding"). A cell field's scale must be the image's height and
-    width: one pixel per cell. A row's logit is the log-sum-exp of its pixels' logits, a
-    column's likewise; "absent" has a learned logit of its own.
+    width: one pixel per cell. A field's cell is classified over all pixels at once (a
+    misfiring pixel then competes with the true one instead of adding to a row's or a
+    column's score); "absent" has a learned logit of its own.
     """
 
     def __init__(self, image_shape: ImageShape, scales: tuple[int, ...], width: int = 16) -> None:
@@ -58,7 +59,6 @@ class GroundingNetwork(nn.Module):
                     f"(one per cell); the image is {h}x{w}"
                 )
         self.fields = len(scales)
-        self.heads = tuple(s + 1 for s in scales for _ in range(2))
         self.pixels = nn.Sequential(
             nn.Linear(c * 9, width),  # the 3x3 layer, on each pixel's neighbourhood
             nn.ReLU(),
@@ -69,16 +69,15 @@ class GroundingNetwork(nn.Module):
         self.absent = nn.Parameter(torch.zeros(self.fields))
 
     def forward(self, images: Tensor) -> list[Tensor]:
-        """Per head, the logits ``(B, scale + 1)`` of a batch of images."""
-        n, _, h, w = images.shape
+        """Per latent field, the logits ``(B, H * W + 1)`` of its cell (row-major), then of
+        "absent", for a batch of images."""
+        n = images.shape[0]
         patches = F.unfold(images, 3, padding=1).transpose(1, 2)  # (n, h * w, c * 9)
-        maps = self.pixels(patches).view(n, h, w, self.fields)
-        out = []
-        for f in range(self.fields):
-            absent = self.absent[f].expand(n, 1)
-            out.append(torch.cat((maps[..., f].logsumexp(dim=2), absent), dim=1))  # rows
-            out.append(torch.cat((maps[..., f].logsumexp(dim=1), absent), dim=1))  # columns
-        return out
+        maps = self.pixels(patches)  # (n, h * w, fields)
+        return [
+            torch.cat((maps[..., f], self.absent[f].expand(n, 1)), dim=1)
+            for f in range(self.fields)
+        ]
 
 
 class LatentGrounder:
@@ -116,12 +115,11 @@ class LatentGrounder:
         self.image_scale = image_scale
         self.network = GroundingNetwork(image_shape, self.scales)
         self.optimizer = torch.optim.Adam(self.network.parameters(), lr=lr)
-        # head h (a row or a column) has scales[h // 2] values and its one-hot starts here
-        self._head_sizes = np.repeat(np.asarray(self.scales, dtype=np.int64), 2)
-        self._head_offsets = np.concatenate(([0], np.cumsum(self._head_sizes)[:-1]))
-        self._field_offsets = self._head_offsets[::2]
+        self._scales = np.asarray(self.scales, dtype=np.int64)
+        # field f's latent entries (a one-hot row, then a one-hot column) start here
+        self._offsets = np.concatenate(([0], np.cumsum(2 * self._scales)[:-1]))
         self._images = np.zeros((capacity, *image_shape), dtype=np.uint8)
-        self._classes = np.zeros((capacity, len(self._head_sizes)), dtype=np.int64)
+        self._classes = np.zeros((capacity, len(self.scales)), dtype=np.int64)
         self._size = 0
         self._position = 0
         self._reads = 0
@@ -130,14 +128,14 @@ class LatentGrounder:
     @property
     def dim(self) -> int:
         """Entries of the latent vector."""
-        return int(self._head_sizes.sum())
+        return int(2 * self._scales.sum())
 
     def entries(self, fields: Iterable[int]) -> npt.NDArray[np.int64]:
         """The latent-vector entries of the given latent fields, in the given order."""
         idx = [
             i
             for f in fields
-            for i in range(self._field_offsets[f], self._field_offsets[f] + 2 * self.scales[f])
+            for i in range(self._offsets[f], self._offsets[f] + 2 * self.scales[f])
         ]
         return np.asarray(idx, dtype=np.int64)
 
@@ -147,17 +145,19 @@ class LatentGrounder:
     # --- the values ---------------------------------------------------------------------------
 
     def classes(self, facts: Iterable[str]) -> npt.NDArray[np.int64]:
-        """Per head, the class the facts give: the row or column index, or the head's size
-        when the fact holds nowhere."""
-        values = self.layout.encode(facts).astype(np.float64)
-        index = np.rint(values * self._head_sizes) - 1
-        return np.where(values > 0, index, self._head_sizes).astype(np.int64)
+        """Per latent field, the class the facts give: the cell ``row * scale + column``, or
+        ``scale**2`` when the fact holds nowhere."""
+        values = self.layout.encode(facts).astype(np.float64).reshape(-1, 2)
+        row, col = (np.rint(values * self._scales[:, None]).astype(np.int64) - 1).T
+        return np.where(values[:, 0] > 0, row * self._scales + col, self._scales**2)
 
     def encode(self, classes: npt.NDArray[np.int64]) -> npt.NDArray[np.float32]:
-        """The latent vectors ``(B, dim)`` of per-head classes ``(B, heads)``."""
+        """The latent vectors ``(B, dim)`` of per-field classes ``(B, fields)``."""
         out = np.zeros((len(classes), self.dim), dtype=np.float32)
-        rows, heads = np.nonzero(classes < self._head_sizes)
-        out[rows, self._head_offsets[heads] + classes[rows, heads]] = 1.0
+        batch, fields = np.nonzero(classes < self._scales**2)
+        k, scale, offset = classes[batch, fields], self._scales[fields], self._offsets[fields]
+        out[batch, offset + k // scale] = 1.0
+        out[batch, offset + scale + k % scale] = 1.0
         return out
 
     def truth(self, facts: Iterable[str]) -> npt.NDArray[np.float32]:
@@ -168,8 +168,8 @@ class LatentGrounder:
     def read(self, images: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """The latent vectors the network reads off a batch of images ``(B, C, H, W)``."""
         with torch.inference_mode():
-            heads = self.network(torch.from_numpy(images))
-            classes = torch.stack([h.argmax(dim=1) for h in heads], dim=1).numpy()
+            logits = self.network(torch.from_numpy(images))
+            classes = torch.stack([x.argmax(dim=1) for x in logits], dim=1).numpy()
         return self.encode(classes)
 
     def read_one(
@@ -206,9 +206,9 @@ class LatentGrounder:
         idx = rng.integers(self._size, size=self.batch_size)
         images = torch.from_numpy(self._images[idx]).float().div_(self.image_scale)
         classes = torch.from_numpy(self._classes[idx])
-        heads = self.network(images)
+        logits = self.network(images)
         loss = sum(
-            (F.cross_entropy(h, classes[:, i]) for i, h in enumerate(heads)),
+            (F.cross_entropy(x, classes[:, i]) for i, x in enumerate(logits)),
             torch.zeros(()),
         )
         self.optimizer.zero_grad(set_to_none=True)

@@ -7,6 +7,10 @@ literals, the observation declaration says which fields encode them, role-first
 (``observation:option_input_fields/5``), so drop(p1) and drop(p3) read the same layout from
 different slots and no other passenger's entries appear. Nothing here knows a domain.
 The join itself happens in the option's network (hdreprel.nets.QNetwork).
+
+With a grounding network (hdreprel.grounding), the structured input starts with the latent
+entries that the closure's ``img:`` literals name (``observation:option_latent_fields/3``):
+the true values in stored transitions, the network's reading of the image when acting.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from hdreprel.grounding import LatentGrounder
 from hdreprel.prolog import Domain, Option
 
 FloatArray = npt.NDArray[np.float32]
@@ -23,11 +28,12 @@ FloatArray = npt.NDArray[np.float32]
 
 @dataclass(frozen=True)
 class InputSpec:
-    """The shape of a lifted option's abstract state: whether it sees the image, and how
-    many structured entries it reads."""
+    """The shape of a lifted option's abstract state: whether it sees the image, how many
+    entries its vector has, and how many of them (the first) are grounded latent values."""
 
     uses_image: bool
     vector_dim: int
+    latent_dim: int = 0
 
 
 @dataclass
@@ -40,23 +46,39 @@ class AbstractionInputs:
 
     domain: Domain
     slots: int
+    grounder: LatentGrounder | None = None
+    """With one, each option's vector starts with its entries of the latent vector."""
     _entries: dict[Option, npt.NDArray[np.int64]] = field(default_factory=dict)
+    _latent: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)
     _specs: dict[str, InputSpec] = field(default_factory=dict)
 
     def spec(self, option: Option) -> InputSpec:
         """The input shape of ``option``'s lifted option, the same for every grounding."""
         lifted = option.lifted
+        structured = len(self.entries(option))
         if lifted not in self._specs:
             closure = self.domain.lifted_closure(option.name, len(option.args))
-            self._specs[lifted] = InputSpec(bool(closure.latent), len(self.entries(option)))
+            latent = len(self.latent_entries(option))
+            self._specs[lifted] = InputSpec(bool(closure.latent), latent + structured, latent)
         spec = self._specs[lifted]
-        if len(self.entries(option)) != spec.vector_dim:
+        if structured != spec.vector_dim - spec.latent_dim:
             raise ValueError(
-                f"{option} selects {len(self.entries(option))} structured entries but other "
-                f"groundings of {lifted} select {spec.vector_dim}: the domain's observation "
-                f"declaration gives its objects fields of different sizes"
+                f"{option} selects {structured} structured entries but other groundings of "
+                f"{lifted} select {spec.vector_dim - spec.latent_dim}: the domain's "
+                f"observation declaration gives its objects fields of different sizes"
             )
         return spec
+
+    def latent_entries(self, option: Option) -> npt.NDArray[np.int64]:
+        """The latent-vector entries of ``option``'s ``img:`` literals (none without a
+        grounder)."""
+        lifted = option.lifted
+        if lifted not in self._latent:
+            if self.grounder is None:
+                self._latent[lifted] = np.zeros(0, dtype=np.int64)
+            else:
+                self._latent[lifted] = self.grounder.entries(self.domain.latent_fields(option))
+        return self._latent[lifted]
 
     def entries(self, option: Option) -> npt.NDArray[np.int64]:
         """The object-vector entries that form ``option``'s structured input, role-first."""
@@ -65,6 +87,14 @@ class AbstractionInputs:
             self._entries[option] = layout.entries(self.domain.input_fields(option, self.slots))
         return self._entries[option]
 
-    def select(self, option: Option, objects: FloatArray) -> FloatArray:
-        """``option``'s structured features in an object vector."""
-        return np.take(objects, self.entries(option))
+    def select(
+        self, option: Option, objects: FloatArray, latent: FloatArray | None = None
+    ) -> FloatArray:
+        """``option``'s vector: its entries of the latent vector ``latent`` (with a grounder),
+        then its structured features in the object vector."""
+        structured = np.take(objects, self.entries(option))
+        if self.grounder is None:
+            return structured
+        if latent is None:
+            raise ValueError(f"{option}: grounded inputs need the latent vector")
+        return np.concatenate((np.take(latent, self.latent_entries(option)), structured))

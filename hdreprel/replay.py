@@ -256,18 +256,7 @@ class ReplayBuffer:
         """The stored form of one or more images; a ValueError if it would not be exact."""
         if self.image_scale is None:
             return image
-        scale = np.float32(self.image_scale)
-        with np.errstate(invalid="ignore"):  # NaN or out of range: caught just below
-            codes: npt.NDArray[np.uint8] = np.rint(image * scale).astype(np.uint8)
-        # Decoding (the same float32 division as _decode) must give the image back; a value
-        # out of [0, 255 / scale] wraps around in uint8 and fails this too, and so does NaN.
-        if not np.array_equal(codes / scale, image):
-            raise ValueError(
-                f"image values are not multiples of 1/{self.image_scale} in "
-                f"[0, {255 / self.image_scale:g}]: uint8 codes would not store them exactly "
-                "(pass image_scale=None to store float32)"
-            )
-        return codes
+        return image_codes(image, self.image_scale)
 
     def _decode(self, stored: npt.NDArray[Any]) -> Tensor:
         """Float32 images from stored ones; the same float32 division ``_encode`` checked."""
@@ -275,3 +264,20 @@ class ReplayBuffer:
         if self.image_scale is None:
             return images
         return images.to(torch.float32).div_(self.image_scale)
+
+
+def image_codes(image: npt.NDArray[np.float32], image_scale: int) -> npt.NDArray[np.uint8]:
+    """The ``uint8`` codes ``value * image_scale`` of one or more images; a ValueError if
+    ``codes / image_scale`` would not give them back bit for bit."""
+    scale = np.float32(image_scale)
+    with np.errstate(invalid="ignore"):  # NaN or out of range: caught just below
+        codes: npt.NDArray[np.uint8] = np.rint(image * scale).astype(np.uint8)
+    # Decoding (the same float32 division as _decode) must give the image back; a value
+    # out of [0, 255 / scale] wraps around in uint8 and fails this too, and so does NaN.
+    if not np.array_equal(codes / scale, image):
+        raise ValueError(
+            f"image values are not multiples of 1/{image_scale} in "
+            f"[0, {255 / image_scale:g}]: uint8 codes would not store them exactly "
+            "(pass image_scale=None to store float32)"
+        )
+    return codes

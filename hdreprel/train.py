@@ -40,11 +40,12 @@ import gymnasium
 import numpy as np
 import torch
 
-from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions
+from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions, make_grounder
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.dqn import configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
 from hdreprel.errors import CheckpointError, TrainingInterrupted
+from hdreprel.grounding import GROUNDING
 from hdreprel.prolog import load_domain
 
 Agent = HDRePReLAgent | DQNAgent
@@ -100,7 +101,10 @@ def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
     image_shape = tuple(image_space.shape)
     vector_dim = int(vector_space.shape[0])
     if config.agent == "dqn":
-        return DQNAgent(config, image_shape, vector_dim)  # type: ignore[arg-type]
+        grounder = None
+        if config.ground_latents:  # the baseline reads the domain file for this alone
+            grounder = make_grounder(config, load_domain(config.domain), image_shape)  # type: ignore[arg-type]
+        return DQNAgent(config, image_shape, vector_dim, grounder)  # type: ignore[arg-type]
     domain = load_domain(config.domain)
     goal = task_preset(config.domain, config.task).goal
     slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
@@ -387,6 +391,8 @@ def _train(
     eval_envs = [make_env(config) for _ in range(config.eval_episodes)]
     agent = build_agent(config, env)
     columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
+    if agent.grounder is not None:
+        columns += ("grounding_error",)  # training steps whose latent reading was wrong
 
     if resume:
         state = folder.load_checkpoint()
@@ -445,6 +451,9 @@ def _train(
         for name in agent.loss_names:
             row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
             losses[name] = []
+        if agent.grounder is not None:
+            error = agent.grounder.error_rate()
+            row["grounding_error"] = "" if error is None else error
         recent.clear()
         rows.append({k: _format(v) for k, v in row.items()})
         folder.write_metrics(rows, columns)
@@ -513,7 +522,8 @@ def _train(
             with timers.time("update"):
                 for name, values in agent.train(rng).items():
                     losses[name].extend(values)
-                    updates += len(values)
+                    if name != GROUNDING:
+                        updates += len(values)
         if step % config.eval_every == 0 or step == config.steps:
             last = record_eval()
         if step % config.checkpoint_every == 0 or step == config.steps:
@@ -553,6 +563,11 @@ def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, An
         raise CheckpointError(
             f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
             f"start a {config.agent} run on {config.domain}"
+        )
+    if theirs.ground_latents != config.ground_latents:
+        raise CheckpointError(
+            f"--from {run}: its networks were trained with ground_latents="
+            f"{theirs.ground_latents}; this run has ground_latents={config.ground_latents}"
         )
     networks: dict[str, dict[str, Any]] = source.load_checkpoint()["networks"]
     return networks

@@ -99,6 +99,9 @@ def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -
     assert isinstance(agent, HDRePReLAgent)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
+    assert agent.grounding is not None
+    start = agent.grounding.truth  # the agent's cell (0, 0), as the facts give it
+    np.testing.assert_array_equal(np.flatnonzero(start), [0, 10])  # row 0, column 0
     assert agent.executor.current == Option("go_to", ("axe",))
     agent.act(obs, 0.0, np.random.default_rng(0))
     next_obs, reward, terminated, truncated, info = env.step(RIGHT)
@@ -110,8 +113,8 @@ def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -
         assert len(learner.buffer) == 0
         return
     # go_to(hammer) reached its subgoal (R + t_R, terminal); go_to(wheat) moved on (R)
-    hammer = agent.abstract_state(Option("go_to", ("hammer",)), obs)[1]
-    wheat = agent.abstract_state(Option("go_to", ("wheat",)), obs)[1]
+    hammer = agent.abstract_state(Option("go_to", ("hammer",)), obs, start)[1]
+    wheat = agent.abstract_state(Option("go_to", ("wheat",)), obs, start)[1]
     b = learner.buffer
     assert len(b) == 2
     got = {

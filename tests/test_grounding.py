@@ -24,12 +24,12 @@ def test_latent_layout_and_truth() -> None:
     ]
     grounder = LatentGrounder(layout, (1, 8, 8), batch_size=4, capacity=10)
     facts = ["taxi_at(cell(7,0))", "at(p1,r)"]
-    np.testing.assert_array_equal(grounder.classes(facts), [7, 0])
+    np.testing.assert_array_equal(grounder.classes(facts), [56])  # row 7 * 8 + column 0
     truth = grounder.truth(facts)  # one-hot row 7, then one-hot column 0
     assert grounder.dim == 16 and truth.shape == (16,)
     np.testing.assert_array_equal(np.flatnonzero(truth), [7, 8])
-    # a latent fact that holds nowhere is the last class of each head, all zeros as input
-    np.testing.assert_array_equal(grounder.classes([]), [8, 8])
+    # a latent fact that holds nowhere is the last class, all zeros as input
+    np.testing.assert_array_equal(grounder.classes([]), [64])
     np.testing.assert_array_equal(grounder.truth([]), np.zeros(16))
     np.testing.assert_array_equal(grounder.entries([0]), np.arange(16))
 

@@ -77,8 +77,8 @@ def test_checkpoint_round_trip(taxi_run: Path) -> None:
     assert state["step"] == 1200
     # a learner exists for each lifted option the run has executed, networks and all
     assert "pick/1" in state["networks"]
-    assert set(state["networks"]) == set(state["agent"]["learners"])
-    assert set(state["networks"]) <= {"pick/1", "drop/1"}
+    assert set(state["networks"]) == {*state["agent"]["learners"], "grounding"}
+    assert set(state["networks"]) <= {"pick/1", "drop/1", "grounding"}
 
 
 def test_resume_after_sigterm_matches_uninterrupted_run(taxi_run: Path, tmp_path: Path) -> None:
@@ -140,7 +140,8 @@ def test_craftworld_runs_and_resumes_exactly(tmp_path: Path) -> None:
     config = tiny(domain="craftworld", task="make_bread", steps=600, eval_every=300)
     out = tmp_path / "craft"
     train(config, out, progress=False)
-    assert set(RunFolder(out).load_checkpoint()["networks"]) <= {"go_to/1", "pick/1", "drop/1"}
+    networks = set(RunFolder(out).load_checkpoint()["networks"])
+    assert networks <= {"go_to/1", "pick/1", "drop/1", "grounding"}
     halves = tmp_path / "halves"
     train(dataclasses.replace(config, steps=300), halves, progress=False)
     train(config, halves, resume=True, progress=False)
