@@ -150,7 +150,7 @@ class _Learner:
     def train(self, config: TrainConfig, rng: np.random.Generator) -> list[float]:
         self.update_credit += config.updates_per_step * self.new_transitions
         self.new_transitions = 0
-        if len(self.buffer) < config.learning_starts:
+        if len(self.buffer) < config.batch_size:
             return []
         n = int(self.update_credit)
         self.update_credit -= n

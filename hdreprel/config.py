@@ -71,7 +71,12 @@ class TrainConfig:
         "updates per collected transition in a training phase "
         "(split among option agents by what each collected)",
     )
-    learning_starts: int = _f(1_000, "transitions an agent's buffer holds before it trains")
+    learning_starts: int = _f(
+        1_000,
+        "environment steps before the first training phase; from then on each option agent "
+        "trains once its buffer holds a batch (a rare option, Craftworld's pick, would "
+        "otherwise wait for its own 1000 transitions)",
+    )
     epsilon_start: float = _f(1.0, "initial exploration rate")
     epsilon_end: float = _f(
         0.1, "final exploration rate (0.05 left whole depot pairs unlearned; see README)"

@@ -518,7 +518,7 @@ def _train(
             obs, info = env.reset()
             agent.reset(obs, info)
             ep_return, ep_length = 0.0, 0
-        if step % config.collect_steps == 0:
+        if step % config.collect_steps == 0 and step >= config.learning_starts:
             with timers.time("update"):
                 for name, values in agent.train(rng).items():
                     losses[name].extend(values)
