@@ -97,6 +97,7 @@ def dqn_config(config: TrainConfig) -> DQNConfig:
         huber_delta=config.huber_delta,
         target_tau=config.target_tau,
         grad_clip=config.grad_clip,
+        update_dtype=config.update_dtype,
     )
 
 

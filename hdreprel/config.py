@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from hdreprel.dqn import UPDATE_DTYPES
+
 DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
@@ -63,6 +65,11 @@ class TrainConfig:
     n_step: int = _f(
         3,
         "steps of the multi-step return each transition learns from (1: plain one-step double DQN)",
+    )
+    update_dtype: str = _f(
+        "float32",
+        "dtype of the updates' matrix products: float32 or bfloat16 (the Q-value head, the "
+        "loss and Adam stay float32; see README, Benchmarks)",
     )
     # --- batch-mode cadence and exploration (the paper gives none) ---
     collect_steps: int = _f(100, "environment steps collected between two training phases")
@@ -120,6 +127,7 @@ class TrainConfig:
             ("huber_delta", self.huber_delta > 0, "positive"),
             ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
             ("grad_clip", self.grad_clip > 0, "positive"),
+            ("update_dtype", self.update_dtype in UPDATE_DTYPES, f"one of {UPDATE_DTYPES}"),
             ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
             ("n_step", self.n_step >= 1, "at least 1"),
             ("collect_steps", self.collect_steps >= 1, "at least 1"),

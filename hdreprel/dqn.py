@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +64,9 @@ def double_dqn_targets(
     return rewards + gamma * (1.0 - dones) * next_value
 
 
+UPDATE_DTYPES = ("float32", "bfloat16")
+
+
 def _f(default: Any, help: str) -> Any:
     return field(default=default, metadata={"help": help})
 
@@ -96,6 +99,11 @@ class DQNConfig:
     channels: tuple[int, ...] = _f((16, 32), "output channels of the conv layers")
     kernel: int = _f(4, "conv kernel size, stride 1 (paper Table I)")
     n_actions: int = _f(6, "number of discrete actions (paper Table I)")
+    update_dtype: str = _f(
+        "float32",
+        "dtype of the update's matrix products: float32, or bfloat16 (the Q-value head, the "
+        "loss, the gradients' sum and Adam stay float32)",
+    )
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -111,6 +119,7 @@ class DQNConfig:
             ("channels", len(self.channels) >= 1 and min(self.channels) >= 1, "positive sizes"),
             ("kernel", self.kernel >= 1, "at least 1"),
             ("n_actions", self.n_actions >= 1, "at least 1"),
+            ("update_dtype", self.update_dtype in UPDATE_DTYPES, f"one of {UPDATE_DTYPES}"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -161,6 +170,35 @@ class DoubleDQN:
             offset += p.numel()
         self._steps: Tensor | None = None  # see _fused_adam_step
         self.optimizer = self._new_optimizer()
+        # A bfloat16 update runs on bfloat16 copies of both networks but for their Q-value
+        # heads, which they share with the float32 networks. Each network's other parameters
+        # are views of one flat tensor, so one copy refreshes a copy before each update; their
+        # gradients go to one bfloat16 buffer, then one copy puts them into the float32 one.
+        self._low: tuple[QNetwork, QNetwork, Tensor, Tensor, Tensor, Tensor] | None = None
+        self._low_grads: list[Tensor] = self._grads
+        self._low_buffer: Tensor | None = None
+        if config.update_dtype == "bfloat16":
+            online_low, online_low_flat = _low_precision(self.online)
+            target_low, target_low_flat = _low_precision(self.target)
+            body = online_low_flat.numel()
+            online_flat = _flatten_parameters(self._online_params)
+            target_flat = _flatten_parameters(self._target_params)
+            self._low_buffer = torch.zeros(body, dtype=torch.bfloat16)
+            self._low_grads, offset = [], 0
+            for p, g in zip(online_low.parameters(), self._grads, strict=True):
+                if p.dtype == torch.bfloat16:
+                    self._low_grads.append(self._low_buffer[offset : offset + p.numel()].view_as(p))
+                    offset += p.numel()
+                else:
+                    self._low_grads.append(g)
+            self._low = (
+                online_low,
+                target_low,
+                online_low_flat,
+                target_low_flat,
+                online_flat[:body],
+                target_flat[:body],
+            )
         self.updates = 0
         """Gradient steps taken so far (it times the target network's steps)."""
 
@@ -214,20 +252,27 @@ class DoubleDQN:
         config = self.config
         n = len(batch)
         with torch.inference_mode():  # nothing here is differentiated
-            images = None
+            online, target = self.online, self.target
+            images = next_images = None
             if batch.images is not None and batch.next_images is not None:
                 images = torch.cat((batch.images, batch.next_images))
             vectors = torch.cat((batch.vectors, batch.next_vectors))
-            q_both, tape = self.online.forward_taped(images, vectors)
+            if self._low is not None:
+                online, target, online_low, target_low, online_body, target_body = self._low
+                online_low.copy_(online_body)
+                target_low.copy_(target_body)
+                vectors = vectors.to(torch.bfloat16)
+                images = None if images is None else images.to(torch.bfloat16)
+            q_both, tape = online.forward_taped(images, vectors)
             q = q_both[:n]
+            if images is not None:
+                next_images = images[n:]
             targets = double_dqn_targets(
                 batch.rewards,
                 batch.dones,
                 torch.pow(config.gamma, batch.steps),
                 q_both[n:],
-                self.target.forward_taped(
-                    batch.next_images, batch.next_vectors, tape.first_patches(n)
-                )[0],
+                target.forward_taped(next_images, vectors[n:], tape.first_patches(n))[0],
             )
             taken = batch.actions.unsqueeze(1)
             q_taken = q.gather(1, taken).squeeze(1)
@@ -235,7 +280,9 @@ class DoubleDQN:
             # The mean Huber loss's derivative: each error clipped to +-delta, over n.
             error = (q_taken - targets).clamp_(-config.huber_delta, config.huber_delta)
             grad_q = torch.zeros_like(q).scatter_(1, taken, error.div_(n).unsqueeze(1))
-            self.online.gradients(tape, grad_q, self._grads)
+            online.gradients(tape, grad_q, self._low_grads)
+            if self._low_buffer is not None:
+                self._grad_buffer[: self._low_buffer.numel()].copy_(self._low_buffer)
             if config.grad_clip is not None:
                 _clip_grad_norm_(self._grad_buffer, config.grad_clip)
         with torch.no_grad():  # not in inference mode: Adam's state outlives the update
@@ -340,6 +387,28 @@ class DoubleDQN:
         self.online.load_state_dict(other_state["online"])
         self.target.load_state_dict(other_state["target"])
         self.optimizer = self._new_optimizer()
+
+
+def _flatten_parameters(params: Sequence[Tensor]) -> Tensor:
+    """Make ``params`` views of one new flat tensor (same values, same order); return it."""
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    offset = 0
+    for p in params:
+        p.data = flat[offset : offset + p.numel()].view_as(p)
+        offset += p.numel()
+    return flat
+
+
+def _low_precision(net: QNetwork) -> tuple[QNetwork, Tensor]:
+    """A bfloat16 copy of ``net`` for updates, sharing its float32 Q-value head, and the flat
+    tensor whose views the copy's other parameters are (in ``parameters()`` order; the head is
+    last)."""
+    head = net.linears[-1]
+    low = copy.deepcopy(net).to(torch.bfloat16)
+    low.requires_grad_(False)
+    low.linears[-1].weight, low.linears[-1].bias = head.weight, head.bias
+    body = [p for p in low.parameters() if p.dtype == torch.bfloat16]
+    return low, _flatten_parameters(body)
 
 
 def _clip_grad_norm_(grads: Tensor, max_norm: float) -> None:

@@ -262,12 +262,13 @@ class _MatmulConv(nn.Module):
         """The gradient of the (channels-last, flat) input ``(n, H * W * C)``; not for the
         first layer."""
         assert self.fold_index is not None
-        grad_patches = torch.mm(grad_out, band[:-1].t())
+        # the sum runs in float32 also in a bfloat16 update: index_add_ is 4x slower in bfloat16
+        grad_patches = torch.mm(grad_out, band[:-1].t()).float()
         h, w, c = self.in_shape
         unit = self.fold_unit
-        grad = grad_out.new_zeros(n, h * w * c // unit, unit)
+        grad = grad_patches.new_zeros(n, h * w * c // unit, unit)
         grad.index_add_(1, self.fold_index, grad_patches.view(n, -1, unit))
-        return grad.view(n, -1)
+        return grad.view(n, -1).to(grad_out.dtype)
 
 
 _MAX_ROW_BAND_WASTE = 1.5
@@ -370,14 +371,16 @@ class QNetwork(nn.Module):
                 raise ValueError("this QNetwork reads an image, got None")
             embedding, conv_tapes = self.encoder.forward_taped(image, first_patches)
             features = torch.cat((embedding, vector), dim=1) if self.vector_dim else embedding
-        inputs = [features]
+        inputs = []
         x = features
         for i, linear in enumerate(self.linears):
+            # the dtype of each layer's weights (one of a bfloat16 update's is float32)
+            x = x.to(linear.weight.dtype)
+            inputs.append(x)
             x = F.linear(x, linear.weight, linear.bias)
             if i + 1 < len(self.linears):
                 # In place: a linear layer's backward needs its input, never its output.
                 x = x.relu_()
-                inputs.append(x)
         return x, Tape(int(vector.shape[0]), conv_tapes, inputs)
 
     def gradients(self, tape: Tape, grad_q: Tensor, out: Sequence[Tensor]) -> None:
@@ -401,6 +404,7 @@ class QNetwork(nn.Module):
         for i in range(len(self.linears) - 1, -1, -1):
             linear = self.linears[i]
             x = tape.linear_inputs[i][:rows]
+            grad = grad.to(x.dtype)
             weight_grad, bias_grad = linear_grads[i]
             torch.mm(grad.t(), x, out=weight_grad)
             torch.sum(grad, 0, out=bias_grad)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from hdreprel.dqn import DoubleDQN, DQNConfig, double_dqn_targets
+from hdreprel.dqn import UPDATE_DTYPES, DoubleDQN, DQNConfig, double_dqn_targets
 from hdreprel.nets import ImageEncoder, QNetwork
 from hdreprel.replay import Batch, ReplayBuffer
 
@@ -402,7 +402,8 @@ def _learn_greedy_policy(dqn: DoubleDQN, buffer: ReplayBuffer, updates: int, see
         dqn.update(buffer.sample(64, rng))
 
 
-def test_learns_a_two_state_chain_through_bootstrapping() -> None:
+@pytest.mark.parametrize("dtype", UPDATE_DTYPES)
+def test_learns_a_two_state_chain_through_bootstrapping(dtype: str) -> None:
     """s0 --a0--> s1 (r 0); s0 --other--> end (r 0.1); s1 --a1--> end (r 1); s1 --other--> end.
 
     Taking a0 in s0 is only right through s1's bootstrapped value (0.99 > 0.1).
@@ -415,7 +416,7 @@ def test_learns_a_two_state_chain_through_bootstrapping() -> None:
         else:
             buffer.add(None, states[0], action, 0.1, None, states[0], True)
         buffer.add(None, states[1], action, 1.0 if action == 1 else 0.0, None, states[1], True)
-    dqn = DoubleDQN(DQNConfig(hidden=(64, 64)), None, 2, seed=0)
+    dqn = DoubleDQN(DQNConfig(hidden=(64, 64), update_dtype=dtype), None, 2, seed=0)
     _learn_greedy_policy(dqn, buffer, 600)
     rng = np.random.default_rng(0)
     assert dqn.act(None, states[0], 0.0, rng) == 0
@@ -424,7 +425,8 @@ def test_learns_a_two_state_chain_through_bootstrapping() -> None:
     assert q0[0] == pytest.approx(0.99, abs=0.1)
 
 
-def test_learns_an_image_bandit() -> None:
+@pytest.mark.parametrize("dtype", UPDATE_DTYPES)
+def test_learns_an_image_bandit(dtype: str) -> None:
     """The right action depends on where the 0.5 pixel is: the encoder's gradient works."""
     images = np.zeros((2, *TAXI_IMAGE), dtype=np.float32)
     images[0, 0, 3, 1] = 0.5  # left half: action 2 (left) pays
@@ -435,7 +437,7 @@ def test_learns_an_image_bandit() -> None:
         for action in range(6):
             reward = 1.0 if action == paying else 0.0
             buffer.add(images[context], empty, action, reward, images[context], empty, True)
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 0, seed=0)
+    dqn = DoubleDQN(DQNConfig(update_dtype=dtype), TAXI_IMAGE, 0, seed=0)
     _learn_greedy_policy(dqn, buffer, 300)
     rng = np.random.default_rng(0)
     assert dqn.act(images[0], empty, 0.0, rng) == 2
@@ -557,3 +559,40 @@ def test_update_is_the_autograd_update(
             expected = dict(getattr(reference, name).named_parameters())
             for key, value in network.named_parameters():
                 torch.testing.assert_close(value, expected[key], **tolerance)
+
+
+@pytest.mark.parametrize(
+    ("image_shape", "vector_dim", "config"),
+    [
+        (TAXI_IMAGE, 27, DQNConfig(update_dtype="bfloat16")),
+        (CRAFT_IMAGE, 48, DQNConfig(update_dtype="bfloat16", grad_clip=None)),
+        (None, 9, DQNConfig(update_dtype="bfloat16", hidden=(32, 16))),
+    ],
+)
+def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(
+    image_shape: tuple[int, int, int] | None, vector_dim: int, config: DQNConfig
+) -> None:
+    """Its loss is the float32 update's within a few parts in a hundred (bfloat16 keeps 8
+    bits of mantissa), every parameter's gradient within 15% of its norm (the first conv
+    layer's, a sum that mostly cancels, is the least precise: about 12% here); the
+    parameters, Adam and the Q-value head stay float32."""
+    batches = _random_batches(3, image_shape, vector_dim)
+    dqn = DoubleDQN(config, image_shape, vector_dim, seed=0)
+    for batch in batches:
+        reference = _AutogradUpdate(dqn)  # float32, from where this learner stands
+        assert dqn.update(batch) == pytest.approx(reference.update(batch), rel=3e-2)
+        expected_grads = {k: p.grad for k, p in reference.online.named_parameters()}
+        for key, value in dqn.online.named_parameters():
+            assert value.dtype == torch.float32 and value.grad is not None
+            expected = expected_grads[key]
+            assert expected is not None
+            error = float(torch.linalg.vector_norm(value.grad - expected))
+            assert error <= 0.15 * float(torch.linalg.vector_norm(expected)) + 1e-6, key
+    # a checkpoint holds float32 networks, and a restored learner updates as the original
+    state = dqn.state_dict()
+    assert all(v.dtype == torch.float32 for v in state["online"].values())
+    twin = DoubleDQN(config, image_shape, vector_dim, seed=1)
+    twin.load_state_dict(_through_a_file(state))
+    assert twin.update(batches[0]) == dqn.update(batches[0])
+    for a, b in zip(twin.online.parameters(), dqn.online.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
