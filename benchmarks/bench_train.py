@@ -2,11 +2,14 @@
 
 Trains each agent for a short run past ``learning_starts`` and prints environment steps/s,
 updates/s, and where the time went: the environment, Prolog (plans, closures, option status
-checks), action selection (forward passes), storing transitions, updates and evaluation.
+checks), action selection (forward passes), the grounding network (its reads while acting and
+its updates), storing transitions, and the double-DQN updates. ``--update-dtype`` and
+``--updates-per-step`` override the defaults (to compare).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import tempfile
 import time
@@ -16,38 +19,64 @@ from typing import Any
 from hdreprel import prolog
 from hdreprel import train as training
 from hdreprel.config import TrainConfig
+from hdreprel.grounding import LatentGrounder
 from hdreprel.train import RunFolder, train
 
 STEPS = 6_000
 
 
-def main() -> None:
-    prolog_seconds = [0.0]
-    request = prolog._Engine.request
+def _timed(owner: Any, name: str, seconds: list[float]) -> None:
+    """Add the time spent in ``owner.name`` to ``seconds[0]``."""
+    method = getattr(owner, name)
 
-    def timed(self: Any, payload: dict[str, Any]) -> dict[str, Any]:
+    def timed(self: Any, *args: Any, **kwargs: Any) -> Any:
         t0 = time.perf_counter()
         try:
-            return request(self, payload)
+            return method(self, *args, **kwargs)
         finally:
-            prolog_seconds[0] += time.perf_counter() - t0
+            seconds[0] += time.perf_counter() - t0
 
-    prolog._Engine.request = timed  # type: ignore[method-assign]
+    setattr(owner, name, timed)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--update-dtype", default=None)
+    parser.add_argument("--updates-per-step", type=float, default=None)
+    args = parser.parse_args()
+    overrides = {
+        k: v
+        for k, v in (
+            ("update_dtype", args.update_dtype),
+            ("updates_per_step", args.updates_per_step),
+        )
+        if v is not None
+    }
+    prolog_seconds, read_seconds, ground_seconds = [0.0], [0.0], [0.0]
+    _timed(prolog._Engine, "request", prolog_seconds)
+    _timed(LatentGrounder, "read_one", read_seconds)
+    _timed(LatentGrounder, "update", ground_seconds)
     evaluate = training.evaluate
 
     def untimed_evaluate(*args: Any, **kwargs: Any) -> Any:
         # evaluation's Prolog calls are not training's: keep them out of the split
-        before = prolog_seconds[0]
+        before = prolog_seconds[0], read_seconds[0]
         try:
             return evaluate(*args, **kwargs)
         finally:
-            prolog_seconds[0] = before
+            prolog_seconds[0], read_seconds[0] = before
 
     training.evaluate = untimed_evaluate  # type: ignore[assignment]
-    print(f"training throughput, taxi task 1, {STEPS} env steps, default cadence, 1 thread")
+    base = TrainConfig(**overrides)  # type: ignore[arg-type]
+    print(
+        f"training throughput, taxi task 1, {STEPS} env steps, {base.updates_per_step} "
+        f"updates per step, {base.update_dtype} updates, 1 thread"
+    )
     for agent in ("hdreprel", "dqn"):
-        prolog_seconds[0] = 0.0
-        config = TrainConfig(agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5)
+        prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = 0.0
+        config = TrainConfig(
+            agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5, **overrides
+        )  # type: ignore[arg-type]
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / agent
             t0 = time.perf_counter()
@@ -60,10 +89,11 @@ def main() -> None:
         split = {
             "env": seconds.get("env", 0.0),
             "prolog": prolog_seconds[0],
-            "act": seconds.get("act", 0.0),
+            "act": seconds.get("act", 0.0) - read_seconds[0],
+            "grounding": read_seconds[0] + ground_seconds[0],
             "store": seconds.get("observe", 0.0)
             - (prolog_seconds[0] if agent == "hdreprel" else 0.0),
-            "updates": seconds.get("update", 0.0),
+            "updates": seconds.get("update", 0.0) - ground_seconds[0],
         }
         print(
             f"  {agent:<9} {STEPS / train_wall:7.0f} env steps/s  "

@@ -124,6 +124,7 @@ class LatentGrounder:
         self._position = 0
         self._reads = 0
         self._misreads = 0
+        self._cache: dict[bytes, npt.NDArray[np.float32]] = {}  # reads since the last update
 
     @property
     def dim(self) -> int:
@@ -175,8 +176,12 @@ class LatentGrounder:
     def read_one(
         self, image: npt.NDArray[np.float32], truth: npt.NDArray[np.float32] | None = None
     ) -> npt.NDArray[np.float32]:
-        """The latent vector of one image; with ``truth`` (training), count a misread."""
-        value: npt.NDArray[np.float32] = self.read(image[None])[0]
+        """The latent vector of one image; with ``truth`` (training), count a misread. An
+        image read since the network last changed is not read again (taxi has 64 images)."""
+        key = image.tobytes()
+        value = self._cache.get(key)
+        if value is None:
+            value = self._cache[key] = self.read(image[None])[0]
         if truth is not None:
             self._reads += 1
             self._misreads += int(not np.array_equal(value, truth))
@@ -211,6 +216,7 @@ class LatentGrounder:
             (F.cross_entropy(x, classes[:, i]) for i, x in enumerate(logits)),
             torch.zeros(()),
         )
+        self._cache.clear()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
         self.optimizer.step()
@@ -229,6 +235,7 @@ class LatentGrounder:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._cache.clear()
         self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
         size = len(state["images"])
@@ -243,4 +250,5 @@ class LatentGrounder:
         return {k: v.detach().clone() for k, v in self.network.state_dict().items()}
 
     def load_network(self, state: dict[str, Any]) -> None:
+        self._cache.clear()
         self.network.load_state_dict(state)
