@@ -316,6 +316,7 @@ class _Progress:
         self.tty = sys.stderr.isatty()
         self.t0 = self.last = time.perf_counter()
         self.step0 = 0
+        self.printed = -1  # the step of the last line written
 
     def start(self, step: int) -> None:
         self.step0 = step
@@ -327,7 +328,9 @@ class _Progress:
         now = time.perf_counter()
         if not self.enabled or (now - self.last < self.every and not force):
             return
-        self.last = now
+        if force and step == self.printed and not self.tty:
+            return  # the final line is already in the log
+        self.last, self.printed = now, step
         rate = (step - self.step0) / max(now - self.t0, 1e-9)
         episodes = list(recent)
         ret = np.mean([r for r, _ in episodes]) if episodes else float("nan")

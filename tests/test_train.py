@@ -15,7 +15,7 @@ import pytest
 
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import TrainConfig
-from hdreprel.train import CheckpointError, RunFolder, train
+from hdreprel.train import CheckpointError, RunFolder, _Progress, train
 
 # A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
 TINY = dict(
@@ -225,3 +225,13 @@ def test_evaluation_stores_nothing(tmp_path: Path, agent: str) -> None:
     learners = RunFolder(out).load_checkpoint()["agent"]["learners"]
     stored = sum(int(v["buffer"]["size"]) + len(v["window"]) for v in learners.values())
     assert stored == 300
+
+
+def test_progress_writes_the_final_line_once_to_a_log(capsys: pytest.CaptureFixture[str]) -> None:
+    progress = _Progress(10, enabled=True, every=0.0)
+    progress.start(0)
+    progress.update(5, 0.5, [])
+    progress.update(10, 0.1, [(1.0, True)])
+    progress.update(10, 0.1, [(1.0, True)], force=True)  # what the end of a run does
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split("|")[0].split() for line in lines] == [["step", "5/10"], ["step", "10/10"]]
