@@ -34,6 +34,11 @@ def test_latent_layout_and_truth() -> None:
     np.testing.assert_array_equal(grounder.entries([0]), np.arange(16))
 
 
+def test_a_cell_field_needs_one_pixel_per_cell() -> None:
+    with pytest.raises(ValueError, match="needs an image of 8x8 pixels"):
+        LatentGrounder(load_domain("taxi").latent_layout(), (1, 10, 10))
+
+
 def test_options_read_the_latent_entries_their_closure_names() -> None:
     taxi, craft = load_domain("taxi"), load_domain("craftworld")
     assert taxi.latent_fields("pick(p1)") == taxi.latent_fields("drop(p3)") == (0,)
