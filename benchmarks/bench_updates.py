@@ -6,6 +6,7 @@ Craftworld-sized one (image 1x10x10, vector 48), both with the paper's MLP (256x
 and batch 128, it times
 
 - ``update``: ``DoubleDQN.update`` alone, on batches sampled up front;
+- ``bf16 update``: the same with ``update_dtype="bfloat16"`` (matrix products in bfloat16);
 - ``sample+update``: ``ReplayBuffer.sample`` then ``update``, what a training phase does;
 - ``plain``: a straightforward double-DQN update of the same network (``nn.Conv2d`` layers,
   default Adam and clipping), the yardstick the update is meant to beat;
@@ -135,12 +136,13 @@ def main() -> None:
     args = parser.parse_args()
     configure_torch(1)
     print(f"torch {torch.__version__}, 1 thread, batch {_BATCH}; best / median of {args.repeats}")
-    header = ("update/s", "sample+update/s", "plain/s", "act µs")
+    header = ("update/s", "bf16 update/s", "sample+update/s", "plain/s", "act µs")
     print(f"{'network':<24}" + "".join(f"{h:>18}" for h in header))
     for name, image_shape, vector_dim in _NETWORKS:
         rng = np.random.default_rng(0)
         buffer = filled_buffer(image_shape, vector_dim, rng)
         dqn = DoubleDQN(DQNConfig(), image_shape, vector_dim, seed=0)
+        low = DoubleDQN(DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, seed=0)
         plain = plain_update_step(image_shape, vector_dim)
         batches = [buffer.sample(_BATCH, rng) for _ in range(_PRESAMPLED)]
         image = batches[0].images
@@ -149,6 +151,7 @@ def main() -> None:
         turn = iter(range(1 << 62))
         steps: dict[str, Callable[[], object]] = {
             "update": lambda: dqn.update(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
+            "bf16 update": lambda: low.update(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
             "sample+update": lambda: dqn.update(buffer.sample(_BATCH, rng)),  # noqa: B023
             "plain": lambda: plain(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
             "act": lambda: dqn.act(obs_image, obs_vector, 0.0, rng),  # noqa: B023
