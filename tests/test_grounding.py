@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -76,52 +78,55 @@ def test_grounder_learns_where_the_craftworld_agent_is() -> None:
     assert accuracy >= 0.95, accuracy
 
 
-def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
-    config = TrainConfig(seed=0)
-    env = make_env(config)
-    agent = build_agent(config, env)
-    assert isinstance(agent, HDRePReLAgent) and agent.grounding is not None
-    obs, info = env.reset(seed=0)
-    agent.reset(obs, info)
-    option = agent.executor.current
-    assert option is not None
-    truth = agent.grounding.truth
-    # the untrained network misreads; the acting input carries its reading
-    read = agent.grounder.read_one(obs["image"]) if agent.grounder else None
-    acting = agent.policy_input(obs)[2]
-    assert read is not None
-    np.testing.assert_array_equal(acting[:16], read)
+def random_steps(
+    agent: HDRePReLAgent | DQNAgent, env: gymnasium.Env[Any, Any], obs: Any, n: int
+) -> None:
+    """``n`` training steps with random actions from ``obs``."""
     rng = np.random.default_rng(0)
-    for _ in range(5):  # fill the 3-step window and move on
+    for _ in range(n):
         action = agent.act(obs, 1.0, rng)
         next_obs, reward, terminated, truncated, info = env.step(action)
         agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
         obs = next_obs
+
+
+def started(agent_kind: str) -> tuple[gymnasium.Env[Any, Any], Any, Any]:
+    """A taxi env, an agent of ``agent_kind`` with the default config, and the first obs."""
+    config = TrainConfig(agent=agent_kind, seed=0)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    return env, agent, obs
+
+
+def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
+    env, agent, obs = started("hdreprel")
+    assert isinstance(agent, HDRePReLAgent) and agent.grounding is not None
+    option = agent.executor.current
+    assert option is not None
+    truth = agent.grounding.truth
+    # the acting input carries the (untrained) network's reading, not the facts
+    assert agent.grounder is not None
+    read = agent.grounder.read_one(obs["image"])
+    np.testing.assert_array_equal(agent.policy_input(obs)[2][:16], read)
+    random_steps(agent, env, obs, 5)  # fill the 3-step window and move on
     buffer = agent.learner(option).buffer
     assert len(buffer) >= 1
     np.testing.assert_array_equal(buffer._vectors[0, :16], truth)
-    assert agent.grounder is not None and len(agent.grounder) == 6  # reset + 5 steps
+    assert len(agent.grounder) == 6  # reset + 5 steps
     # the reads were counted against the facts
     assert agent.grounder.error_rate() is not None
 
 
 def test_dqn_baseline_reads_the_latent_vector_first() -> None:
-    config = TrainConfig(agent="dqn", seed=0)
-    env = make_env(config)
-    agent = build_agent(config, env)
+    env, agent, obs = started("dqn")
     assert isinstance(agent, DQNAgent) and agent.grounding is not None
-    obs, info = env.reset(seed=0)
-    agent.reset(obs, info)
     truth = agent.grounding.truth
     vector = agent.policy_input(obs)[2]
     assert vector.shape == (16 + obs["objects"].shape[0],)
     np.testing.assert_array_equal(vector[16:], obs["objects"])
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        action = agent.act(obs, 1.0, rng)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
-        obs = next_obs
+    random_steps(agent, env, obs, 3)
     np.testing.assert_array_equal(agent.learner.buffer._vectors[0, :16], truth)
 
 
