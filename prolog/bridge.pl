@@ -142,11 +142,7 @@ request("layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     observation_layout(D, Slots, Fields),
-    maplist(field_json, Fields, Fs),
-    (   last(Fields, field(_, Off, W, _))
-    ->  Size is Off + W
-    ;   Size = 0
-    ).
+    layout_json(Fields, Size, Fs).
 request("input_fields", Req, _{fields: Fields, templates: Ts, latent: Latent}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
@@ -157,11 +153,7 @@ request("input_fields", Req, _{fields: Fields, templates: Ts, latent: Latent}) :
 request("latent_layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     latent_layout(D, Fields),
-    maplist(field_json, Fields, Fs),
-    (   last(Fields, field(_, Off, W, _))
-    ->  Size is Off + W
-    ;   Size = 0
-    ).
+    layout_json(Fields, Size, Fs).
 request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
@@ -263,19 +255,21 @@ parse_term(Text, What, Term) :-
 
 option_of(Req, D, Option) :-
     field(Req, option, Text),
-    parse_term(Text, option, Option0),
-    functor(Option0, Name, Arity),
-    known_option(D, Name/Arity),
+    option_term(D, Text, Option0),
     bind_roles(Option0, Option).
 
 ground_option(D, Text, Option) :-
-    parse_term(Text, option, Option),
-    functor(Option, Name, Arity),
-    known_option(D, Name/Arity),
+    option_term(D, Text, Option),
     (   ground(Option)
     ->  true
     ;   bridge_error(unknown_option, "option ~w is not ground", [Text])
     ).
+
+% An option of D written as text.
+option_term(D, Text, Option) :-
+    parse_term(Text, option, Option),
+    functor(Option, Name, Arity),
+    known_option(D, Name/Arity).
 
 % An option given with variables (drop(P)) stands for its lifted form.
 bind_roles(Option0, Option) :-
@@ -336,6 +330,14 @@ literal_json(D, Slots, L, _{text: Text, kind: Kind, fields: Fields}) :-
 unbind_role(M, _) :-
     nonvar(M),
     role_marker(M).
+
+% The size of a layout and its fields as JSON.
+layout_json(Fields, Size, Fs) :-
+    maplist(field_json, Fields, Fs),
+    (   last(Fields, field(_, Off, W, _))
+    ->  Size is Off + W
+    ;   Size = 0
+    ).
 
 field_json(field(I, Off, W, Codec), _{index: I, offset: Off, width: W, codec: Name,
                                        entries: Entries, held: Held}) :-
