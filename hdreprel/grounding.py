@@ -29,7 +29,7 @@ from torch import Tensor, nn
 
 from hdreprel.nets import ImageShape
 from hdreprel.prolog import ObservationLayout
-from hdreprel.replay import image_codes
+from hdreprel.replay import image_codes, image_values
 
 GROUNDING = "grounding"
 """The name of the grounding network's losses among an agent's training losses."""
@@ -39,12 +39,12 @@ class GroundingNetwork(nn.Module):
     """Image -> a map of logits, one per pixel and latent field -> per field, the logits of
     its cell (one class per pixel) and of one more class: absent.
 
-    It is fully convolutional: a 3x3 layer (the image padded by one pixel), then two 1x1
-    layers, the same weights at every pixel, so it finds the taxi or the agent wherever it
-    stands on whatever map. The Q-networks' CNN (Table I) flattens positions into features;
-    trained to classify the cell it learned the maps it had seen rather than the pixel
-    (measured: README, "Grounding the latent facts"). A cell field's scale must be the image's height and
-    width: one pixel per cell. A field's cell is classified over all pixels at once (a
+    It is fully convolutional: a 3x3 layer (the image padded by one pixel), then two 1x1 layers,
+    the same weights at every pixel, so it finds the taxi or the agent wherever it stands on
+    whatever map. The Q-networks' CNN (Table I) flattens positions into features; trained to
+    classify the cell it learned the maps it had seen rather than the pixel (measured:
+    README, "Grounding the latent facts"). A cell field's scale must be the image's height
+    and width: one pixel per cell. A field's cell is classified over all pixels at once (a
     misfiring pixel then competes with the true one instead of adding to a row's or a
     column's score); "absent" has a learned logit of its own.
     """
@@ -87,9 +87,9 @@ class LatentGrounder:
     supported. The *latent vector* that options read has, per field, a one-hot row and a
     one-hot column (``2 * scale`` entries, all zero where the fact holds nowhere): a cell as
     an index, not as two scalars, which is what the Q-networks learn from fastest (measured:
-    README, "Grounding the latent facts"). ``capacity`` examples are kept in a ring, images as the replay
-    buffers keep them (uint8 codes ``value * image_scale``, exact or refused); ``update``
-    draws ``batch_size`` of them uniformly with the caller's generator.
+    README, "Grounding the latent facts"). ``capacity`` examples are kept in a ring, images
+    as the replay buffers keep them (uint8 codes ``value * image_scale``, exact or refused);
+    ``update`` draws ``batch_size`` of them uniformly with the caller's generator.
     """
 
     def __init__(
@@ -109,7 +109,6 @@ class LatentGrounder:
                 raise ValueError(f"latent field {f.entries[0]}: only cell codecs can be grounded")
         self.layout = layout
         self.scales = tuple(f.scale for f in layout.fields)
-        self.image_shape = image_shape
         self.batch_size = batch_size
         self.capacity = capacity
         self.image_scale = image_scale
@@ -209,7 +208,7 @@ class LatentGrounder:
         if self._size < self.batch_size:
             return None
         idx = rng.integers(self._size, size=self.batch_size)
-        images = torch.from_numpy(self._images[idx]).float().div_(self.image_scale)
+        images = image_values(self._images[idx], self.image_scale)
         classes = torch.from_numpy(self._classes[idx])
         logits = self.network(images)
         loss = sum(

@@ -260,10 +260,14 @@ class ReplayBuffer:
 
     def _decode(self, stored: npt.NDArray[Any]) -> Tensor:
         """Float32 images from stored ones; the same float32 division ``_encode`` checked."""
-        images = torch.from_numpy(stored)
         if self.image_scale is None:
-            return images
-        return images.to(torch.float32).div_(self.image_scale)
+            return torch.from_numpy(stored)
+        return image_values(stored, self.image_scale)
+
+
+def image_values(codes: npt.NDArray[np.uint8], image_scale: int) -> Tensor:
+    """The float32 images of ``image_codes``' codes (the division it checked)."""
+    return torch.from_numpy(codes).to(torch.float32).div_(image_scale)
 
 
 def image_codes(image: npt.NDArray[np.float32], image_scale: int) -> npt.NDArray[np.uint8]:
