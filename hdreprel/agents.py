@@ -38,6 +38,7 @@ from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
 from hdreprel.grounding import GROUNDING, LatentGrounder
+from hdreprel.hindsight import HindsightRule, HindsightSegment, SegmentStep
 from hdreprel.merge import AbstractionInputs
 from hdreprel.prolog import Domain, Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
@@ -259,6 +260,9 @@ class HDRePReLAgent:
             tuple[Option, npt.NDArray[np.float32] | None, npt.NDArray[np.float32]] | None
         ) = None
         self._statuses: dict[Option, OptionStatus] = {}  # every grounding, in this state
+        self.segment = HindsightSegment(config.hindsight)
+        self._rules: dict[Option, HindsightRule | None] = {}
+        self._latent_values = np.zeros(0, dtype=np.float32)  # of the current state's facts
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -315,6 +319,8 @@ class HDRePReLAgent:
             self.grounding.reset(obs, info)
         if self.config.all_groundings:
             self._statuses = self.domain.groundings(info["facts"])
+        if self.config.hindsight:
+            self._latent_values = self.domain.latent_layout().encode(info["facts"])
 
     @property
     def gave_up(self) -> bool:
@@ -379,6 +385,27 @@ class HDRePReLAgent:
         self.learner(option).store(
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
+        rule = self.hindsight_rule(option) if self.config.hindsight else None
+        if rule is not None:
+            latent_values = self.domain.latent_layout().encode(info["facts"])
+            if not terminated:
+                self.segment.add(
+                    SegmentStep(
+                        obs["objects"],
+                        next_obs["objects"],
+                        image,
+                        next_image,
+                        before,
+                        after,
+                        action,
+                        reward,
+                        self._latent_values[rule.cell],
+                        latent_values[rule.cell],
+                    )
+                )
+            self._latent_values = latent_values
+            if ends:
+                self._store_hindsight(option, rule)
         if statuses is not None:
             self._store_other_groundings(
                 option,
@@ -428,6 +455,35 @@ class HDRePReLAgent:
             next_image, next_vector = self.abstract_state(other, *next_state)
             buffer.add(image, vector, action, r, next_image, next_vector, done)
 
+    def hindsight_rule(self, option: Option) -> HindsightRule | None:
+        """Where ``option``'s subgoal can be relabelled in hindsight (hdreprel.hindsight),
+        or None."""
+        if option not in self._rules:
+            found = self.domain.hindsight(option, self.inputs.slots)
+            rule = None
+            if found is not None:
+                latent, fields = found
+                cell = self.domain.latent_layout().fields[latent]
+                target = self.domain.layout(self.inputs.slots).fields[fields[0]]
+                rule = HindsightRule(
+                    slice(cell.offset, cell.offset + cell.width),
+                    slice(target.offset, target.offset + target.width),
+                )
+            self._rules[option] = rule
+        return self._rules[option]
+
+    def _store_hindsight(self, option: Option, rule: HindsightRule) -> None:
+        """The finished run of ``option`` as experience of the same option with its argument
+        where the agent went (one-step transitions: data, not updates)."""
+        buffer = self.learner(option).buffer
+        for r in self.segment.relabel(rule, self.config.subgoal_reward):
+            step = r.step
+            vector = self.inputs.select(option, r.objects, step.latent)
+            next_vector = self.inputs.select(option, r.next_objects, step.next_latent)
+            buffer.add(
+                step.image, vector, step.action, r.reward, step.next_image, next_vector, r.done
+            )
+
     # --- learning ----------------------------------------------------------------------------
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
@@ -458,6 +514,8 @@ class HDRePReLAgent:
                 "stuck": executor.stuck,
             },
             "grounding": None if self.grounding is None else self.grounding.state_dict(),
+            "hindsight": self.segment.state_dict(),
+            "latent_values": self._latent_values,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -471,6 +529,9 @@ class HDRePReLAgent:
             Option(name, tuple(args)): OptionStatus(*st)
             for name, args, st in state.get("statuses", [])
         }
+        if "hindsight" in state:  # absent from checkpoints of runs before hindsight existed
+            self.segment.load_state_dict(state["hindsight"])
+            self._latent_values = state["latent_values"]
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
         self.executor.index = e["index"]

@@ -20,7 +20,7 @@ DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
-LEGACY_DEFAULTS = {"ground_latents": False}
+LEGACY_DEFAULTS = {"ground_latents": False, "hindsight": 0}
 """What a saved config that lacks a field was trained with (the field came later)."""
 
 
@@ -95,6 +95,12 @@ class TrainConfig:
         "also learn each lifted option from every step as its other applicable groundings "
         "would have seen it (one-step transitions; see README)",
     )
+    hindsight: int = _f(
+        4,
+        "hindsight subgoals per step of an option whose domain file allows them (Craftworld's "
+        "go_to: each cell the agent reached later in the run, as where its target lay; "
+        "observation:option_hindsight/5, see README); 0: off",
+    )
     ground_latents: bool = _f(
         True,
         "train a grounding network on the latent facts of training steps (where the taxi or "
@@ -141,6 +147,7 @@ class TrainConfig:
             ("epsilon_end", 0.0 <= self.epsilon_end <= self.epsilon_start, "in [0, epsilon_start]"),
             ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
             ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+            ("hindsight", self.hindsight >= 0, "at least 0"),
             ("grounding_every", self.grounding_every >= 1, "at least 1"),
             ("grounding_lr", self.grounding_lr > 0, "positive"),
             ("eval_every", self.eval_every >= 1, "at least 1"),

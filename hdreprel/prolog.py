@@ -406,6 +406,9 @@ class Domain:
         default_factory=dict, repr=False
     )
     _latent_layout: ObservationLayout | None = field(default=None, repr=False)
+    _hindsight: dict[tuple[str, int], tuple[int, tuple[int, ...]] | None] = field(
+        default_factory=dict, repr=False
+    )
 
     def _request(self, op: str, **fields: Any) -> dict[str, Any]:
         return _get_engine().request({"op": op, "domain": self.name, **fields})
@@ -533,6 +536,21 @@ class Domain:
             reply = self._request("input_fields", option=key[0], slots=n)
             self._inputs[key] = (tuple(reply["fields"]), tuple(reply["latent"]))
         return self._inputs[key]
+
+    def hindsight(
+        self, option: Option | str, slots: int | None = None
+    ) -> tuple[int, tuple[int, ...]] | None:
+        """How ``option``'s subgoal can be relabelled in hindsight: the latent field holding
+        the agent's cell and the vector fields of the option argument that its beta compares
+        with it (go_to(axe): the agent's field, the axe's instance slots); None where the
+        domain file does not allow it (observation:option_hindsight/5)."""
+        n = self.default_slots if slots is None else slots
+        key = (_option_text(option), n)
+        if key not in self._hindsight:
+            reply = self._request("hindsight", option=key[0], slots=n)
+            latent = reply["latent"]
+            self._hindsight[key] = None if latent is None else (latent, tuple(reply["fields"]))
+        return self._hindsight[key]
 
     def fact_kinds(self, facts: Iterable[str], slots: int | None = None) -> dict[str, str]:
         """Each fact's place in the domain's vocabulary: ``structured`` (the vector encodes

@@ -27,6 +27,8 @@ Requests (`op` and its fields) and their replies:
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text],
                                       latent: [index] (its fields of latent_layout)}
   - latent_layout {domain}        -> {size, fields: [field]}
+  - hindsight {domain, slots, option} -> {latent: index | null, fields: [index]} (its subgoal
+                                      relabelled from a latent cell; null: it cannot be)
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
                                       unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
@@ -154,6 +156,14 @@ request("latent_layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     latent_layout(D, Fields),
     layout_json(Fields, Size, Fs).
+request("hindsight", Req, _{latent: Latent, fields: Fields}) :-
+    domain_of(Req, D),
+    slots_of(Req, Slots),
+    option_of(Req, D, Option),
+    (   option_hindsight(D, Slots, Option, Latent, Fields)
+    ->  true
+    ;   Latent = null, Fields = []
+    ).
 request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),

@@ -5,6 +5,7 @@
             option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
             latent_layout/2,            % +Domain, -Fields
             option_latent_fields/3,     % +Domain, +Option, -Fields
+            option_hindsight/5,         % +Domain, +Slots, +Option, -Latent, -Fields
             known_fact/3                % +Domain, +Slots, +Fact
           ]).
 
@@ -187,6 +188,53 @@ option_latent_fields(D, Option, Fields) :-
             ),
             Fields0),
     sort(Fields0, Fields).
+
+%!  option_hindsight(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
+%!                   -Fields:list(integer)) is semidet.
+%
+%   Option's subgoal can be relabelled in hindsight: its termination condition (the first
+%   terminates/2 clause of two conditions and no goals) pairs a latent cell fact with a fact
+%   about an option argument at the same cell, go_to(axe): [agent_at(L), at(axe, L)]. Every
+%   cell the agent walks into is then the subgoal of a go_to whose axe lay there. Latent is
+%   the latent field (latent_layout/2) of the first fact; Fields are the vector fields of the
+%   second (the argument's instance slots), with cell codecs of the same scale. Fails where
+%   the condition has another shape, and where the argument's cell influences the next value
+%   of an `img:` literal in a statement of Option (a rock steers the agent: moving it would
+%   change the dynamics, not only the goal).
+option_hindsight(D, Slots, Option, Latent, Fields) :-
+    must_be(callable, Option),
+    once(( D:terminates(Option, Conds),
+           Conds = [_, _],
+           \+ memberchk({_}, Conds)
+         )),
+    select(LatentFact, Conds, [Fact]),
+    declared(D, latent(LatentFact)),
+    latent_layout(D, LatentLayout),
+    member(field(Latent, _, _, cell(Cell, LatentFact0, Scale)), LatentLayout),
+    copy_term(Cell-LatentFact0, Cell1-LatentFact),
+    var(Cell1),
+    term_variables(Fact, [Shared]),
+    Shared == Cell1,
+    observation_layout(D, Slots, Layout),
+    literal_fields(Layout, Fact, Fields),
+    Fields \== [],
+    forall(( member(I, Fields), memberchk(field(I, _, _, Codec), Layout) ),
+           Codec = cell(_, _, _, Scale)),
+    \+ steers(D, Option, Fact),
+    !.
+
+% Fact (a template) is an influent of a next-step statement of Option about an img: literal.
+steers(D, Option, Fact) :-
+    dfoci_statement(D, _, O, Influents, Resultants, Timing),
+    Timing == next,
+    (   O == any
+    ->  true
+    ;   \+ O \= Option
+    ),
+    memberchk(img:_, Resultants),
+    member(I, Influents),
+    \+ I \= Fact,
+    !.
 
 mentions_role(T) :-
     sub_term(S, T),

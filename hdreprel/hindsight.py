@@ -1,0 +1,115 @@
+"""Hindsight subgoals: every cell go_to(axe) walks through is where some axe could have lain
+(ours, not the paper's).
+
+Craftworld's go_to(X) earns t_R only on the step that reaches X; a random walk on a 10x10 map
+does so on well under 1% of its steps, and the subgoal transitions were too rare for the
+network ever to learn them (README, "Results"). Where the domain file allows it
+(``observation:option_hindsight/5``: beta pairs the agent's latent cell with the option
+argument's cell, and the argument's cell steers nothing), a finished run of the option is
+replayed with the argument moved: for step t and a later step j of the run, the argument's
+first instance is put on the cell the agent reached at step j, in the observations before
+and after step t. The step earns t_R + R and ends the option if it reaches that cell, R
+otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). The image
+does not draw the argument (the rule refuses arguments that steer the agent, the ones an
+image of obstacles shows), so the relabelled observation is one the environment could show.
+
+The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
+itself first: no random numbers, so a run stays a function of its seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+Vector = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class HindsightRule:
+    """Where an option's subgoal lives: the agent's cell among the latent values (``cell``,
+    two entries of ``Domain.latent_layout().encode``) and the option argument's first
+    instance in the object vector (``target``, two entries with the same codec)."""
+
+    cell: slice
+    target: slice
+
+
+class SegmentStep(NamedTuple):
+    """One environment step of a running option, as hindsight replays it."""
+
+    objects: Vector
+    next_objects: Vector
+    image: Vector | None
+    next_image: Vector | None
+    latent: Vector | None
+    """the true latent input vector before the step (None without a grounding network)"""
+    next_latent: Vector | None
+    action: int
+    reward: float
+    """the environment's reward"""
+    cell: Vector
+    """the agent's cell before the step, in the target's codec"""
+    next_cell: Vector
+
+
+class Relabelled(NamedTuple):
+    """A step of a run, seen as a step of the option whose argument lay elsewhere."""
+
+    objects: Vector
+    next_objects: Vector
+    step: SegmentStep
+    reward: float
+    done: bool
+
+
+@dataclass
+class HindsightSegment:
+    """The steps of the option running now; ``relabel`` empties it at the option's end."""
+
+    per_step: int
+    steps: list[SegmentStep] = field(default_factory=list)
+
+    def add(self, step: SegmentStep) -> None:
+        self.steps.append(step)
+
+    def relabel(self, rule: HindsightRule, subgoal_reward: float) -> Iterator[Relabelled]:
+        """The relabelled steps of the finished run, then an empty segment. A goal cell that
+        the agent stood on before the step is skipped (the option would have ended there)."""
+        steps, self.steps = self.steps, []
+        last = len(steps) - 1
+        for t, step in enumerate(steps):
+            goals = sorted(
+                {
+                    round(t + (last - t) * i / max(1, self.per_step - 1))
+                    for i in range(self.per_step)
+                }
+            )
+            for j in goals:
+                goal = steps[j].next_cell
+                if np.array_equal(goal, step.cell):
+                    continue
+                reached = bool(np.array_equal(goal, step.next_cell))
+                yield Relabelled(
+                    _moved(step.objects, rule.target, goal),
+                    _moved(step.next_objects, rule.target, goal),
+                    step,
+                    step.reward + subgoal_reward if reached else step.reward,
+                    reached,
+                )
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"steps": [tuple(s) for s in self.steps]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.steps = [SegmentStep(*s) for s in state["steps"]]
+
+
+def _moved(objects: Vector, target: slice, cell: Vector) -> Vector:
+    moved: Vector = objects.copy()
+    moved[target] = cell
+    return moved
