@@ -35,7 +35,7 @@ import numpy.typing as npt
 import torch
 
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, DQNConfig
+from hdreprel.dqn import DoubleDQN, DQNConfig, Mask, masked_argmax
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
 from hdreprel.grounding import GROUNDING, LatentGrounder
 from hdreprel.hindsight import HindsightRule, HindsightSegment, SegmentStep
@@ -49,13 +49,17 @@ Vector = npt.NDArray[np.float32]
 
 
 def greedy_actions(
-    dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]
+    dqn: DoubleDQN,
+    images: list[Image | None],
+    vectors: list[Vector],
+    masks: list[Mask | None] | None = None,
 ) -> npt.NDArray[np.int64]:
-    """The greedy actions of one learner for a batch of inputs (one forward pass)."""
+    """The greedy actions of one learner for a batch of inputs (one forward pass), each
+    among the actions its mask allows (see ``masked_argmax``)."""
     with torch.inference_mode():
         image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
         q = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
-    actions: npt.NDArray[np.int64] = q.argmax(dim=1).numpy()
+    actions: npt.NDArray[np.int64] = masked_argmax(q, masks).numpy()
     return actions
 
 
@@ -64,7 +68,15 @@ class Controller(Protocol):
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None: ...
 
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int: ...
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
+        """An epsilon-greedy action; the greedy one among those ``mask`` allows."""
+        ...
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         """The learner that acts now and its input, so evaluation can batch many episodes."""
@@ -326,7 +338,13 @@ class HDRePReLAgent:
     def gave_up(self) -> bool:
         return self.episode.gave_up
 
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
         read = None if self.grounding is None else self.grounding.read(obs)
         dqn, image, vector = self.input_with(self.executor, obs, read)
         option = self.executor.current
@@ -335,7 +353,7 @@ class HDRePReLAgent:
         if self.grounding is not None:
             stored = self.inputs.select(option, obs["objects"], self.grounding.truth)
         self._pending = (option, image, stored)
-        return dqn.act(image, vector, epsilon, rng)
+        return dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         return self.episode.policy_input(obs)
@@ -567,9 +585,15 @@ class GreedyHDRePReL:
     def gave_up(self) -> bool:
         return self.executor.current is None
 
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
         dqn, image, vector = self.policy_input(obs)
-        return dqn.act(image, vector, epsilon, rng)
+        return dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         return self.agent.input_with(self.executor, obs)
@@ -599,9 +623,15 @@ class GreedyDQN:
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         pass
 
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
         dqn, image, vector = self.policy_input(obs)
-        return dqn.act(image, vector, epsilon, rng)
+        return dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         if self.grounder is None:
@@ -654,11 +684,17 @@ class DQNAgent(GreedyDQN):
         if self.grounding is not None:
             self.grounding.reset(obs, info)
 
-    def act(self, obs: Observation, epsilon: float, rng: np.random.Generator) -> int:
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
         if self.grounding is None:
-            return super().act(obs, epsilon, rng)
+            return super().act(obs, epsilon, rng, mask)
         vector = _joined(self.grounding.read(obs), obs)
-        return self.dqn.act(obs["image"], vector, epsilon, rng)
+        return self.dqn.act(obs["image"], vector, epsilon, rng, mask)
 
     def observe(
         self,

@@ -107,6 +107,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     evaluate.add_argument(
+        "--mask-noops",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="greedy actions only among those that change the state (default: as the run "
+        "was trained, its config's mask_noops)",
+    )
+    evaluate.add_argument(
         "--seed",
         type=int,
         default=EVAL_SEED_BASE,
@@ -279,13 +286,15 @@ def _eval(args: argparse.Namespace) -> int:
             raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
         overrides["passengers"] = args.passengers
     config, agent, envs = load_run(args.run, args.episodes, **overrides)
-    result = evaluate(agent, envs, seed_base=args.seed)
+    mask_noops = config.mask_noops if args.mask_noops is None else args.mask_noops
+    result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
     report = {
         "run": str(args.run),
         "domain": config.domain,
         "task": config.task,
         "agent": config.agent,
         **overrides,
+        "mask_noops": mask_noops,
         **result.to_json(),
     }
     if args.json:

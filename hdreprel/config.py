@@ -20,7 +20,7 @@ DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
-LEGACY_DEFAULTS = {"ground_latents": False, "hindsight": 0}
+LEGACY_DEFAULTS = {"ground_latents": False, "hindsight": 0, "mask_noops": False}
 """What a saved config that lacks a field was trained with (the field came later)."""
 
 
@@ -83,6 +83,11 @@ class TrainConfig:
         "environment steps before the first training phase; from then on each option agent "
         "trains once its buffer holds a batch (a rare option, Craftworld's pick, would "
         "otherwise wait for its own 1000 transitions)",
+    )
+    mask_noops: bool = _f(
+        True,
+        "greedy actions only among those the environment's info['action_mask'] says change "
+        "the state (no walking into walls, no pick with nothing to pick; see README)",
     )
     epsilon_start: float = _f(1.0, "initial exploration rate")
     epsilon_end: float = _f(

@@ -42,6 +42,22 @@ def configure_torch(threads: int) -> None:
     torch.set_flush_denormal(True)
 
 
+Mask = npt.NDArray[np.integer[Any]]
+"""An environment's ``info["action_mask"]``: nonzero where the action can change the state."""
+
+
+def masked_argmax(q: Tensor, masks: Sequence[Mask | None] | None = None) -> Tensor:
+    """Row-wise argmax of ``q`` ``(B, n_actions)`` over the actions each row's mask allows;
+    a row without a mask (None) or with an all-zero one takes the plain argmax."""
+    if masks is None or all(m is None for m in masks):
+        return q.argmax(dim=1)
+    allowed = torch.ones(q.shape, dtype=torch.bool)
+    for i, m in enumerate(masks):
+        if m is not None and np.any(m):
+            allowed[i] = torch.from_numpy(np.asarray(m) != 0)
+    return q.masked_fill(~allowed, -torch.inf).argmax(dim=1)
+
+
 def double_dqn_targets(
     rewards: Tensor,
     dones: Tensor,
@@ -217,15 +233,17 @@ class DoubleDQN:
         vector: npt.NDArray[np.float32],
         epsilon: float,
         rng: np.random.Generator,
+        mask: Mask | None = None,
     ) -> int:
-        """Epsilon-greedy: a uniform action with probability ``epsilon``, else the greedy one.
+        """Epsilon-greedy: a uniform action with probability ``epsilon``, else the greedy one
+        among the actions that ``mask`` allows (nonzero entries; None or all zero: any).
 
         ``rng`` draws only when ``epsilon`` > 0, so greedy acting consumes nothing.
         """
         if epsilon > 0.0 and rng.random() < epsilon:
             return int(rng.integers(self.config.n_actions))
         with torch.inference_mode():
-            return int(self._q_one(image, vector).argmax())
+            return int(masked_argmax(self._q_one(image, vector)[None], [mask])[0])
 
     def _q_one(
         self, image: npt.NDArray[np.float32] | None, vector: npt.NDArray[np.float32]

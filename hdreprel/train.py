@@ -42,7 +42,7 @@ import torch
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions, make_grounder
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
-from hdreprel.dqn import configure_torch
+from hdreprel.dqn import Mask, configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
 from hdreprel.errors import CheckpointError, TrainingInterrupted
 from hdreprel.grounding import GROUNDING
@@ -123,38 +123,46 @@ def seed_everything(seed: int) -> np.random.Generator:
 
 
 def evaluate(
-    agent: Agent, envs: list[gymnasium.Env[Any, Any]], seed_base: int = EVAL_SEED_BASE
+    agent: Agent,
+    envs: list[gymnasium.Env[Any, Any]],
+    seed_base: int = EVAL_SEED_BASE,
+    mask_noops: bool = False,
 ) -> EvalResult:
-    """Run the greedy policy for one episode in each of ``envs``, on seeds ``seed_base + i``.
+    """Run the greedy policy for one episode in each of ``envs``, on seeds ``seed_base + i``
+    (``mask_noops``: each action among those ``info["action_mask"]`` allows).
 
     The episodes run in lockstep, so each step is one forward pass per learner for all of
     them; the environment's return is counted (never t_R). An episode the planner gives up on
     counts as a failure.
     """
     controllers = [agent.greedy() for _ in envs]
-    obs, returns, lengths = [], [0.0] * len(envs), [0] * len(envs)
+    obs, masks, returns, lengths = [], [], [0.0] * len(envs), [0] * len(envs)
     successes = [False] * len(envs)
     for i, (env, controller) in enumerate(zip(envs, controllers, strict=True)):
         o, info = env.reset(seed=seed_base + i)
         controller.reset(o, info)
         obs.append(o)
+        masks.append(action_mask(info, mask_noops))
     active = [i for i in range(len(envs)) if not controllers[i].gave_up]
     while active:
-        groups: dict[int, tuple[Any, list[int], list[Any], list[Any]]] = {}
+        groups: dict[int, tuple[Any, list[int], list[Any], list[Any], list[Any]]] = {}
         for i in active:
             dqn, image, vector = controllers[i].policy_input(obs[i])
-            group = groups.setdefault(id(dqn), (dqn, [], [], []))
+            group = groups.setdefault(id(dqn), (dqn, [], [], [], []))
             group[1].append(i)
             group[2].append(image)
             group[3].append(vector)
+            group[4].append(masks[i])
         still = []
-        for dqn, members, images, vectors in groups.values():
-            for i, action in zip(members, greedy_actions(dqn, images, vectors), strict=True):
+        for dqn, members, images, vectors, group_masks in groups.values():
+            actions = greedy_actions(dqn, images, vectors, group_masks)
+            for i, action in zip(members, actions, strict=True):
                 next_obs, reward, terminated, truncated, info = envs[i].step(int(action))
                 controllers[i].observe(
                     obs[i], int(action), float(reward), next_obs, info, terminated, truncated
                 )
                 obs[i] = next_obs
+                masks[i] = action_mask(info, mask_noops)
                 returns[i] += float(reward)
                 lengths[i] += 1
                 if terminated:
@@ -165,6 +173,13 @@ def evaluate(
     return EvalResult(
         len(envs), float(np.mean(returns)), float(np.mean(successes)), float(np.mean(lengths))
     )
+
+
+def action_mask(info: dict[str, Any], wanted: bool) -> Mask | None:
+    """The environment's ``info["action_mask"]`` where masking is ``wanted`` (None if it
+    gives none)."""
+    mask: Mask | None = info.get("action_mask") if wanted else None
+    return mask
 
 
 # --- the run folder --------------------------------------------------------------------------
@@ -438,7 +453,7 @@ def _train(
 
     def record_eval() -> EvalResult:
         with timers.time("eval"):
-            result = evaluate(agent, eval_envs)
+            result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
         row: dict[str, Any] = {
             "step": step,
             "episodes": episodes,
@@ -505,7 +520,7 @@ def _train(
     while step < config.steps:
         epsilon = config.epsilon(step)
         with timers.time("act"):
-            action = agent.act(obs, epsilon, rng)
+            action = agent.act(obs, epsilon, rng, action_mask(info, config.mask_noops))
         with timers.time("env"):
             next_obs, reward, terminated, truncated, next_info = env.step(action)
         with timers.time("observe"):

@@ -153,3 +153,71 @@ def test_groundings_change_nothing_where_an_option_has_one() -> None:
     for name in buffers[0]:
         for key, value in buffers[0][name].items():
             np.testing.assert_array_equal(value, buffers[1][name][key], err_msg=f"{name} {key}")
+
+
+def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went() -> None:
+    """Three steps right reach the axe at (0, 3). Each step is replayed with the axe on the
+    cells the agent reached from it on (4 goals per step, evenly spread, deduplicated):
+    a replayed step earns t_R + R and ends where it reaches the axe's new cell."""
+    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent)
+    obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
+    agent.reset(obs, info)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        agent.act(obs, 0.0, rng)
+        next_obs, reward, terminated, truncated, info = env.step(RIGHT)
+        agent.observe(obs, RIGHT, float(reward), next_obs, info, terminated, truncated)
+        obs = next_obs
+    assert agent.executor.current == Option("pick", ("axe",))
+    assert agent.segment.steps == []
+
+    b = agent.learners["go_to/1"].buffer
+    # the vector: the agent's one-hot row and column, the axe's 3 slots, then every field
+    got = set()
+    for i in range(len(b)):
+        v = b._vectors[i]
+        agent_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
+        axe = tuple(round(float(x) * 10) - 1 for x in v[20:22])
+        np.testing.assert_array_equal(v[44:46], v[20:22])  # the axe's own field moved too
+        got.add((agent_cell, axe, float(b._rewards[i]), bool(b._dones[i]), int(b._steps[i])))
+    real = {  # the 3-step window flushed at the subgoal
+        ((0, 0), (0, 3), -1 - 0.99 + 29 * 0.99**2, True, 3),
+        ((0, 1), (0, 3), -1 + 29 * 0.99, True, 2),
+        ((0, 2), (0, 3), 29.0, True, 1),
+    }
+    replayed = {
+        ((0, 0), (0, 1), 29.0, True, 1),
+        ((0, 0), (0, 2), -1.0, False, 1),
+        ((0, 0), (0, 3), -1.0, False, 1),
+        ((0, 1), (0, 2), 29.0, True, 1),
+        ((0, 1), (0, 3), -1.0, False, 1),
+        ((0, 2), (0, 3), 29.0, True, 1),
+    }
+    assert len(b) == len(real) + len(replayed)
+    assert {(c, a, round(r, 4), d, s) for c, a, r, d, s in got} == {
+        (c, a, round(r, 4), d, s) for c, a, r, d, s in real | replayed
+    }
+
+
+def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:
+    """Taxi's options end on facts about passengers alone; Craftworld's go_to(rock) target
+    steers the agent (a rock blocks it), so moving it would change the dynamics."""
+    for config, options in (
+        (TrainConfig(), [Option("pick", ("p1",)), Option("drop", ("p1",))]),
+        (
+            TrainConfig(domain="craftworld", task="break_rock"),
+            [Option("go_to", ("rock",)), Option("pick", ("hammer",))],
+        ),
+    ):
+        agent = build_agent(config, make_env(config))
+        assert isinstance(agent, HDRePReLAgent)
+        assert [agent.hindsight_rule(o) for o in options] == [None, None]
+    bread = TrainConfig(domain="craftworld", task="make_bread")
+    craft = build_agent(bread, make_env(bread))
+    assert isinstance(craft, HDRePReLAgent)
+    rule = craft.hindsight_rule(Option("go_to", ("wheat",)))
+    assert rule is not None
+    assert (rule.cell, rule.target) == (slice(0, 2), slice(42, 44))  # wheat's first slot

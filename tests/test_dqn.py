@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from hdreprel.dqn import UPDATE_DTYPES, DoubleDQN, DQNConfig, double_dqn_targets
+from hdreprel.dqn import UPDATE_DTYPES, DoubleDQN, DQNConfig, double_dqn_targets, masked_argmax
 from hdreprel.nets import ImageEncoder, QNetwork
 from hdreprel.replay import Batch, ReplayBuffer
 
@@ -394,6 +394,21 @@ def test_act_is_epsilon_greedy_and_greedy_draws_nothing() -> None:
     assert rng.bit_generator.state == state
     explored = {dqn.act(image, vector, 1.0, rng) for _ in range(200)}
     assert explored == set(range(6))
+
+
+def test_greedy_actions_keep_to_the_mask() -> None:
+    q = torch.tensor([[3.0, 2.0, 1.0], [3.0, 2.0, 1.0], [3.0, 2.0, 1.0], [3.0, 2.0, 1.0]])
+    masks = [np.array([0, 1, 1], np.int8), None, np.zeros(3, np.int8), np.array([0, 0, 1])]
+    # the best allowed; no mask, or one that allows nothing: the plain argmax
+    assert masked_argmax(q, masks).tolist() == [1, 0, 0, 2]
+    assert masked_argmax(q).tolist() == [0, 0, 0, 0]
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, seed=0)
+    image = np.zeros(TAXI_IMAGE, dtype=np.float32)
+    vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
+    order = np.argsort(-dqn.q_values(image, vector))
+    mask = np.ones(6, np.int8)
+    mask[order[0]] = 0
+    assert dqn.act(image, vector, 0.0, np.random.default_rng(0), mask) == order[1]
 
 
 def _learn_greedy_policy(dqn: DoubleDQN, buffer: ReplayBuffer, updates: int, seed: int = 0) -> None:

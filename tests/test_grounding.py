@@ -144,10 +144,13 @@ def test_switched_off_gives_the_papers_inputs() -> None:
     assert "grounding" not in agent.loss_names
 
 
-def test_saved_configs_without_the_field_were_not_grounded() -> None:
+def test_saved_configs_without_a_later_field_load_as_trained() -> None:
+    """Fields added after a run was saved load with the value the run was trained with."""
     data = TrainConfig().to_json()
-    del data["ground_latents"]
-    assert TrainConfig.from_json(data).ground_latents is False
+    for name in ("ground_latents", "hindsight", "mask_noops"):
+        del data[name]
+    config = TrainConfig.from_json(data)
+    assert (config.ground_latents, config.hindsight, config.mask_noops) == (False, 0, False)
 
 
 def test_transfer_needs_the_same_grounding(tmp_path: Path) -> None:

@@ -11,11 +11,22 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium
+import numpy as np
 import pytest
 
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import TrainConfig
-from hdreprel.train import CheckpointError, RunFolder, _Progress, train
+from hdreprel.train import (
+    CheckpointError,
+    RunFolder,
+    _Progress,
+    build_agent,
+    evaluate,
+    make_env,
+    seed_everything,
+    train,
+)
 
 # A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
 TINY = dict(
@@ -225,6 +236,42 @@ def test_evaluation_stores_nothing(tmp_path: Path, agent: str) -> None:
     learners = RunFolder(out).load_checkpoint()["agent"]["learners"]
     stored = sum(int(v["buffer"]["size"]) + len(v["window"]) for v in learners.values())
     assert stored == 300
+
+
+class _MaskedSteps(gymnasium.Wrapper):  # type: ignore[type-arg]
+    """Counts the steps whose action the previous info's action mask ruled out."""
+
+    def __init__(self, env: gymnasium.Env) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.mask = np.ones(6)
+        self.steps = self.masked = 0
+
+    def reset(self, **kwargs):  # type: ignore[no-untyped-def]
+        obs, info = self.env.reset(**kwargs)
+        self.mask = info["action_mask"]
+        return obs, info
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.steps += 1
+        self.masked += int(self.mask[action] == 0)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.mask = info["action_mask"]
+        return obs, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize("agent", ["hdreprel", "dqn"])
+def test_masked_greedy_actions_never_leave_the_state_as_it_was(agent: str) -> None:
+    """An untrained greedy policy walks into walls; with mask_noops it never does."""
+    config = tiny(agent=agent)
+    counts = []
+    for mask_noops in (False, True):
+        seed_everything(0)
+        envs = [_MaskedSteps(make_env(config)) for _ in range(3)]
+        evaluate(build_agent(config, envs[0]), envs, mask_noops=mask_noops)  # type: ignore[arg-type]
+        counts.append((sum(e.masked for e in envs), sum(e.steps for e in envs)))
+    (blocked, steps), (masked_blocked, masked_steps) = counts
+    assert blocked > 0 and steps > 0
+    assert masked_blocked == 0 and masked_steps > 0
 
 
 def test_progress_writes_the_final_line_once_to_a_log(capsys: pytest.CaptureFixture[str]) -> None:

@@ -252,6 +252,13 @@ test(latent_fields_follow_img_literals) :-
     option_latent_fields(craftworld, go_to(wheat), [0]),
     option_latent_fields(craftworld, pick(axe), []).
 
+test(hindsight_where_beta_pairs_the_agent_cell_with_the_argument_cell) :-
+    option_hindsight(craftworld, 3, go_to(axe), 0, [9, 10, 11]),
+    option_hindsight(craftworld, 3, go_to(wheat), 0, [21, 22, 23]),
+    \+ option_hindsight(craftworld, 3, go_to(rock), _, _),    % a rock steers the agent
+    \+ option_hindsight(craftworld, 3, pick(axe), _, _),      % beta has no latent cell
+    \+ option_hindsight(taxi, 1, drop(p1), _, _).
+
 test(literal_kinds) :-
     literal_kind(taxi, 3, at(p1, _), structured([0])),
     literal_kind(taxi, 3, at_dest(p1), derived),

@@ -1,0 +1,54 @@
+"""Hindsight subgoals on hand-made runs: which goals each step gets, and what it earns."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hdreprel.hindsight import HindsightRule, HindsightSegment, SegmentStep
+
+RULE = HindsightRule(cell=slice(0, 2), target=slice(2, 4))
+
+
+def cell(r: int, c: int) -> np.ndarray:
+    return np.array([(r + 1) / 10, (c + 1) / 10], dtype=np.float32)
+
+
+def step(before: np.ndarray, after: np.ndarray) -> SegmentStep:
+    objects = np.array([0.5, 0.5, 0.9, 0.9], dtype=np.float32)  # another object, the target
+    return SegmentStep(objects, objects, None, None, None, None, 3, -1.0, before, after)
+
+
+def test_a_goal_where_the_agent_stood_before_the_step_is_skipped() -> None:
+    """A -> B -> A: step 0 gets goal B (reached) but not A (the option would have ended
+    before it); step 1 gets A (reached)."""
+    a, b = cell(0, 0), cell(0, 1)
+    segment = HindsightSegment(per_step=2)
+    segment.add(step(a, b))
+    segment.add(step(b, a))
+    out = list(segment.relabel(RULE, 30.0))
+    assert segment.steps == []
+    assert [(r.reward, r.done) for r in out] == [(29.0, True), (29.0, True)]
+    np.testing.assert_array_equal(out[0].objects[2:], b)
+    np.testing.assert_array_equal(out[1].next_objects[2:], a)
+    for r in out:  # only the target moved
+        np.testing.assert_array_equal(r.objects[:2], [0.5, 0.5])
+
+
+def test_goals_spread_over_the_rest_of_the_run() -> None:
+    """Five steps along a row, 3 goals per step: where the step itself ends, the middle and
+    the end of the rest of the run; only the first is reached by the step."""
+    cells = [cell(0, c) for c in range(6)]
+    segment = HindsightSegment(per_step=3)
+    for c in range(5):
+        segment.add(step(cells[c], cells[c + 1]))
+    out = list(segment.relabel(RULE, 30.0))
+    goals = [(round(float(r.objects[3]) * 10) - 1, r.done) for r in out]
+    # (column of the goal, reached by the step), step by step; step 1's middle goal is
+    # step round(2.5) = 2's
+    assert goals == [
+        *[(1, True), (3, False), (5, False)],
+        *[(2, True), (3, False), (5, False)],
+        *[(3, True), (4, False), (5, False)],
+        *[(4, True), (5, False)],
+        *[(5, True)],
+    ]
