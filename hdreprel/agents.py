@@ -275,6 +275,7 @@ class HDRePReLAgent:
         self.segment = HindsightSegment(config.hindsight)
         self._rules: dict[Option, HindsightRule | None] = {}
         self._latent_values = np.zeros(0, dtype=np.float32)  # of the current state's facts
+        self._facts: frozenset[str] = frozenset()  # the current state's, where hindsight runs
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -333,6 +334,7 @@ class HDRePReLAgent:
             self._statuses = self.domain.groundings(info["facts"])
         if self.config.hindsight:
             self._latent_values = self.domain.latent_layout().encode(info["facts"])
+            self._facts = frozenset(info["facts"])
 
     @property
     def gave_up(self) -> bool:
@@ -403,27 +405,28 @@ class HDRePReLAgent:
         self.learner(option).store(
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
-        rule = self.hindsight_rule(option) if self.config.hindsight else None
-        if rule is not None:
+        if self.config.hindsight:
             latent_values = self.domain.latent_layout().encode(info["facts"])
-            if not terminated:
-                self.segment.add(
-                    SegmentStep(
-                        obs["objects"],
-                        next_obs["objects"],
-                        image,
-                        next_image,
-                        before,
-                        after,
-                        action,
-                        reward,
-                        self._latent_values[rule.cell],
-                        latent_values[rule.cell],
+            rule = self.hindsight_rule(option)
+            if rule is not None:
+                if not terminated and rule.replays(self._facts):
+                    self.segment.add(
+                        SegmentStep(
+                            obs["objects"],
+                            next_obs["objects"],
+                            image,
+                            next_image,
+                            before,
+                            after,
+                            action,
+                            reward,
+                            self._latent_values[rule.cell],
+                            latent_values[rule.cell],
+                        )
                     )
-                )
-            self._latent_values = latent_values
-            if ends:
-                self._store_hindsight(option, rule)
+                if ends:
+                    self._store_hindsight(option, rule)
+            self._latent_values, self._facts = latent_values, frozenset(info["facts"])
         if statuses is not None:
             self._store_other_groundings(
                 option,
@@ -480,12 +483,12 @@ class HDRePReLAgent:
             found = self.domain.hindsight(option, self.inputs.slots)
             rule = None
             if found is not None:
-                latent, fields = found
-                cell = self.domain.latent_layout().fields[latent]
-                target = self.domain.layout(self.inputs.slots).fields[fields[0]]
+                cell = self.domain.latent_layout().fields[found.latent]
+                target = self.domain.layout(self.inputs.slots).fields[found.fields[0]]
                 rule = HindsightRule(
                     slice(cell.offset, cell.offset + cell.width),
                     slice(target.offset, target.offset + target.width),
+                    found.unless,
                 )
             self._rules[option] = rule
         return self._rules[option]
@@ -534,6 +537,7 @@ class HDRePReLAgent:
             "grounding": None if self.grounding is None else self.grounding.state_dict(),
             "hindsight": self.segment.state_dict(),
             "latent_values": self._latent_values,
+            "facts": sorted(self._facts),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -550,6 +554,7 @@ class HDRePReLAgent:
         if "hindsight" in state:  # absent from checkpoints of runs before hindsight existed
             self.segment.load_state_dict(state["hindsight"])
             self._latent_values = state["latent_values"]
+            self._facts = frozenset(state["facts"])
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
         self.executor.index = e["index"]

@@ -33,10 +33,17 @@ Vector = npt.NDArray[np.float32]
 class HindsightRule:
     """Where an option's subgoal lives: the agent's cell among the latent values (``cell``,
     two entries of ``Domain.latent_layout().encode``) and the option argument's first
-    instance in the object vector (``target``, two entries with the same codec)."""
+    instance in the object vector (``target``, two entries with the same codec); ``unless``:
+    sets of facts under which a step is not replayed (go_to(wheat) holding an axe: walking
+    into wheat then makes bread, which a relabelled step would not show)."""
 
     cell: slice
     target: slice
+    unless: tuple[frozenset[str], ...] = ()
+
+    def replays(self, facts: frozenset[str]) -> bool:
+        """Whether a step from a state with ``facts`` may be replayed."""
+        return not any(condition <= facts for condition in self.unless)
 
 
 class SegmentStep(NamedTuple):

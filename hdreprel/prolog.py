@@ -160,6 +160,18 @@ class Statement:
         return f"{self.option} : [{', '.join(self.influents)}] {arrow} {', '.join(self.resultants)}"
 
 
+class Hindsight(NamedTuple):
+    """Where an option's subgoal lives, for hindsight relabelling (hdreprel.hindsight)."""
+
+    latent: int
+    """the latent field (of ``Domain.latent_layout``) that holds the agent's cell"""
+    fields: tuple[int, ...]
+    """the vector fields of the option argument that beta compares with it"""
+    unless: tuple[frozenset[str], ...]
+    """sets of facts under which reaching the argument's cell has another effect too (a
+    state where one holds is not relabelled)"""
+
+
 class OptionStatus(NamedTuple):
     """Where a running option stands: its termination condition holds, its operator's
     preconditions (the plan's assumptions) still hold."""
@@ -406,9 +418,7 @@ class Domain:
         default_factory=dict, repr=False
     )
     _latent_layout: ObservationLayout | None = field(default=None, repr=False)
-    _hindsight: dict[tuple[str, int], tuple[int, tuple[int, ...]] | None] = field(
-        default_factory=dict, repr=False
-    )
+    _hindsight: dict[tuple[str, int], Hindsight | None] = field(default_factory=dict, repr=False)
 
     def _request(self, op: str, **fields: Any) -> dict[str, Any]:
         return _get_engine().request({"op": op, "domain": self.name, **fields})
@@ -537,19 +547,24 @@ class Domain:
             self._inputs[key] = (tuple(reply["fields"]), tuple(reply["latent"]))
         return self._inputs[key]
 
-    def hindsight(
-        self, option: Option | str, slots: int | None = None
-    ) -> tuple[int, tuple[int, ...]] | None:
-        """How ``option``'s subgoal can be relabelled in hindsight: the latent field holding
-        the agent's cell and the vector fields of the option argument that its beta compares
-        with it (go_to(axe): the agent's field, the axe's instance slots); None where the
-        domain file does not allow it (observation:option_hindsight/5)."""
+    def hindsight(self, option: Option | str, slots: int | None = None) -> Hindsight | None:
+        """How ``option``'s subgoal can be relabelled in hindsight (go_to(axe): the agent's
+        latent field, the axe's instance slots); None where the domain file does not allow
+        it (observation:option_hindsight/6)."""
         n = self.default_slots if slots is None else slots
         key = (_option_text(option), n)
         if key not in self._hindsight:
             reply = self._request("hindsight", option=key[0], slots=n)
             latent = reply["latent"]
-            self._hindsight[key] = None if latent is None else (latent, tuple(reply["fields"]))
+            self._hindsight[key] = (
+                None
+                if latent is None
+                else Hindsight(
+                    latent,
+                    tuple(reply["fields"]),
+                    tuple(frozenset(c) for c in reply["unless"]),
+                )
+            )
         return self._hindsight[key]
 
     def fact_kinds(self, facts: Iterable[str], slots: int | None = None) -> dict[str, str]:

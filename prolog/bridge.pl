@@ -27,8 +27,10 @@ Requests (`op` and its fields) and their replies:
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text],
                                       latent: [index] (its fields of latent_layout)}
   - latent_layout {domain}        -> {size, fields: [field]}
-  - hindsight {domain, slots, option} -> {latent: index | null, fields: [index]} (its subgoal
-                                      relabelled from a latent cell; null: it cannot be)
+  - hindsight {domain, slots, option} -> {latent: index | null, fields: [index], unless:
+                                      [[fact]]} (its subgoal relabelled from a latent cell,
+                                      except in states where one list of facts holds; null:
+                                      it cannot be)
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
                                       unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
@@ -156,13 +158,13 @@ request("latent_layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     latent_layout(D, Fields),
     layout_json(Fields, Size, Fs).
-request("hindsight", Req, _{latent: Latent, fields: Fields}) :-
+request("hindsight", Req, _{latent: Latent, fields: Fields, unless: Unless}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     option_of(Req, D, Option),
-    (   option_hindsight(D, Slots, Option, Latent, Fields)
-    ->  true
-    ;   Latent = null, Fields = []
+    (   option_hindsight(D, Slots, Option, Latent, Fields, Conditions)
+    ->  maplist(maplist(template_text), Conditions, Unless)
+    ;   Latent = null, Fields = [], Unless = []
     ).
 request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),

@@ -5,7 +5,7 @@
             option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
             latent_layout/2,            % +Domain, -Fields
             option_latent_fields/3,     % +Domain, +Option, -Fields
-            option_hindsight/5,         % +Domain, +Slots, +Option, -Latent, -Fields
+            option_hindsight/6,         % +Domain, +Slots, +Option, -Latent, -Fields, -Unless
             known_fact/3                % +Domain, +Slots, +Fact
           ]).
 
@@ -190,18 +190,24 @@ option_latent_fields(D, Option, Fields) :-
     sort(Fields0, Fields).
 
 %!  option_hindsight(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
-%!                   -Fields:list(integer)) is semidet.
+%!                   -Fields:list(integer), -Unless:list(list)) is semidet.
 %
 %   Option's subgoal can be relabelled in hindsight: its termination condition (the first
 %   terminates/2 clause of two conditions and no goals) pairs a latent cell fact with a fact
 %   about an option argument at the same cell, go_to(axe): [agent_at(L), at(axe, L)]. Every
 %   cell the agent walks into is then the subgoal of a go_to whose axe lay there. Latent is
 %   the latent field (latent_layout/2) of the first fact; Fields are the vector fields of the
-%   second (the argument's instance slots), with cell codecs of the same scale. Fails where
-%   the condition has another shape, and where the argument's cell influences the next value
-%   of an `img:` literal in a statement of Option (a rock steers the agent: moving it would
-%   change the dynamics, not only the goal).
-option_hindsight(D, Slots, Option, Latent, Fields) :-
+%   second (the argument's instance slots), with cell codecs of the same scale.
+%
+%   The argument's cell must matter to nothing but the option's reward. It fails where the
+%   cell influences the next value of an `img:` literal in a statement of Option (a rock
+%   steers the agent: moving it would change the dynamics). Unless lists the conditions under
+%   which reaching the cell has a same-step effect besides (each a list of ground facts, from
+%   one same-step statement's other influents): go_to(wheat) has [[holding(axe)]], since
+%   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step in a
+%   state where one holds would teach the option the wrong outcome. It fails where such a
+%   condition is not ground or empty (no state could be relabelled safely).
+option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
     must_be(callable, Option),
     once(( D:terminates(Option, Conds),
            Conds = [_, _],
@@ -221,20 +227,37 @@ option_hindsight(D, Slots, Option, Latent, Fields) :-
     forall(( member(I, Fields), memberchk(field(I, _, _, Codec), Layout) ),
            Codec = cell(_, _, _, Scale)),
     \+ steers(D, Option, Fact),
+    findall(C, side_effect_condition(D, Option, Fact, C), Unless),
+    forall(member(C, Unless), ( C \== [], ground(C) )),
     !.
 
 % Fact (a template) is an influent of a next-step statement of Option about an img: literal.
 steers(D, Option, Fact) :-
-    dfoci_statement(D, _, O, Influents, Resultants, Timing),
-    Timing == next,
-    (   O == any
-    ->  true
-    ;   \+ O \= Option
-    ),
+    option_statement(D, Option, Influents, Resultants, next),
     memberchk(img:_, Resultants),
     member(I, Influents),
     \+ I \= Fact,
     !.
+
+% A same-step statement of Option other than a reward statement has an influent that unifies
+% with Fact; Conditions are its other influents but the img: literals (true where the agent
+% reaches the cell).
+side_effect_condition(D, Option, Fact, Conditions) :-
+    option_statement(D, Option, Influents, Resultants, same),
+    \+ memberchk(reward, Resultants),
+    copy_term(Fact, Fact1),
+    select(Fact1, Influents, Others),
+    exclude(is_img_literal, Others, Conditions).
+
+option_statement(D, Option, Influents, Resultants, Timing) :-
+    dfoci_statement(D, _, O, Influents, Resultants, Timing0),
+    Timing0 == Timing,
+    (   O == any
+    ->  true
+    ;   \+ O \= Option
+    ).
+
+is_img_literal(img:_).
 
 mentions_role(T) :-
     sub_term(S, T),

@@ -202,6 +202,33 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     }
 
 
+def test_hindsight_leaves_out_states_where_reaching_the_cell_does_more() -> None:
+    """Holding an axe, walking into wheat makes bread and ends the task (t_R + 29): a
+    relabelled wheat would earn t_R - 1 for the same input, so go_to(wheat) is not replayed
+    while the agent holds an axe."""
+    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent)
+    layout = {"agent": (0, 0), "objects": {"axe": [(9, 9)], "wheat": [(0, 3)]}, "holding": "axe"}
+    obs, info = env.reset(seed=0, options=layout)
+    agent.reset(obs, info)
+    assert agent.executor.current == Option("go_to", ("wheat",))
+    rng = np.random.default_rng(0)
+    terminated = False
+    while not terminated:
+        agent.act(obs, 0.0, rng)
+        obs_next, reward, terminated, truncated, info = env.step(RIGHT)
+        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
+        obs = obs_next
+    b = agent.learners["go_to/1"].buffer
+    assert sorted(round(float(r), 2) for r in b._rewards[: len(b)]) == [
+        round(-1 - 0.99 + 59 * 0.99**2, 2),  # the 3-step returns of the real steps only
+        round(-1 + 59 * 0.99, 2),
+        59.0,
+    ]
+
+
 def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:
     """Taxi's options end on facts about passengers alone; Craftworld's go_to(rock) target
     steers the agent (a rock blocks it), so moving it would change the dynamics."""

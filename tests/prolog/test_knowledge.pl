@@ -253,11 +253,13 @@ test(latent_fields_follow_img_literals) :-
     option_latent_fields(craftworld, pick(axe), []).
 
 test(hindsight_where_beta_pairs_the_agent_cell_with_the_argument_cell) :-
-    option_hindsight(craftworld, 3, go_to(axe), 0, [9, 10, 11]),
-    option_hindsight(craftworld, 3, go_to(wheat), 0, [21, 22, 23]),
-    \+ option_hindsight(craftworld, 3, go_to(rock), _, _),    % a rock steers the agent
-    \+ option_hindsight(craftworld, 3, pick(axe), _, _),      % beta has no latent cell
-    \+ option_hindsight(taxi, 1, drop(p1), _, _).
+    option_hindsight(craftworld, 3, go_to(axe), 0, [9, 10, 11], []),
+    % walking into wheat with an axe makes bread, into wood with a hammer a house
+    option_hindsight(craftworld, 3, go_to(wheat), 0, [21, 22, 23], [[holding(axe)]]),
+    option_hindsight(craftworld, 3, go_to(wood), 0, [15, 16, 17], [[holding(hammer)]]),
+    \+ option_hindsight(craftworld, 3, go_to(rock), _, _, _),    % a rock steers the agent
+    \+ option_hindsight(craftworld, 3, pick(axe), _, _, _),      % beta has no latent cell
+    \+ option_hindsight(taxi, 1, drop(p1), _, _, _).
 
 test(literal_kinds) :-
     literal_kind(taxi, 3, at(p1, _), structured([0])),
