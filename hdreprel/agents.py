@@ -23,6 +23,11 @@ train a grounding network (hdreprel.grounding) on the latent facts of their trai
 Its reading of the image (where the taxi or the Craftworld agent is) joins the inputs of the
 options whose closure has the ``img:`` literal, and the front of the baseline's vector;
 stored transitions hold the true values, acting reads the image.
+
+Hindsight subgoals (``TrainConfig.hindsight``, ours): where the domain file allows it, a
+finished run of an option is replayed with its argument on the cells the agent reached
+(hdreprel.hindsight); more data, no more updates. Greedy actions keep to the environment's
+``info["action_mask"]`` when the caller passes it (``TrainConfig.mask_noops``).
 """
 
 from __future__ import annotations
@@ -409,7 +414,7 @@ class HDRePReLAgent:
             latent_values = self.domain.latent_layout().encode(info["facts"])
             rule = self.hindsight_rule(option)
             if rule is not None:
-                if not terminated and rule.replays(self._facts):
+                if not terminated:
                     self.segment.add(
                         SegmentStep(
                             obs["objects"],
@@ -422,6 +427,7 @@ class HDRePReLAgent:
                             reward,
                             self._latent_values[rule.cell],
                             latent_values[rule.cell],
+                            rule.may_reach(self._facts),
                         )
                     )
                 if ends:
