@@ -279,7 +279,6 @@ class HDRePReLAgent:
         self._statuses: dict[Option, OptionStatus] = {}  # every grounding, in this state
         self.segment = HindsightSegment(config.hindsight)
         self._rules: dict[Option, HindsightRule | None] = {}
-        self._latent_values = np.zeros(0, dtype=np.float32)  # of the current state's facts
         self._facts: frozenset[str] = frozenset()  # the current state's, where hindsight runs
 
     @property
@@ -338,7 +337,6 @@ class HDRePReLAgent:
         if self.config.all_groundings:
             self._statuses = self.domain.groundings(info["facts"])
         if self.config.hindsight:
-            self._latent_values = self.domain.latent_layout().encode(info["facts"])
             self._facts = frozenset(info["facts"])
 
     @property
@@ -411,10 +409,10 @@ class HDRePReLAgent:
             image, vector, action, step.reward, next_image, next_vector, step.terminal, ends
         )
         if self.config.hindsight:
-            latent_values = self.domain.latent_layout().encode(info["facts"])
             rule = self.hindsight_rule(option)
             if rule is not None:
                 if not terminated:
+                    cells = self.domain.latent_layout().encode  # the agent's, before and after
                     self.segment.add(
                         SegmentStep(
                             obs["objects"],
@@ -425,14 +423,14 @@ class HDRePReLAgent:
                             after,
                             action,
                             reward,
-                            self._latent_values[rule.cell],
-                            latent_values[rule.cell],
+                            cells(self._facts)[rule.cell],
+                            cells(info["facts"])[rule.cell],
                             rule.may_reach(self._facts),
                         )
                     )
                 if ends:
                     self._store_hindsight(option, rule)
-            self._latent_values, self._facts = latent_values, frozenset(info["facts"])
+            self._facts = frozenset(info["facts"])
         if statuses is not None:
             self._store_other_groundings(
                 option,
@@ -542,7 +540,6 @@ class HDRePReLAgent:
             },
             "grounding": None if self.grounding is None else self.grounding.state_dict(),
             "hindsight": self.segment.state_dict(),
-            "latent_values": self._latent_values,
             "facts": sorted(self._facts),
         }
 
@@ -559,7 +556,6 @@ class HDRePReLAgent:
         }
         if "hindsight" in state:  # absent from checkpoints of runs before hindsight existed
             self.segment.load_state_dict(state["hindsight"])
-            self._latent_values = state["latent_values"]
             self._facts = frozenset(state["facts"])
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
