@@ -64,8 +64,7 @@ def greedy_actions(
     with torch.inference_mode():
         image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
         q = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
-    actions: npt.NDArray[np.int64] = masked_argmax(q, masks).numpy()
-    return actions
+    return masked_argmax(q, masks)
 
 
 class Controller(Protocol):

@@ -46,16 +46,19 @@ Mask = npt.NDArray[np.integer[Any]]
 """An environment's ``info["action_mask"]``: nonzero where the action can change the state."""
 
 
-def masked_argmax(q: Tensor, masks: Sequence[Mask | None] | None = None) -> Tensor:
+def masked_argmax(q: Tensor, masks: Sequence[Mask | None] | None = None) -> npt.NDArray[np.int64]:
     """Row-wise argmax of ``q`` ``(B, n_actions)`` over the actions each row's mask allows;
     a row without a mask (None) or with an all-zero one takes the plain argmax."""
+    values = q.numpy()
     if masks is None or all(m is None for m in masks):
-        return q.argmax(dim=1)
-    allowed = torch.ones(q.shape, dtype=torch.bool)
+        plain: npt.NDArray[np.int64] = values.argmax(axis=1)
+        return plain
+    allowed = np.ones(values.shape, dtype=bool)
     for i, m in enumerate(masks):
         if m is not None and np.any(m):
-            allowed[i] = torch.from_numpy(np.asarray(m) != 0)
-    return q.masked_fill(~allowed, -torch.inf).argmax(dim=1)
+            allowed[i] = np.asarray(m) != 0
+    best: npt.NDArray[np.int64] = np.where(allowed, values, -np.inf).argmax(axis=1)
+    return best
 
 
 def double_dqn_targets(
