@@ -410,7 +410,7 @@ class HDRePReLAgent:
         if self.config.hindsight:
             rule = self.hindsight_rule(option)
             if rule is not None:
-                if not terminated:
+                if not terminated and rule.replays(self._facts):
                     cells = self.domain.latent_layout().encode  # the agent's, before and after
                     self.segment.add(
                         SegmentStep(
@@ -424,7 +424,6 @@ class HDRePReLAgent:
                             reward,
                             cells(self._facts)[rule.cell],
                             cells(info["facts"])[rule.cell],
-                            rule.may_reach(self._facts),
                         )
                     )
                 if ends:

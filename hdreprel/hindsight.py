@@ -9,9 +9,10 @@ argument's cell, and the argument's cell steers nothing), a finished run of the 
 replayed with the argument moved: for step t and a later step j of the run, the argument's
 first instance is put on the cell the agent reached at step j, in the observations before
 and after step t. The step earns t_R + R and ends the option if it reaches that cell, R
-otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals); where
-reaching the cell would have done more (``HindsightRule.unless``), only the steps that do
-not reach it are replayed. The image
+otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). A state
+where reaching the cell would have done more (``HindsightRule.unless``) is not replayed at
+all: replaying only the steps that miss the moved cell left the values next to it anchored by
+nothing, and a run diverged (README, "Results"). The image
 does not draw the argument (the rule refuses arguments that steer the agent, the ones an
 image of obstacles shows), so the relabelled observation is one the environment could show.
 
@@ -36,17 +37,15 @@ class HindsightRule:
     """Where an option's subgoal lives: the agent's cell among the latent values (``cell``,
     two entries of ``Domain.latent_layout().encode``) and the option argument's first
     instance in the object vector (``target``, two entries with the same codec); ``unless``:
-    sets of facts under which a step is not replayed as reaching the moved target (go_to(wheat)
-    holding an axe: walking into wheat then makes bread and ends the task, which a relabelled
-    step would not show; a step that does not reach it is replayed as before)."""
+    sets of facts under which a step is not replayed (go_to(wheat) holding an axe: walking
+    into wheat then makes bread and ends the task, which a relabelled step would not show)."""
 
     cell: slice
     target: slice
     unless: tuple[frozenset[str], ...] = ()
 
-    def may_reach(self, facts: frozenset[str]) -> bool:
-        """Whether a step from a state with ``facts`` may be replayed as reaching the moved
-        target."""
+    def replays(self, facts: frozenset[str]) -> bool:
+        """Whether a step from a state with ``facts`` may be replayed."""
         return not any(condition <= facts for condition in self.unless)
 
 
@@ -66,8 +65,6 @@ class SegmentStep(NamedTuple):
     cell: Vector
     """the agent's cell before the step, in the target's codec"""
     next_cell: Vector
-    may_reach: bool = True
-    """whether the step may be replayed as reaching a moved target (``HindsightRule.unless``)"""
 
 
 class Relabelled(NamedTuple):
@@ -107,8 +104,6 @@ class HindsightSegment:
                 if np.array_equal(goal, step.cell):
                     continue
                 reached = bool(np.array_equal(goal, step.next_cell))
-                if reached and not step.may_reach:
-                    continue
                 yield Relabelled(
                     _moved(step.objects, rule.target, goal),
                     _moved(step.next_objects, rule.target, goal),

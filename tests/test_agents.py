@@ -204,8 +204,8 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
 
 def test_hindsight_leaves_out_states_where_reaching_the_cell_does_more() -> None:
     """Holding an axe, walking into wheat makes bread and ends the task (t_R + 29): a
-    relabelled wheat would earn t_R - 1 for the same input, so while the agent holds an axe
-    go_to(wheat)'s steps are replayed only with the wheat where they do not reach it."""
+    relabelled wheat would earn t_R - 1 for the same input, so go_to(wheat) is not replayed
+    while the agent holds an axe."""
     config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
     env = make_env(config)
     agent = build_agent(config, env)
@@ -223,13 +223,10 @@ def test_hindsight_leaves_out_states_where_reaching_the_cell_does_more() -> None
         obs = obs_next
     b = agent.learners["go_to/1"].buffer
     assert sorted(round(float(r), 2) for r in b._rewards[: len(b)]) == [
-        -1.0,  # step 0 with the wheat on (0, 2), which step 1 reached (the last step ended
-        # the task: it is not replayed at all)
-        round(-1 - 0.99 + 59 * 0.99**2, 2),  # the 3-step returns of the real steps
+        round(-1 - 0.99 + 59 * 0.99**2, 2),  # the 3-step returns of the real steps only
         round(-1 + 59 * 0.99, 2),
         59.0,
     ]
-    assert not b._dones[: len(b)][b._rewards[: len(b)] == -1.0].any()
 
 
 def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:

@@ -34,19 +34,6 @@ def test_a_goal_where_the_agent_stood_before_the_step_is_skipped() -> None:
         np.testing.assert_array_equal(r.objects[:2], [0.5, 0.5])
 
 
-def test_a_step_that_may_not_reach_keeps_only_the_goals_it_misses() -> None:
-    a, b, c = cell(0, 0), cell(0, 1), cell(0, 2)
-    segment = HindsightSegment(per_step=2)
-    segment.add(step(a, b)._replace(may_reach=False))
-    segment.add(step(b, c))
-    out = list(segment.relabel(RULE, 30.0))
-    # step 0: goal c only (b it would reach); step 1: goal c, reached
-    assert [(tuple(r.objects[2:]), r.reward, r.done) for r in out] == [
-        (tuple(c), -1.0, False),
-        (tuple(c), 29.0, True),
-    ]
-
-
 def test_goals_spread_over_the_rest_of_the_run() -> None:
     """Five steps along a row, 3 goals per step: where the step itself ends, the middle and
     the end of the rest of the run; only the first is reached by the step."""
