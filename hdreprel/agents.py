@@ -410,7 +410,7 @@ class HDRePReLAgent:
         if self.config.hindsight:
             rule = self.hindsight_rule(option)
             if rule is not None:
-                if not terminated and rule.replays(self._facts):
+                if not terminated:
                     cells = self.domain.latent_layout().encode  # the agent's, before and after
                     self.segment.add(
                         SegmentStep(
@@ -424,10 +424,11 @@ class HDRePReLAgent:
                             reward,
                             cells(self._facts)[rule.cell],
                             cells(info["facts"])[rule.cell],
+                            self._hindsight_targets(option, others, rule, obs, next_obs),
                         )
                     )
                 if ends:
-                    self._store_hindsight(option, rule)
+                    self._store_hindsight(option)
             self._facts = frozenset(info["facts"])
         if statuses is not None:
             self._store_other_groundings(
@@ -495,14 +496,37 @@ class HDRePReLAgent:
             self._rules[option] = rule
         return self._rules[option]
 
-    def _store_hindsight(self, option: Option, rule: HindsightRule) -> None:
-        """The finished run of ``option`` as experience of the same option with its argument
+    def _hindsight_targets(
+        self,
+        option: Option,
+        others: list[Option],
+        rule: HindsightRule,
+        obs: Observation,
+        next_obs: Observation,
+    ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice], ...]:
+        """The groundings (``option`` and ``others``) that a step may be replayed for: each
+        has a hindsight rule that replays the state before the step, reads the agent's cell
+        where ``rule`` does, and its argument did not change in the step."""
+        targets = []
+        for grounding in (option, *others):
+            r = self.hindsight_rule(grounding)
+            if (
+                r is not None
+                and r.cell == rule.cell
+                and r.replays(self._facts)
+                and np.array_equal(obs["objects"][r.target], next_obs["objects"][r.target])
+            ):
+                targets.append(((grounding.name, grounding.args), r.target))
+        return tuple(targets)
+
+    def _store_hindsight(self, option: Option) -> None:
+        """The finished run of ``option`` as experience of its groundings with their argument
         where the agent went (one-step transitions: data, not updates)."""
         buffer = self.learner(option).buffer
-        for r in self.segment.relabel(rule, self.config.subgoal_reward):
-            step = r.step
-            vector = self.inputs.select(option, r.objects, step.latent)
-            next_vector = self.inputs.select(option, r.next_objects, step.next_latent)
+        for r in self.segment.relabel(self.config.subgoal_reward):
+            step, grounding = r.step, Option(*r.grounding)
+            vector = self.inputs.select(grounding, r.objects, step.latent)
+            next_vector = self.inputs.select(grounding, r.next_objects, step.next_latent)
             buffer.add(
                 step.image, vector, step.action, r.reward, step.next_image, next_vector, r.done
             )

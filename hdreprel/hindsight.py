@@ -17,7 +17,12 @@ does not draw the argument (the rule refuses arguments that steer the agent, the
 image of obstacles shows), so the relabelled observation is one the environment could show.
 
 The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
-itself first: no random numbers, so a run stays a function of its seed.
+itself first: no random numbers, so a run stays a function of its seed. They go in turn to
+the running option and to the other groundings of its lifted option that could have run
+(the same network learns them all: hdreprel.agents, "learning from every grounding"), so a
+go_to(wheat) holding an axe, which is never replayed itself, is replayed as go_to(hammer)
+with a hammer where the agent went. A grounding whose argument took part in the step (the
+agent picked it up) is not replayed for it.
 """
 
 from __future__ import annotations
@@ -65,11 +70,15 @@ class SegmentStep(NamedTuple):
     cell: Vector
     """the agent's cell before the step, in the target's codec"""
     next_cell: Vector
+    targets: tuple[tuple[Any, slice], ...]
+    """the groundings this step may be replayed for (the running option's and its siblings'),
+    each with where its argument's first instance is in the object vector"""
 
 
 class Relabelled(NamedTuple):
-    """A step of a run, seen as a step of the option whose argument lay elsewhere."""
+    """A step of a run, seen as a step of a grounding whose argument lay elsewhere."""
 
+    grounding: Any
     objects: Vector
     next_objects: Vector
     step: SegmentStep
@@ -87,9 +96,11 @@ class HindsightSegment:
     def add(self, step: SegmentStep) -> None:
         self.steps.append(step)
 
-    def relabel(self, rule: HindsightRule, subgoal_reward: float) -> Iterator[Relabelled]:
-        """The relabelled steps of the finished run, then an empty segment. A goal cell that
-        the agent stood on before the step is skipped (the option would have ended there)."""
+    def relabel(self, subgoal_reward: float) -> Iterator[Relabelled]:
+        """The relabelled steps of the finished run, then an empty segment. A step's goals go
+        to its groundings in turn (goal k of step t to grounding t + k, cyclically). A goal
+        cell that the agent stood on before the step is skipped (the option would have ended
+        there)."""
         steps, self.steps = self.steps, []
         last = len(steps) - 1
         for t, step in enumerate(steps):
@@ -99,14 +110,18 @@ class HindsightSegment:
                     for i in range(self.per_step)
                 }
             )
-            for j in goals:
+            if not step.targets:
+                continue
+            for k, j in enumerate(goals):
                 goal = steps[j].next_cell
                 if np.array_equal(goal, step.cell):
                     continue
                 reached = bool(np.array_equal(goal, step.next_cell))
+                grounding, target = step.targets[(t + k) % len(step.targets)]
                 yield Relabelled(
-                    _moved(step.objects, rule.target, goal),
-                    _moved(step.next_objects, rule.target, goal),
+                    grounding,
+                    _moved(step.objects, target, goal),
+                    _moved(step.next_objects, target, goal),
                     step,
                     step.reward + subgoal_reward if reached else step.reward,
                     reached,

@@ -229,6 +229,47 @@ def test_hindsight_leaves_out_states_where_reaching_the_cell_does_more() -> None
     ]
 
 
+def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling() -> None:
+    """The same walk to the wheat holding an axe, with a hammer far away: go_to(hammer)
+    could have run, and is replayed with the hammer where the agent went."""
+    config = TrainConfig(domain="craftworld", task="make_bread")
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent)
+    layout = {
+        "agent": (0, 0),
+        "objects": {"wheat": [(0, 3)], "hammer": [(9, 0)]},
+        "holding": "axe",
+    }
+    obs, info = env.reset(seed=0, options=layout)
+    agent.reset(obs, info)
+    rng = np.random.default_rng(0)
+    terminated = False
+    while not terminated:
+        agent.act(obs, 0.0, rng)
+        obs_next, reward, terminated, truncated, info = env.step(RIGHT)
+        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
+        obs = obs_next
+    b = agent.learners["go_to/1"].buffer
+    hammer_moved = {
+        (
+            (int(b._vectors[i, :10].argmax()), int(b._vectors[i, 10:20].argmax())),
+            tuple(round(float(x) * 10) - 1 for x in b._vectors[i, 20:22]),
+            float(b._rewards[i]),
+            bool(b._dones[i]),
+        )
+        for i in range(len(b))
+        if not np.allclose(b._vectors[i, 20:22], [1.0, 0.1])  # the hammer is not at (9, 0)
+    }
+    # the wheat-first inputs of go_to(wheat) hold the wheat's (0, 3) in front instead
+    hammer_moved = {h for h in hammer_moved if h[1] != (0, 3)}
+    assert hammer_moved == {
+        ((0, 0), (0, 1), 29.0, True),
+        ((0, 0), (0, 2), -1.0, False),
+        ((0, 1), (0, 2), 29.0, True),
+    }
+
+
 def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:
     """Taxi's options end on facts about passengers alone; Craftworld's go_to(rock) target
     steers the agent (a rock blocks it), so moving it would change the dynamics."""

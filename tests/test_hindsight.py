@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdreprel.hindsight import HindsightRule, HindsightSegment, SegmentStep
-
-RULE = HindsightRule(cell=slice(0, 2), target=slice(2, 4))
+from hdreprel.hindsight import HindsightSegment, SegmentStep
 
 
 def cell(r: int, c: int) -> np.ndarray:
     return np.array([(r + 1) / 10, (c + 1) / 10], dtype=np.float32)
 
 
-def step(before: np.ndarray, after: np.ndarray) -> SegmentStep:
-    objects = np.array([0.5, 0.5, 0.9, 0.9], dtype=np.float32)  # another object, the target
-    return SegmentStep(objects, objects, None, None, None, None, 3, -1.0, before, after)
+def step(before: np.ndarray, after: np.ndarray, *targets: str) -> SegmentStep:
+    objects = np.array([0.5, 0.5, 0.9, 0.9], dtype=np.float32)  # objects "a" and "b"
+    slots = {"a": slice(0, 2), "b": slice(2, 4)}
+    replayed = tuple((t, slots[t]) for t in targets or ("b",))
+    return SegmentStep(objects, objects, None, None, None, None, 3, -1.0, before, after, replayed)
 
 
 def test_a_goal_where_the_agent_stood_before_the_step_is_skipped() -> None:
@@ -25,7 +25,7 @@ def test_a_goal_where_the_agent_stood_before_the_step_is_skipped() -> None:
     segment = HindsightSegment(per_step=2)
     segment.add(step(a, b))
     segment.add(step(b, a))
-    out = list(segment.relabel(RULE, 30.0))
+    out = list(segment.relabel(30.0))
     assert segment.steps == []
     assert [(r.reward, r.done) for r in out] == [(29.0, True), (29.0, True)]
     np.testing.assert_array_equal(out[0].objects[2:], b)
@@ -41,7 +41,7 @@ def test_goals_spread_over_the_rest_of_the_run() -> None:
     segment = HindsightSegment(per_step=3)
     for c in range(5):
         segment.add(step(cells[c], cells[c + 1]))
-    out = list(segment.relabel(RULE, 30.0))
+    out = list(segment.relabel(30.0))
     goals = [(round(float(r.objects[3]) * 10) - 1, r.done) for r in out]
     # (column of the goal, reached by the step), step by step; step 1's middle goal is
     # step round(2.5) = 2's
@@ -52,3 +52,15 @@ def test_goals_spread_over_the_rest_of_the_run() -> None:
         *[(4, True), (5, False)],
         *[(5, True)],
     ]
+
+
+def test_goals_go_to_the_groundings_in_turn() -> None:
+    """Step 0 may be replayed for a and b, step 1 for none (its goal still serves step 0)."""
+    cells = [cell(0, c) for c in range(3)]
+    segment = HindsightSegment(per_step=2)
+    segment.add(step(cells[0], cells[1], "a", "b"))
+    segment.add(step(cells[1], cells[2])._replace(targets=()))
+    out = list(segment.relabel(30.0))
+    assert [(r.grounding, r.done) for r in out] == [("a", True), ("b", False)]
+    np.testing.assert_allclose(out[0].objects, [*cells[1], 0.9, 0.9])  # a moved to goal 1
+    np.testing.assert_allclose(out[1].objects, [0.5, 0.5, *cells[2]])  # b to goal 2
