@@ -279,6 +279,9 @@ class HDRePReLAgent:
         self.segment = HindsightSegment(config.hindsight)
         self._rules: dict[Option, HindsightRule | None] = {}
         self._facts: frozenset[str] = frozenset()  # the current state's, where hindsight runs
+        # the environment's reward when a grounding really reached its subgoal in a state
+        # where one of its hindsight side-effect conditions held
+        self._reach_rewards: dict[tuple[Option, frozenset[str]], float] = {}
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -410,6 +413,9 @@ class HDRePReLAgent:
         if self.config.hindsight:
             rule = self.hindsight_rule(option)
             if rule is not None:
+                if step.end is OptionEnd.SUBGOAL:  # what reaching it pays, by condition
+                    for condition in rule.conditions(self._facts):
+                        self._reach_rewards[(option, condition)] = reward
                 if not terminated:
                     cells = self.domain.latent_layout().encode  # the agent's, before and after
                     self.segment.add(
@@ -503,20 +509,28 @@ class HDRePReLAgent:
         rule: HindsightRule,
         obs: Observation,
         next_obs: Observation,
-    ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice], ...]:
+    ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice, float | None], ...]:
         """The groundings (``option`` and ``others``) that a step may be replayed for: each
-        has a hindsight rule that replays the state before the step, reads the agent's cell
-        where ``rule`` does, and its argument did not change in the step."""
+        has a hindsight rule that reads the agent's cell where ``rule`` does, its argument
+        did not change in the step, and where one of its side-effect conditions holds, the
+        reward of reaching its subgoal under it has been seen (``_reach_rewards``)."""
         targets = []
         for grounding in (option, *others):
             r = self.hindsight_rule(grounding)
             if (
-                r is not None
-                and r.cell == rule.cell
-                and r.replays(self._facts)
-                and np.array_equal(obs["objects"][r.target], next_obs["objects"][r.target])
+                r is None
+                or r.cell != rule.cell
+                or not np.array_equal(obs["objects"][r.target], next_obs["objects"][r.target])
             ):
-                targets.append(((grounding.name, grounding.args), r.target))
+                continue
+            conditions = r.conditions(self._facts)
+            reach: float | None = None
+            if conditions:
+                seen = [self._reach_rewards.get((grounding, c)) for c in conditions]
+                if len(seen) != 1 or seen[0] is None:
+                    continue
+                reach = seen[0]
+            targets.append(((grounding.name, grounding.args), r.target, reach))
         return tuple(targets)
 
     def _store_hindsight(self, option: Option) -> None:
@@ -563,6 +577,9 @@ class HDRePReLAgent:
             "grounding": None if self.grounding is None else self.grounding.state_dict(),
             "hindsight": self.segment.state_dict(),
             "facts": sorted(self._facts),
+            "reach_rewards": [
+                (o.name, o.args, sorted(c), r) for (o, c), r in self._reach_rewards.items()
+            ],
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -579,6 +596,10 @@ class HDRePReLAgent:
         if "hindsight" in state:  # absent from checkpoints of runs before hindsight existed
             self.segment.load_state_dict(state["hindsight"])
             self._facts = frozenset(state["facts"])
+            self._reach_rewards = {
+                (Option(name, tuple(args)), frozenset(c)): r
+                for name, args, c, r in state["reach_rewards"]
+            }
         e = state["executor"]
         self.executor.plan = [Option(n, tuple(a)) for n, a in e["plan"]]
         self.executor.index = e["index"]

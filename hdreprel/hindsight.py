@@ -9,10 +9,14 @@ argument's cell, and the argument's cell steers nothing), a finished run of the 
 replayed with the argument moved: for step t and a later step j of the run, the argument's
 first instance is put on the cell the agent reached at step j, in the observations before
 and after step t. The step earns t_R + R and ends the option if it reaches that cell, R
-otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). A state
-where reaching the cell would have done more (``HindsightRule.unless``) is not replayed at
-all: replaying only the steps that miss the moved cell left the values next to it anchored by
-nothing, and a run diverged (README, "Results"). The image
+otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). Where
+reaching the cell does more (``HindsightRule.unless``: walking into wheat with an axe makes
+bread and ends make_bread), a relabelled step that reaches it earns what the environment paid
+the last time the option really reached its subgoal under that condition (the environments
+are deterministic: +30 for the bread, always); until the option has done so once, such states
+are not replayed for it. (Paying t_R + R instead taught the option two values for one input;
+replaying only the steps that miss the cell left the values next to it anchored by nothing,
+and a run diverged: README, "Results".) The image
 does not draw the argument (the rule refuses arguments that steer the agent, the ones an
 image of obstacles shows), so the relabelled observation is one the environment could show.
 
@@ -42,16 +46,17 @@ class HindsightRule:
     """Where an option's subgoal lives: the agent's cell among the latent values (``cell``,
     two entries of ``Domain.latent_layout().encode``) and the option argument's first
     instance in the object vector (``target``, two entries with the same codec); ``unless``:
-    sets of facts under which a step is not replayed (go_to(wheat) holding an axe: walking
-    into wheat then makes bread and ends the task, which a relabelled step would not show)."""
+    sets of facts under which reaching the argument's cell does more (go_to(wheat) holding an
+    axe: walking into wheat makes bread and ends the task), so that a relabelled step there
+    must earn what the environment really pays for it (``SegmentStep.targets``)."""
 
     cell: slice
     target: slice
     unless: tuple[frozenset[str], ...] = ()
 
-    def replays(self, facts: frozenset[str]) -> bool:
-        """Whether a step from a state with ``facts`` may be replayed."""
-        return not any(condition <= facts for condition in self.unless)
+    def conditions(self, facts: frozenset[str]) -> list[frozenset[str]]:
+        """The sets of ``unless`` that hold in a state with ``facts``."""
+        return [condition for condition in self.unless if condition <= facts]
 
 
 class SegmentStep(NamedTuple):
@@ -70,9 +75,10 @@ class SegmentStep(NamedTuple):
     cell: Vector
     """the agent's cell before the step, in the target's codec"""
     next_cell: Vector
-    targets: tuple[tuple[Any, slice], ...]
+    targets: tuple[tuple[Any, slice, float | None], ...]
     """the groundings this step may be replayed for (the running option's and its siblings'),
-    each with where its argument's first instance is in the object vector"""
+    each with where its argument's first instance is in the object vector and the
+    environment's reward for reaching it (None: this step's own)"""
 
 
 class Relabelled(NamedTuple):
@@ -117,13 +123,18 @@ class HindsightSegment:
                 if np.array_equal(goal, step.cell):
                     continue
                 reached = bool(np.array_equal(goal, step.next_cell))
-                grounding, target = step.targets[(t + k) % len(step.targets)]
+                grounding, target, reach_reward = step.targets[(t + k) % len(step.targets)]
+                reward = step.reward
+                if reached:
+                    reward = (
+                        step.reward if reach_reward is None else reach_reward
+                    ) + subgoal_reward
                 yield Relabelled(
                     grounding,
                     _moved(step.objects, target, goal),
                     _moved(step.next_objects, target, goal),
                     step,
-                    step.reward + subgoal_reward if reached else step.reward,
+                    reward,
                     reached,
                 )
 

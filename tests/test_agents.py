@@ -202,31 +202,36 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     }
 
 
-def test_hindsight_leaves_out_states_where_reaching_the_cell_does_more() -> None:
-    """Holding an axe, walking into wheat makes bread and ends the task (t_R + 29): a
-    relabelled wheat would earn t_R - 1 for the same input, so go_to(wheat) is not replayed
-    while the agent holds an axe."""
+def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None:
+    """Holding an axe, walking into wheat makes bread and ends the task: the environment
+    pays 29, the option t_R + 29. Until go_to(wheat) has once reached its subgoal holding an
+    axe, it is not replayed in such states; afterwards a replayed step that reaches the moved
+    wheat earns those t_R + 29 too (not t_R - 1, which would teach two values for one input)."""
     config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
     env = make_env(config)
     agent = build_agent(config, env)
     assert isinstance(agent, HDRePReLAgent)
     layout = {"agent": (0, 0), "objects": {"axe": [(9, 9)], "wheat": [(0, 3)]}, "holding": "axe"}
-    obs, info = env.reset(seed=0, options=layout)
-    agent.reset(obs, info)
-    assert agent.executor.current == Option("go_to", ("wheat",))
     rng = np.random.default_rng(0)
-    terminated = False
-    while not terminated:
-        agent.act(obs, 0.0, rng)
-        obs_next, reward, terminated, truncated, info = env.step(RIGHT)
-        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
-        obs = obs_next
-    b = agent.learners["go_to/1"].buffer
-    assert sorted(round(float(r), 2) for r in b._rewards[: len(b)]) == [
-        round(-1 - 0.99 + 59 * 0.99**2, 2),  # the 3-step returns of the real steps only
-        round(-1 + 59 * 0.99, 2),
-        59.0,
-    ]
+    rewards = []
+    for _ in range(2):
+        obs, info = env.reset(seed=0, options=layout)
+        agent.reset(obs, info)
+        assert agent.executor.current == Option("go_to", ("wheat",))
+        b = agent.learners["go_to/1"].buffer if agent.learners else None
+        start = 0 if b is None else len(b)
+        terminated = False
+        while not terminated:
+            agent.act(obs, 0.0, rng)
+            obs_next, reward, terminated, truncated, info = env.step(RIGHT)
+            agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
+            obs = obs_next
+        b = agent.learners["go_to/1"].buffer
+        rewards.append(sorted(round(float(r), 2) for r in b._rewards[start : len(b)]))
+    real = [round(-1 - 0.99 + 59 * 0.99**2, 2), round(-1 + 59 * 0.99, 2), 59.0]
+    assert rewards[0] == real  # the 3-step returns of the real steps only
+    # then also steps 0 and 1 with the wheat on the next cell (59), step 0 with it two away
+    assert rewards[1] == sorted([*real, 59.0, 59.0, -1.0])
 
 
 def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling() -> None:

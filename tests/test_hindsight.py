@@ -14,7 +14,7 @@ def cell(r: int, c: int) -> np.ndarray:
 def step(before: np.ndarray, after: np.ndarray, *targets: str) -> SegmentStep:
     objects = np.array([0.5, 0.5, 0.9, 0.9], dtype=np.float32)  # objects "a" and "b"
     slots = {"a": slice(0, 2), "b": slice(2, 4)}
-    replayed = tuple((t, slots[t]) for t in targets or ("b",))
+    replayed = tuple((t, slots[t], None) for t in targets or ("b",))
     return SegmentStep(objects, objects, None, None, None, None, 3, -1.0, before, after, replayed)
 
 
@@ -64,3 +64,11 @@ def test_goals_go_to_the_groundings_in_turn() -> None:
     assert [(r.grounding, r.done) for r in out] == [("a", True), ("b", False)]
     np.testing.assert_allclose(out[0].objects, [*cells[1], 0.9, 0.9])  # a moved to goal 1
     np.testing.assert_allclose(out[1].objects, [0.5, 0.5, *cells[2]])  # b to goal 2
+
+
+def test_a_reach_reward_replaces_the_steps_own_where_given() -> None:
+    a, b = cell(0, 0), cell(0, 1)
+    segment = HindsightSegment(per_step=1)
+    segment.add(step(a, b)._replace(targets=(("b", slice(2, 4), 29.0),)))
+    (out,) = segment.relabel(30.0)
+    assert (out.reward, out.done) == (59.0, True)
