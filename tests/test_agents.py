@@ -3,6 +3,8 @@ learned from the groundings that were not running."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -202,6 +204,17 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     }
 
 
+def walk_right_to_the_end(agent: HDRePReLAgent, env: Any, obs: Any) -> None:
+    """Step right until the task is done, greedily stored as the agent's experience."""
+    rng = np.random.default_rng(0)
+    terminated = False
+    while not terminated:
+        agent.act(obs, 0.0, rng)
+        obs_next, reward, terminated, truncated, info = env.step(RIGHT)
+        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
+        obs = obs_next
+
+
 def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None:
     """Holding an axe, walking into wheat makes bread and ends the task: the environment
     pays 29, the option t_R + 29. Until go_to(wheat) has once reached its subgoal holding an
@@ -212,7 +225,6 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
     agent = build_agent(config, env)
     assert isinstance(agent, HDRePReLAgent)
     layout = {"agent": (0, 0), "objects": {"axe": [(9, 9)], "wheat": [(0, 3)]}, "holding": "axe"}
-    rng = np.random.default_rng(0)
     rewards = []
     for _ in range(2):
         obs, info = env.reset(seed=0, options=layout)
@@ -220,12 +232,7 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
         assert agent.executor.current == Option("go_to", ("wheat",))
         b = agent.learners["go_to/1"].buffer if agent.learners else None
         start = 0 if b is None else len(b)
-        terminated = False
-        while not terminated:
-            agent.act(obs, 0.0, rng)
-            obs_next, reward, terminated, truncated, info = env.step(RIGHT)
-            agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
-            obs = obs_next
+        walk_right_to_the_end(agent, env, obs)
         b = agent.learners["go_to/1"].buffer
         rewards.append(sorted(round(float(r), 2) for r in b._rewards[start : len(b)]))
     real = [round(-1 - 0.99 + 59 * 0.99**2, 2), round(-1 + 59 * 0.99, 2), 59.0]
@@ -248,13 +255,7 @@ def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling
     }
     obs, info = env.reset(seed=0, options=layout)
     agent.reset(obs, info)
-    rng = np.random.default_rng(0)
-    terminated = False
-    while not terminated:
-        agent.act(obs, 0.0, rng)
-        obs_next, reward, terminated, truncated, info = env.step(RIGHT)
-        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
-        obs = obs_next
+    walk_right_to_the_end(agent, env, obs)
     b = agent.learners["go_to/1"].buffer
     hammer_moved = {
         (
