@@ -510,11 +510,10 @@ class HDRePReLAgent:
         obs: Observation,
         next_obs: Observation,
     ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice, float | None], ...]:
-        """The groundings that a step may be replayed for: ``option`` alone where it may be,
-        else those of ``others`` that may. One may be where it has a hindsight rule that
-        reads the agent's cell where ``rule`` does, its argument did not change in the step,
-        and where one of its side-effect conditions holds, the reward of reaching its subgoal
-        under it has been seen (``_reach_rewards``)."""
+        """The groundings (``option`` and ``others``) that a step may be replayed for: each
+        has a hindsight rule that reads the agent's cell where ``rule`` does, its argument
+        did not change in the step, and where one of its side-effect conditions holds, the
+        reward of reaching its subgoal under it has been seen (``_reach_rewards``)."""
         targets = []
         for grounding in (option, *others):
             r = self.hindsight_rule(grounding)
@@ -532,8 +531,6 @@ class HDRePReLAgent:
                     continue
                 reach = seen[0]
             targets.append(((grounding.name, grounding.args), r.target, reach))
-            if grounding == option:
-                break  # the running option takes every goal it can use
         return tuple(targets)
 
     def _store_hindsight(self, option: Option) -> None:

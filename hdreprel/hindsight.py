@@ -21,12 +21,12 @@ does not draw the argument (the rule refuses arguments that steer the agent, the
 image of obstacles shows), so the relabelled observation is one the environment could show.
 
 The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
-itself first: no random numbers, so a run stays a function of its seed. They go to the
-running option; where it may not be replayed, in turn to the other groundings of its lifted
-option that could have run (the same network learns them all: hdreprel.agents, "learning from
-every grounding"): a go_to(wheat) holding an axe, not replayed before its first success, is
-replayed as go_to(hammer) with a hammer where the agent went. A grounding whose argument took
-part in the step (the agent picked it up) is not replayed for it.
+itself first: no random numbers, so a run stays a function of its seed. They go in turn to
+the running option and to the other groundings of its lifted option that could have run
+(the same network learns them all: hdreprel.agents, "learning from every grounding"), so a
+go_to(wheat) holding an axe, which is never replayed itself, is replayed as go_to(hammer)
+with a hammer where the agent went. A grounding whose argument took part in the step (the
+agent picked it up) is not replayed for it.
 """
 
 from __future__ import annotations
