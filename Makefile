@@ -8,6 +8,7 @@ AGENT ?= hdreprel
 SEED ?= 0
 STEPS ?= 100000
 RUN ?= runs/$(DOMAIN)-$(TASK)-$(AGENT)-s$(SEED)
+ARGS ?=
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
 .PHONY: setup demo test test-prolog test-python lint bench repl train resume eval transfer clean
@@ -52,7 +53,7 @@ bench: setup
 # Training: make train DOMAIN=taxi TASK=1 AGENT=hdreprel SEED=0 [STEPS=100000] [RUN=folder]
 train: setup
 	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
-		--seed $(SEED) --steps $(STEPS) --out $(RUN)
+		--seed $(SEED) --steps $(STEPS) --out $(RUN) $(ARGS)
 
 # Continue an interrupted run (same variables, or RUN=folder)
 resume: setup
@@ -66,7 +67,7 @@ eval: setup
 # Transfer (+T): make transfer FROM=runs/taxi-1-hdreprel-s0 TASK=2 [AGENT=hdreprel SEED=0]
 transfer: setup
 	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
-		--seed $(SEED) --steps $(STEPS) --from $(FROM) --out $(RUN)+T
+		--seed $(SEED) --steps $(STEPS) --from $(FROM) --out $(RUN)+T $(ARGS)
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi|craftworld
 # or a path to a domain file).
