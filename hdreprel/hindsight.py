@@ -4,28 +4,29 @@
 Craftworld's go_to(X) earns t_R only on the step that reaches X; a random walk on a 10x10 map
 does so on well under 1% of its steps, and the subgoal transitions were too rare for the
 network ever to learn them (README, "Results"). Where the domain file allows it
-(``observation:option_hindsight/5``: beta pairs the agent's latent cell with the option
+(``observation:option_hindsight/6``: beta pairs the agent's latent cell with the option
 argument's cell, and the argument's cell steers nothing), a finished run of the option is
 replayed with the argument moved: for step t and a later step j of the run, the argument's
 first instance is put on the cell the agent reached at step j, in the observations before
 and after step t. The step earns t_R + R and ends the option if it reaches that cell, R
-otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). Where
-reaching the cell does more (``HindsightRule.unless``: walking into wheat with an axe makes
-bread and ends make_bread), a relabelled step that reaches it earns what the environment paid
-the last time the option really reached its subgoal under that condition (the environments
-are deterministic: +30 for the bread, always); until the option has done so once, such states
-are not replayed for it. (Paying t_R + R instead taught the option two values for one input;
-replaying only the steps that miss the cell left the values next to it anchored by nothing,
-and a run diverged: README, "Results".) The image
+otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). The image
 does not draw the argument (the rule refuses arguments that steer the agent, the ones an
 image of obstacles shows), so the relabelled observation is one the environment could show.
+
+Where reaching the cell does more (``HindsightRule.unless``: walking into wheat with an axe
+makes bread and ends make_bread), a relabelled step that reaches it earns what the
+environment paid the last time the option really reached its subgoal under that condition
+(the environments are deterministic: -1 + 30, always); until the option has done so once,
+such states are not replayed for it. Paying t_R + R there instead taught the option two
+values for one input; replaying only the steps that miss the cell left the values next to it
+anchored by nothing, and a run diverged (README, "Results").
 
 The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
 itself first: no random numbers, so a run stays a function of its seed. They go in turn to
 the running option and to the other groundings of its lifted option that could have run
 (the same network learns them all: hdreprel.agents, "learning from every grounding"), so a
-go_to(wheat) holding an axe, which is never replayed itself, is replayed as go_to(hammer)
-with a hammer where the agent went. A grounding whose argument took part in the step (the
+go_to(wheat) holding an axe is replayed as go_to(hammer) with a hammer where the agent went,
+also before its own first success. A grounding whose argument took part in the step (the
 agent picked it up) is not replayed for it.
 """
 

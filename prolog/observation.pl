@@ -204,9 +204,10 @@ option_latent_fields(D, Option, Fields) :-
 %   steers the agent: moving it would change the dynamics). Unless lists the conditions under
 %   which reaching the cell has a same-step effect besides (each a list of ground facts, from
 %   one same-step statement's other influents): go_to(wheat) has [[holding(axe)]], since
-%   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step in a
-%   state where one holds would teach the option the wrong outcome. It fails where such a
-%   condition is not ground or empty (no state could be relabelled safely).
+%   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step that
+%   reaches the cell where one holds must earn what the environment really pays there
+%   (hdreprel.hindsight). It fails where such a condition is not ground or empty (no state
+%   could be relabelled safely).
 option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
     must_be(callable, Option),
     once(( D:terminates(Option, Conds),
