@@ -172,7 +172,10 @@ class _Learner:
             return []
         n = int(self.update_credit)
         self.update_credit -= n
-        return [self.dqn.update(self.buffer.sample(config.batch_size, rng)) for _ in range(n)]
+        bound = self.buffer.return_bound() if config.bound_targets else None
+        return [
+            self.dqn.update(self.buffer.sample(config.batch_size, rng), bound) for _ in range(n)
+        ]
 
     def state_dict(self) -> dict[str, Any]:
         return {

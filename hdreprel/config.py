@@ -66,6 +66,11 @@ class TrainConfig:
         3,
         "steps of the multi-step return each transition learns from (1: plain one-step double DQN)",
     )
+    bound_targets: bool = _f(
+        False,
+        "clip the TD targets at the largest terminal reward stored while no non-terminal one "
+        "exceeds 0 (no return can be larger then; see README, Craftworld)",
+    )
     update_dtype: str = _f(
         "float32",
         "dtype of the updates' matrix products: float32 or bfloat16 (the Q-value head, the "

@@ -258,8 +258,9 @@ class DoubleDQN:
 
     # --- learning ----------------------------------------------------------------------------
 
-    def update(self, batch: Batch) -> float:
-        """One gradient step on ``batch``; returns its Huber loss.
+    def update(self, batch: Batch, target_max: float | None = None) -> float:
+        """One gradient step on ``batch``; returns its Huber loss. ``target_max`` clips the
+        regression targets from above (a bound no return can exceed).
 
         One online forward pass over ``[s; s']`` serves both the loss (its first half) and
         the target's action choice (its second half: half as many, twice as large matrix
@@ -295,6 +296,8 @@ class DoubleDQN:
                 q_both[n:],
                 target.forward_taped(next_images, vectors[n:], tape.first_patches(n))[0],
             )
+            if target_max is not None:
+                targets = targets.clamp(max=target_max)
             taken = batch.actions.unsqueeze(1)
             q_taken = q.gather(1, taken).squeeze(1)
             loss = float(F.huber_loss(q_taken, targets, delta=config.huber_delta))

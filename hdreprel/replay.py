@@ -103,6 +103,8 @@ class ReplayBuffer:
         self._rewards = np.zeros(capacity, dtype=np.float32)
         self._dones = np.zeros(capacity, dtype=np.float32)
         self._steps = np.ones(capacity, dtype=np.float32)
+        # the largest reward of a terminal and of a non-terminal transition ever added
+        self._reward_max = [-np.inf, -np.inf]
 
     def __len__(self) -> int:
         return self._size
@@ -134,6 +136,8 @@ class ReplayBuffer:
         self._rewards[i] = reward
         self._dones[i] = done
         self._steps[i] = steps
+        k = 0 if done else 1
+        self._reward_max[k] = max(self._reward_max[k], float(reward))
         self._position = (i + 1) % self.capacity
         self._size = min(self._size + 1, self.capacity)
 
@@ -163,6 +167,9 @@ class ReplayBuffer:
         self._rewards[slots] = rewards[skip:]
         self._dones[slots] = dones[skip:]
         self._steps[slots] = 1 if steps is None else steps[skip:]
+        for k, chosen in enumerate((dones, ~np.asarray(dones, dtype=bool))):
+            if np.any(chosen):
+                self._reward_max[k] = max(self._reward_max[k], float(np.max(rewards[chosen])))
         self._position = (self._position + n) % self.capacity
         self._size = min(self._size + n, self.capacity)
 
@@ -209,6 +216,7 @@ class ReplayBuffer:
             image_scale=self.image_scale,
             position=self._position,
             size=size,
+            reward_max=list(self._reward_max),
         )
         return state
 
@@ -238,6 +246,14 @@ class ReplayBuffer:
                 )
             target[:size] = saved
         self._size, self._position = size, position
+        self._reward_max = list(state.get("reward_max", [-np.inf, -np.inf]))
+
+    def return_bound(self) -> float | None:
+        """An upper bound on every return the stored transitions can bootstrap towards: the
+        largest terminal reward added, while no non-terminal reward added exceeded 0 (each
+        trajectory then collects costs and one terminal reward at most); None otherwise."""
+        terminal, other = self._reward_max
+        return terminal if terminal > -np.inf and other <= 0.0 else None
 
     def _arrays(self) -> dict[str, npt.NDArray[Any] | None]:
         """The storage arrays by field name (see ``_ARRAYS``)."""

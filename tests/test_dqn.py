@@ -611,3 +611,41 @@ def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(
     assert twin.update(batches[0]) == dqn.update(batches[0])
     for a, b in zip(twin.online.parameters(), dqn.online.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_return_bound_is_the_largest_terminal_reward_while_costs_stay_costs() -> None:
+    buffer = ReplayBuffer(10, None, 1)
+    v = np.zeros(1, dtype=np.float32)
+    assert buffer.return_bound() is None
+    buffer.add(None, v, 0, -1.0, None, v, False)
+    buffer.add(None, v, 0, 29.0, None, v, True)
+    buffer.add(None, v, 0, 59.0, None, v, True)
+    assert buffer.return_bound() == 59.0
+    copy_ = ReplayBuffer(10, None, 1)
+    copy_.load_state_dict(buffer.state_dict())
+    assert copy_.return_bound() == 59.0
+    buffer.add_batch(
+        None, v[None], np.array([0]), np.array([5.0]), None, v[None], np.array([False])
+    )
+    assert buffer.return_bound() is None  # a positive non-terminal reward: no such bound
+
+
+def test_bounded_targets_are_clipped() -> None:
+    """A target above the bound trains as the bound itself."""
+    dqn = DoubleDQN(DQNConfig(hidden=(8,)), None, 1, seed=0)
+    twin = copy.deepcopy(dqn)
+    v = torch.zeros(4, 1)
+
+    def batch(reward: float) -> Batch:
+        return Batch(
+            None,
+            v,
+            torch.zeros(4, dtype=torch.int64),
+            torch.full((4,), reward),
+            None,
+            v,
+            torch.ones(4),
+            torch.ones(4),
+        )
+
+    assert dqn.update(batch(100.0), target_max=10.0) == twin.update(batch(10.0))
