@@ -109,7 +109,7 @@ class TrainConfig:
         4,
         "hindsight subgoals per step of an option whose domain file allows them (Craftworld's "
         "go_to: each cell the agent reached later in the run, as where its target lay; "
-        "observation:option_hindsight/5, see README); 0: off",
+        "observation:option_hindsight/6, see README); 0: off",
     )
     ground_latents: bool = _f(
         True,
