@@ -3,6 +3,7 @@
             option_closure/4,           % +Domain, +Option, -Literals, -Fired
             option_relevant_literals/3, % +Domain, +Option, -Literals
             lifted_option_closure/4,    % +Domain, +Name/Arity, -Option, -Literals
+            statement_applies/2,        % ?StatementOption, +Option
             role_marker/1               % ?Marker
           ]).
 
@@ -128,12 +129,17 @@ closure_([L|Queue0], Statements, Option, Seen0, Seen, Fired0, Fired) :-
 influencing(L, Statements, Option, Id, Influents) :-
     member(stmt(Id, O0, I0, R0), Statements),
     copy_term(O0-I0-R0, O-Influents-Resultants),
-    applicable(O, Option),
+    statement_applies(O, Option),
     copy_term(L, L1),
     member(L1, Resultants).
 
-applicable(any, _) :- !.
-applicable(O, Option) :-
+%!  statement_applies(?StatementOption, +Option) is semidet.
+%
+%   A statement written for StatementOption (`any`, or an option pattern such as `go_to(P)`)
+%   applies while Option runs; a pattern's variables are bound to a copy of Option's
+%   arguments.
+statement_applies(any, _) :- !.
+statement_applies(O, Option) :-
     copy_term(Option, O).
 
 collect(Id-Influents, Seen0-Queue0-Fired0, Seen-Queue-[Id|Fired0]) :-

@@ -253,10 +253,7 @@ side_effect_condition(D, Option, Fact, Conditions) :-
 option_statement(D, Option, Influents, Resultants, Timing) :-
     dfoci_statement(D, _, O, Influents, Resultants, Timing0),
     Timing0 == Timing,
-    (   O == any
-    ->  true
-    ;   \+ O \= Option
-    ).
+    statement_applies(O, Option).
 
 is_img_literal(img:_).
 
