@@ -624,7 +624,24 @@ class HDRePReLAgent:
                 learner.dqn.load_networks_from(self._transfer[lifted])
 
 
-class GreedyHDRePReL:
+class _GreedyPolicy:
+    """A policy that acts as ``policy_input`` says: that learner, on that input."""
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        raise NotImplementedError
+
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
+        dqn, image, vector = self.policy_input(obs)
+        return dqn.act(image, vector, epsilon, rng, mask)
+
+
+class GreedyHDRePReL(_GreedyPolicy):
     """The HDRePReL policy for evaluation: shares the networks, has its own executor."""
 
     def __init__(self, agent: HDRePReLAgent) -> None:
@@ -637,16 +654,6 @@ class GreedyHDRePReL:
     @property
     def gave_up(self) -> bool:
         return self.executor.current is None
-
-    def act(
-        self,
-        obs: Observation,
-        epsilon: float,
-        rng: np.random.Generator,
-        mask: Mask | None = None,
-    ) -> int:
-        dqn, image, vector = self.policy_input(obs)
-        return dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         return self.agent.input_with(self.executor, obs)
@@ -664,7 +671,7 @@ class GreedyHDRePReL:
         self.executor.step(info["facts"], reward, terminated, truncated)
 
 
-class GreedyDQN:
+class GreedyDQN(_GreedyPolicy):
     """The baseline's policy for evaluation: acts with the network, stores nothing."""
 
     gave_up = False
@@ -675,16 +682,6 @@ class GreedyDQN:
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         pass
-
-    def act(
-        self,
-        obs: Observation,
-        epsilon: float,
-        rng: np.random.Generator,
-        mask: Mask | None = None,
-    ) -> int:
-        dqn, image, vector = self.policy_input(obs)
-        return dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
         if self.grounder is None:
