@@ -16,6 +16,14 @@ from hdreprel.replay import ReplayBuffer
 from hdreprel.train import build_agent, make_env
 
 
+def hdreprel_agent(config: TrainConfig) -> tuple[HDRePReLAgent, Any]:
+    """The HDRePReL agent of ``config`` and an environment of its task."""
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert isinstance(agent, HDRePReLAgent)
+    return agent, env
+
+
 def learner(n_step: int) -> _Learner:
     dqn = DoubleDQN(DQNConfig(gamma=0.5, hidden=(8,)), None, 1, seed=0)
     return _Learner(dqn, ReplayBuffer(1000, None, 1), False, n_step)
@@ -96,9 +104,7 @@ RIGHT = 3
 @pytest.mark.parametrize("all_groundings", [True, False])
 def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -> None:
     config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=all_groundings)
-    env = make_env(config)
-    agent = build_agent(config, env)
-    assert isinstance(agent, HDRePReLAgent)
+    agent, env = hdreprel_agent(config)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
     assert agent.grounding is not None
@@ -136,9 +142,7 @@ def test_groundings_change_nothing_where_an_option_has_one() -> None:
     buffers = []
     for all_groundings in (True, False):
         config = TrainConfig(all_groundings=all_groundings, seed=3)
-        env = make_env(config)
-        agent = build_agent(config, env)
-        assert isinstance(agent, HDRePReLAgent)
+        agent, env = hdreprel_agent(config)
         rng = np.random.default_rng(3)
         obs, info = env.reset(seed=3)
         agent.reset(obs, info)
@@ -162,9 +166,7 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     cells the agent reached from it on (4 goals per step, evenly spread, deduplicated):
     a replayed step earns t_R + R and ends where it reaches the axe's new cell."""
     config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
-    env = make_env(config)
-    agent = build_agent(config, env)
-    assert isinstance(agent, HDRePReLAgent)
+    agent, env = hdreprel_agent(config)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
     rng = np.random.default_rng(0)
@@ -221,9 +223,7 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
     axe, it is not replayed in such states; afterwards a replayed step that reaches the moved
     wheat earns those t_R + 29 too (not t_R - 1, which would teach two values for one input)."""
     config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
-    env = make_env(config)
-    agent = build_agent(config, env)
-    assert isinstance(agent, HDRePReLAgent)
+    agent, env = hdreprel_agent(config)
     layout = {"agent": (0, 0), "objects": {"axe": [(9, 9)], "wheat": [(0, 3)]}, "holding": "axe"}
     rewards = []
     for _ in range(2):
@@ -245,9 +245,7 @@ def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling
     """The same walk to the wheat holding an axe, with a hammer far away: go_to(hammer)
     could have run, and is replayed with the hammer where the agent went."""
     config = TrainConfig(domain="craftworld", task="make_bread")
-    env = make_env(config)
-    agent = build_agent(config, env)
-    assert isinstance(agent, HDRePReLAgent)
+    agent, env = hdreprel_agent(config)
     layout = {
         "agent": (0, 0),
         "objects": {"wheat": [(0, 3)], "hammer": [(9, 0)]},
