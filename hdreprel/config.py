@@ -20,7 +20,12 @@ DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
-LEGACY_DEFAULTS = {"ground_latents": False, "hindsight": 0, "mask_noops": False}
+LEGACY_DEFAULTS = {
+    "ground_latents": False,
+    "hindsight": 0,
+    "mask_noops": False,
+    "argument_marks": False,
+}
 """What a saved config that lacks a field was trained with (the field came later)."""
 
 
@@ -104,6 +109,12 @@ class TrainConfig:
         True,
         "also learn each lifted option from every step as its other applicable groundings "
         "would have seen it (one-step transitions; see README)",
+    )
+    argument_marks: bool = _f(
+        True,
+        "end each option's input with a 0/1 per field its argument-free templates select, 1 "
+        "where the field is the argument's (Craftworld's go_to reads every object: which one "
+        "is X; taxi has none; observation:option_argument_marks/4, see README)",
     )
     hindsight: int = _f(
         4,

@@ -11,6 +11,11 @@ The join itself happens in the option's network (hdreprel.nets.QNetwork).
 With a grounding network (hdreprel.grounding), the structured input starts with the latent
 entries that the closure's ``img:`` literals name (``observation:option_latent_fields/3``):
 the true values in stored transitions, the network's reading of the image when acting.
+
+With argument marks, it ends with one constant 0/1 per field selected by a template that
+mentions no argument, 1 where that field is the argument's own
+(``observation:option_argument_marks/4``): Craftworld's go_to(X) reads every object's cell,
+and only the marks say which of them is X's. Taxi's options have none.
 """
 
 from __future__ import annotations
@@ -48,14 +53,17 @@ class AbstractionInputs:
     slots: int
     grounder: LatentGrounder | None = None
     """With one, each option's vector starts with its entries of the latent vector."""
+    argument_marks: bool = False
+    """Each option's vector ends with its argument marks."""
     _entries: dict[Option, npt.NDArray[np.int64]] = field(default_factory=dict)
+    _marks: dict[Option, FloatArray] = field(default_factory=dict)
     _latent: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)
     _specs: dict[str, InputSpec] = field(default_factory=dict)
 
     def spec(self, option: Option) -> InputSpec:
         """The input shape of ``option``'s lifted option, the same for every grounding."""
         lifted = option.lifted
-        structured = len(self.entries(option))
+        structured = len(self.entries(option)) + len(self.marks(option))
         if lifted not in self._specs:
             closure = self.domain.lifted_closure(option.name, len(option.args))
             latent = len(self.latent_entries(option))
@@ -63,9 +71,9 @@ class AbstractionInputs:
         spec = self._specs[lifted]
         if structured != spec.vector_dim - spec.latent_dim:
             raise ValueError(
-                f"{option} selects {structured} structured entries but other groundings of "
-                f"{lifted} select {spec.vector_dim - spec.latent_dim}: the domain's "
-                f"observation declaration gives its objects fields of different sizes"
+                f"{option} selects {structured} structured entries and marks but other "
+                f"groundings of {lifted} select {spec.vector_dim - spec.latent_dim}: the "
+                f"domain's observation declaration gives its objects fields of different sizes"
             )
         return spec
 
@@ -87,14 +95,21 @@ class AbstractionInputs:
             self._entries[option] = layout.entries(self.domain.input_fields(option, self.slots))
         return self._entries[option]
 
+    def marks(self, option: Option) -> FloatArray:
+        """``option``'s argument marks (none without ``argument_marks``)."""
+        if option not in self._marks:
+            marks = self.domain.argument_marks(option, self.slots) if self.argument_marks else ()
+            self._marks[option] = np.asarray(marks, dtype=np.float32)
+        return self._marks[option]
+
     def select(
         self, option: Option, objects: FloatArray, latent: FloatArray | None = None
     ) -> FloatArray:
         """``option``'s vector: its entries of the latent vector ``latent`` (with a grounder),
-        then its structured features in the object vector."""
-        structured = np.take(objects, self.entries(option))
-        if self.grounder is None:
-            return structured
-        if latent is None:
-            raise ValueError(f"{option}: grounded inputs need the latent vector")
-        return np.concatenate((np.take(latent, self.latent_entries(option)), structured))
+        its structured features in the object vector, then its argument marks."""
+        parts = [np.take(objects, self.entries(option)), self.marks(option)]
+        if self.grounder is not None:
+            if latent is None:
+                raise ValueError(f"{option}: grounded inputs need the latent vector")
+            parts.insert(0, np.take(latent, self.latent_entries(option)))
+        return np.concatenate(parts)

@@ -398,6 +398,10 @@ def load_domain(domain: str | Path) -> Domain:
     return Domain(reply["domain"], path)
 
 
+_InputReply = tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]
+"""An option's input fields, latent fields and argument marks."""
+
+
 def _option_text(option: Option | str) -> str:
     return str(option)
 
@@ -414,9 +418,7 @@ class Domain:
     file: Path
     _closures: dict[str, Closure] = field(default_factory=dict, repr=False)
     _layouts: dict[int, ObservationLayout] = field(default_factory=dict, repr=False)
-    _inputs: dict[tuple[str, int], tuple[tuple[int, ...], tuple[int, ...]]] = field(
-        default_factory=dict, repr=False
-    )
+    _inputs: dict[tuple[str, int], _InputReply] = field(default_factory=dict, repr=False)
     _latent_layout: ObservationLayout | None = field(default=None, repr=False)
     _hindsight: dict[tuple[str, int], Hindsight | None] = field(default_factory=dict, repr=False)
 
@@ -537,14 +539,22 @@ class Domain:
         closure name (the same for every grounding of a lifted option)."""
         return self._input_reply(option, None)[1]
 
-    def _input_reply(
-        self, option: Option | str, slots: int | None
-    ) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    def argument_marks(self, option: Option | str, slots: int | None = None) -> tuple[int, ...]:
+        """One 0/1 per field that ``option``'s input selects through a template mentioning
+        no argument: 1 where that field is also an argument's (observation:
+        option_argument_marks/4; go_to(axe) reads every object, the axe's fields among them)."""
+        return self._input_reply(option, slots)[2]
+
+    def _input_reply(self, option: Option | str, slots: int | None) -> _InputReply:
         n = self.default_slots if slots is None else slots
         key = (_option_text(option), n)
         if key not in self._inputs:
             reply = self._request("input_fields", option=key[0], slots=n)
-            self._inputs[key] = (tuple(reply["fields"]), tuple(reply["latent"]))
+            self._inputs[key] = (
+                tuple(reply["fields"]),
+                tuple(reply["latent"]),
+                tuple(reply["marks"]),
+            )
         return self._inputs[key]
 
     def hindsight(self, option: Option | str, slots: int | None = None) -> Hindsight | None:

@@ -582,11 +582,12 @@ def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, An
             f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
             f"start a {config.agent} run on {config.domain}"
         )
-    if theirs.ground_latents != config.ground_latents:
-        raise CheckpointError(
-            f"--from {run}: its networks were trained with ground_latents="
-            f"{theirs.ground_latents}; this run has ground_latents={config.ground_latents}"
-        )
+    for name in ("ground_latents", "argument_marks"):  # both change the networks' inputs
+        if getattr(theirs, name) != getattr(config, name):
+            raise CheckpointError(
+                f"--from {run}: its networks were trained with {name}="
+                f"{getattr(theirs, name)}; this run has {name}={getattr(config, name)}"
+            )
     networks: dict[str, dict[str, Any]] = source.load_checkpoint()["networks"]
     return networks
 

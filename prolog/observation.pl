@@ -3,6 +3,7 @@
             field_literals/2,           % +Codec, -Literals
             literal_kind/4,             % +Domain, +Slots, +Literal, -Kind
             option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
+            option_argument_marks/4,    % +Domain, +Slots, +Option, -Marks
             latent_layout/2,            % +Domain, -Fields
             option_latent_fields/3,     % +Domain, +Option, -Fields
             option_hindsight/6,         % +Domain, +Slots, +Option, -Latent, -Fields, -Unless
@@ -138,6 +139,24 @@ known_fact(D, Slots, Fact) :-
 %   groundings of one lifted option (drop(p1), drop(p3)) get inputs of the same shape, and no
 %   field of an unrelated object appears. Templates are the ground-option templates used.
 option_input_fields(D, Slots, Option, Fields, Templates) :-
+    input_parts(D, Slots, Option, RoleFields, FreeFields, Templates),
+    append(RoleFields, FreeFields, Fields).
+
+%!  option_argument_marks(+Domain:atom, +Slots:integer, +Option, -Marks:list(integer)) is det.
+%
+%   Marks has one entry per field that option_input_fields/5 selects through a template
+%   mentioning no argument: 1 when that field also encodes an argument's literal, else 0. A
+%   free template can select the argument's own fields again (Craftworld's go_to(X) reads
+%   every at(_, _)): the marks say where, so go_to(wheat) and go_to(axe), which share one
+%   network and one layout, are told apart. Taxi's options select no such field: [].
+option_argument_marks(D, Slots, Option, Marks) :-
+    input_parts(D, Slots, Option, RoleFields, FreeFields, _),
+    maplist(argument_mark(RoleFields), FreeFields, Marks).
+
+argument_mark(RoleFields, F, M) :-
+    (   memberchk(F, RoleFields) -> M = 1 ; M = 0 ).
+
+input_parts(D, Slots, Option, RoleFields, FreeFields, Templates) :-
     must_be(callable, Option),
     observation_layout(D, Slots, Layout),
     functor(Option, Name, Arity),
@@ -155,7 +174,6 @@ option_input_fields(D, Slots, Option, Fields, Templates) :-
             ),
             Free0),
     sort(Free0, FreeFields),
-    append(RoleFields, FreeFields, Fields),
     append(RoleTemplates, FreeLiterals, Templates).
 
 %!  latent_layout(+Domain:atom, -Fields:list) is det.

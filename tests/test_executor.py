@@ -115,3 +115,29 @@ def test_craftworld_pick_needs_no_image() -> None:
     assert not inputs.spec(Option("pick", ("axe",))).uses_image
     go_to = inputs.spec(Option("go_to", ("wheat",)))
     assert go_to.uses_image and go_to.vector_dim == 6 + 48
+
+
+def test_argument_marks_say_which_object_go_to_heads_for() -> None:
+    craft = load_domain("craftworld")
+    marked = AbstractionInputs(craft, slots=3, argument_marks=True)
+    plain = AbstractionInputs(craft, slots=3)
+    axe, wheat = Option("go_to", ("axe",)), Option("go_to", ("wheat",))
+    assert marked.spec(axe) == marked.spec(wheat)
+    assert marked.spec(axe).vector_dim == plain.spec(axe).vector_dim + 24
+    objects = np.linspace(0.1, 0.9, 48, dtype=np.float32)
+    for option, first in ((axe, 9), (wheat, 21)):
+        x = marked.select(option, objects)
+        np.testing.assert_array_equal(x[:-24], plain.select(option, objects))
+        expected = np.zeros(24, dtype=np.float32)
+        expected[first : first + 3] = 1.0  # the three instance slots of the argument's type
+        np.testing.assert_array_equal(x[-24:], expected)
+
+
+def test_taxi_inputs_have_no_argument_marks(taxi: Domain) -> None:
+    marked = AbstractionInputs(taxi, slots=3, argument_marks=True)
+    objects = np.arange(27, dtype=np.float32)
+    for option in (Option("drop", ("p2",)), Option("pick", ("p3",))):
+        assert marked.spec(option) == AbstractionInputs(taxi, slots=3).spec(option)
+        np.testing.assert_array_equal(
+            marked.select(option, objects), objects[marked.entries(option)]
+        )

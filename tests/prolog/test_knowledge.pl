@@ -242,6 +242,19 @@ test(go_to_role_first, [true(Role == [9, 10, 11])]) :-
     length(Role, 3),
     append(Role, _, Fs).
 
+test(argument_marks_tell_go_to_groundings_apart) :-
+    option_argument_marks(craftworld, 3, go_to(axe), Axe),
+    option_argument_marks(craftworld, 3, go_to(wheat), Wheat),
+    length(Axe, 24),
+    nth0(9, Axe, 1), nth0(10, Axe, 1), nth0(11, Axe, 1),
+    sum_list(Axe, 3),
+    nth0(21, Wheat, 1), nth0(22, Wheat, 1), nth0(23, Wheat, 1),
+    sum_list(Wheat, 3).
+
+test(taxi_has_no_argument_marks) :-
+    option_argument_marks(taxi, 3, drop(p2), []),
+    option_argument_marks(taxi, 3, pick(p1), []).
+
 test(latent_layouts) :-
     latent_layout(taxi, [field(0, 0, 2, cell(_, taxi_at(_), 8))]),
     latent_layout(craftworld, [field(0, 0, 2, cell(_, agent_at(_), 10))]).
