@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -215,6 +216,12 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
 def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
     closure = domain.closure(args.option)
     statements = {s.id: s for s in domain.statements()}
+    # a ground option's network input: its fields, role first, and its argument marks
+    ground = re.search(r"[(,]\s*[A-Z_]", closure.option) is None
+    fields = domain.input_fields(closure.option) if ground else ()
+    marks = domain.argument_marks(closure.option) if ground else ()
+    free = fields[len(fields) - len(marks) :]
+    marked = [f for f, m in zip(free, marks, strict=True) if m]
     if args.json:
         _print_json(
             {
@@ -228,6 +235,9 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
                 "latent": [lit.text for lit in closure.latent],
                 "structured": [lit.text for lit in closure.structured],
                 "fired": [{"id": i, "statement": str(statements[i])} for i in closure.fired],
+                "input": {"fields": list(fields), "argument_marks": list(marks)}
+                if ground
+                else None,
             }
         )
     else:
@@ -238,6 +248,10 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
         print("statements used:")
         for i in closure.fired:
             print(f"  {i}. {statements[i]}")
+        if ground:
+            print(f"structured input, role first: fields {list(fields)}")
+            if marks:
+                print(f"  then {len(marks)} argument marks, 1 for fields {marked}")
     return 0
 
 
