@@ -27,6 +27,11 @@ LEGACY_DEFAULTS = {
     "argument_marks": False,
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
+DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
+    "craftworld": {"bound_targets": True},
+}
+"""Each domain's departures from the defaults, for new runs (``TrainConfig.for_domain``, the
+CLI): the values its results were measured with (README, Results)."""
 
 
 def _f(default: Any, help: str) -> Any:
@@ -182,6 +187,12 @@ class TrainConfig:
                     f"config {name}={getattr(self, name)!r} is out of range: expected {expected}"
                 )
 
+    @classmethod
+    def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
+        """A new run's config on ``domain``: the defaults, then the domain's preset
+        (``DOMAIN_PRESETS``), then ``changes``."""
+        return cls(domain=domain, **{**DOMAIN_PRESETS.get(domain, {}), **changes})
+
     def epsilon(self, step: int) -> float:
         """The exploration rate after ``step`` environment steps (linear decay)."""
         frac = min(1.0, step / self.epsilon_decay_steps)
@@ -215,12 +226,18 @@ class TrainConfig:
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per TrainConfig field, with its help text and default."""
+    """One ``--flag`` per TrainConfig field, with its help text and default (and the domain
+    presets that change it)."""
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         kind: Any = type(f.default)
+        presets = "".join(
+            f"; {domain}: {preset[f.name]}"
+            for domain, preset in DOMAIN_PRESETS.items()
+            if f.name in preset
+        )
         kwargs: dict[str, Any] = {
-            "help": f"{f.metadata['help']} (default {f.default})",
+            "help": f"{f.metadata['help']} (default {f.default}{presets})",
             "default": None,
             "dest": f.name,
         }
@@ -234,11 +251,14 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
-    """The config of ``base`` (or the defaults) with every flag the user gave applied."""
+    """The config of ``base`` (or, for a new run, the defaults and the domain's preset) with
+    every flag the user gave applied."""
     changes = {
         f.name: getattr(args, f.name)
         for f in fields(TrainConfig)
         if getattr(args, f.name, None) is not None
     }
     changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
-    return dataclasses.replace(base or TrainConfig(), **changes)
+    if base is None:
+        return TrainConfig.for_domain(changes.pop("domain", TrainConfig.domain), **changes)
+    return dataclasses.replace(base, **changes)

@@ -3,6 +3,7 @@ evaluation, and the errors a user meets."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import signal
@@ -16,7 +17,12 @@ import numpy as np
 import pytest
 
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
-from hdreprel.config import TrainConfig
+from hdreprel.config import (
+    DOMAIN_PRESETS,
+    TrainConfig,
+    add_config_arguments,
+    config_from_arguments,
+)
 from hdreprel.train import (
     CheckpointError,
     RunFolder,
@@ -282,3 +288,19 @@ def test_progress_writes_the_final_line_once_to_a_log(capsys: pytest.CaptureFixt
     progress.update(10, 0.1, [(1.0, True)], force=True)  # what the end of a run does
     lines = capsys.readouterr().err.splitlines()
     assert [line.split("|")[0].split() for line in lines] == [["step", "5/10"], ["step", "10/10"]]
+
+
+def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None:
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser)
+
+    def config(*argv: str, base: TrainConfig | None = None) -> TrainConfig:
+        return config_from_arguments(parser.parse_args(list(argv)), base)
+
+    assert DOMAIN_PRESETS["craftworld"] == {"bound_targets": True}
+    assert config("--domain", "craftworld").bound_targets
+    assert TrainConfig.for_domain("craftworld", task="break_rock").bound_targets
+    assert not config("--domain", "craftworld", "--no-bound-targets").bound_targets
+    assert not config("--domain", "taxi").bound_targets and not config().bound_targets
+    saved = TrainConfig(domain="craftworld", task="make_bread")  # e.g. a run being resumed
+    assert not config("--steps", "5", base=saved).bound_targets
