@@ -87,9 +87,9 @@ class AbstractionInputs:
         spec = self._specs[lifted]
         if structured != spec.vector_dim - spec.latent_dim:
             raise ValueError(
-                f"{option} selects {structured} structured entries and marks but other "
-                f"groundings of {lifted} select {spec.vector_dim - spec.latent_dim}: the "
-                f"domain's observation declaration gives its objects fields of different sizes"
+                f"{option} has {structured} structured input entries but other groundings "
+                f"of {lifted} have {spec.vector_dim - spec.latent_dim}: the domain's "
+                f"observation declaration gives its objects fields of different sizes"
             )
         return spec
 
