@@ -63,20 +63,14 @@ operator(drop(X), [holding(X), agent_at(L)], [holding(X)], [at(X, L)]).
 
 %!  terminates(?Option, ?Conditions) is nondet.
 %
-%   beta(o): go_to(X) ends when the agent stands on an X, or on what X just became under
-%   the agent (wheat entered with an axe is bread at once). A task's last option also ends
-%   when the environment reports the task done (the executor's rule, not a fact here).
+%   beta(o): go_to(X) ends when the agent stands on an X. Wheat entered with an axe is bread
+%   at once, so no state shows the agent on that wheat; but it ends make_bread, and a task's
+%   last option also ends when the environment reports the task done (the executor's rule,
+%   not a fact here). A clause "or on what X becomes" would be wrong: it would also hold on
+%   a bread that lay there from the start.
 terminates(go_to(X), [agent_at(L), at(X, L)]).
-terminates(go_to(X), [agent_at(L), at(Y, L), {becomes(X, Y)}]).
 terminates(pick(X), [holding(X)]).
 terminates(drop(X), [\+ holding(X)]).
-
-%!  becomes(?Before, ?After) is nondet.
-%
-%   Walking into Before with the right tool turns it into After.
-becomes(tree, wood).
-becomes(wheat, bread).
-becomes(wood, house).
 
 % --- D-FOCI statements (paper eq. 3) ----------------------------------------------------------
 

@@ -108,9 +108,10 @@ test(termination_drop) :-
 test(termination_go_to) :-
     option_terminated(craftworld, [agent_at(cell(1, 1)), at(axe, cell(1, 1))], go_to(axe)),
     \+ option_terminated(craftworld, [agent_at(cell(1, 2)), at(axe, cell(1, 1))], go_to(axe)),
-    % wheat entered with an axe is bread at once
-    option_terminated(craftworld, [agent_at(cell(3, 3)), at(bread, cell(3, 3)), holding(axe)],
-                      go_to(wheat)).
+    % a bread that lay there from the start is no wheat (the executor ends the go_to(wheat)
+    % that makes bread: make_bread is done)
+    \+ option_terminated(craftworld, [agent_at(cell(3, 3)), at(bread, cell(3, 3)),
+                                      at(wheat, cell(5, 5)), holding(axe)], go_to(wheat)).
 
 % Every grounding an agent could learn from, with its status: the agent stands on the axe.
 test(craftworld_groundings) :-
