@@ -216,7 +216,7 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
 def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
     closure = domain.closure(args.option)
     statements = {s.id: s for s in domain.statements()}
-    # a ground option's network input: its fields, role first, and its argument marks
+    # a ground option's structured input: its fields, role first, argument marks, subgoal cell
     ground = re.search(r"[(,]\s*[A-Z_]", closure.option) is None
     fields = domain.input_fields(closure.option) if ground else ()
     marks = domain.argument_marks(closure.option) if ground else ()
