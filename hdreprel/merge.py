@@ -69,9 +69,7 @@ class AbstractionInputs:
     """(With a grounder) the vector of an option whose subgoal is a cell ends with its offset."""
     _entries: dict[Option, npt.NDArray[np.int64]] = field(default_factory=dict)
     _marks: dict[Option, FloatArray] = field(default_factory=dict)
-    _subgoals: dict[Option, tuple[npt.NDArray[np.int64], slice, int] | None] = field(
-        default_factory=dict
-    )
+    _subgoals: dict[Option, tuple[slice, slice, int] | None] = field(default_factory=dict)
     _latent: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)
     _specs: dict[str, InputSpec] = field(default_factory=dict)
 
@@ -118,17 +116,18 @@ class AbstractionInputs:
             self._marks[option] = np.asarray(marks, dtype=np.float32)
         return self._marks[option]
 
-    def subgoal(self, option: Option) -> tuple[npt.NDArray[np.int64], slice, int] | None:
-        """Where ``option``'s vector ends with a subgoal offset: the latent entries of the
-        agent's cell (a one-hot row, then a one-hot column), the object-vector slice of the
-        argument's first instance, and their scale; else None."""
+    def subgoal(self, option: Option) -> tuple[slice, slice, int] | None:
+        """Where ``option``'s vector ends with a subgoal offset: the latent-vector slice of
+        the agent's cell (a one-hot row, then a one-hot column), the object-vector slice of
+        the argument's first instance, and their scale; else None."""
         if option not in self._subgoals:
             found = None
             cell = self.domain.subgoal_cell(option, self.slots)
             if self.subgoal_offsets and self.grounder is not None and cell is not None:
+                agent = self.grounder.entries([cell.latent])  # consecutive entries
                 target = self.domain.layout(self.slots).fields[cell.fields[0]]
                 found = (
-                    self.grounder.entries([cell.latent]),
+                    slice(int(agent[0]), int(agent[-1]) + 1),
                     slice(target.offset, target.offset + target.width),
                     self.grounder.scales[cell.latent],
                 )
@@ -141,14 +140,15 @@ class AbstractionInputs:
         where either is not on the map."""
         found = self.subgoal(option)
         assert found is not None
-        entries, target, scale = found
-        agent = np.take(latent, entries)
-        where = objects[target]
-        if not (agent.any() and where[0] > 0):  # no agent cell read, or the instance is held
+        agent_entries, target, scale = found
+        agent = latent[agent_entries]
+        goal = objects[target]  # a cell codec: ((row + 1) / scale, (column + 1) / scale)
+        row = int(agent[:scale].argmax())
+        if goal[0] <= 0 or agent[row] == 0:  # the instance is held or absent, or no cell read
             return np.zeros(len(_OFFSET_ENTRIES), dtype=np.float32)
-        row, col = int(agent[:scale].argmax()), int(agent[scale:].argmax())
-        # the instance's cell codec: ((row + 1) / scale, (column + 1) / scale)
-        goal_row, goal_col = np.rint(where * scale).astype(np.int64) - 1
+        col = int(agent[scale:].argmax())
+        goal_row = round(float(goal[0]) * scale) - 1
+        goal_col = round(float(goal[1]) * scale) - 1
         return np.array((1.0, (goal_row - row) / scale, (goal_col - col) / scale), dtype=np.float32)
 
     def select(
