@@ -270,9 +270,7 @@ class HDRePReLAgent:
         self.grounding = (
             None if self.grounder is None else _Grounding(self.grounder, config.grounding_every)
         )
-        self.inputs = AbstractionInputs(
-            domain, slots, self.grounder, config.argument_marks, config.subgoal_offsets
-        )
+        self.inputs = AbstractionInputs(domain, slots, self.grounder, config.argument_marks)
         self.learners: dict[str, _Learner] = {}
         self.groundings: dict[str, Option] = {}  # the option each learner was first made for
         self.episode = GreedyHDRePReL(self)  # runs the training episode's plan

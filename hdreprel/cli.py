@@ -216,11 +216,10 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
 def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
     closure = domain.closure(args.option)
     statements = {s.id: s for s in domain.statements()}
-    # a ground option's structured input: its fields, role first, argument marks, subgoal cell
+    # a ground option's network input: its fields, role first, and its argument marks
     ground = re.search(r"[(,]\s*[A-Z_]", closure.option) is None
     fields = domain.input_fields(closure.option) if ground else ()
     marks = domain.argument_marks(closure.option) if ground else ()
-    subgoal = domain.subgoal_cell(closure.option) if ground else None
     free = fields[len(fields) - len(marks) :]
     marked = [f for f, m in zip(free, marks, strict=True) if m]
     if args.json:
@@ -236,13 +235,7 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
                 "latent": [lit.text for lit in closure.latent],
                 "structured": [lit.text for lit in closure.structured],
                 "fired": [{"id": i, "statement": str(statements[i])} for i in closure.fired],
-                "input": {
-                    "fields": list(fields),
-                    "argument_marks": list(marks),
-                    "subgoal_cell": None
-                    if subgoal is None
-                    else {"latent": subgoal.latent, "fields": list(subgoal.fields)},
-                }
+                "input": {"fields": list(fields), "argument_marks": list(marks)}
                 if ground
                 else None,
             }
@@ -259,11 +252,6 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
             print(f"structured input, role first: fields {list(fields)}")
             if marks:
                 print(f"  then {len(marks)} argument marks, 1 for fields {marked}")
-            if subgoal is not None:
-                print(
-                    f"  then the offset from the agent's cell (latent field {subgoal.latent}) "
-                    f"to the argument's first instance (field {subgoal.fields[0]})"
-                )
     return 0
 
 

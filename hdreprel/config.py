@@ -25,7 +25,6 @@ LEGACY_DEFAULTS = {
     "hindsight": 0,
     "mask_noops": False,
     "argument_marks": False,
-    "subgoal_offsets": False,
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
 DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
@@ -121,12 +120,6 @@ class TrainConfig:
         "end each option's input with a 0/1 per field its argument-free templates select, 1 "
         "where the field is the argument's (Craftworld's go_to reads every object: which one "
         "is X; taxi has none; observation:option_argument_marks/4, see README)",
-    )
-    subgoal_offsets: bool = _f(
-        True,
-        "with ground_latents, end the input of an option whose subgoal is a cell (Craftworld's "
-        "go_to) with the offset from the agent's cell to its argument's "
-        "(observation:option_subgoal_cell/5, see README); taxi has none",
     )
     hindsight: int = _f(
         4,

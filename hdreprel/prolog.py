@@ -172,14 +172,6 @@ class Hindsight(NamedTuple):
     state where one holds is not relabelled)"""
 
 
-class SubgoalCell(NamedTuple):
-    """An option whose subgoal is a cell: the agent's latent field (an index of
-    ``Domain.latent_layout()``) and the vector fields of the argument's instances."""
-
-    latent: int
-    fields: tuple[int, ...]
-
-
 class OptionStatus(NamedTuple):
     """Where a running option stands: its termination condition holds, its operator's
     preconditions (the plan's assumptions) still hold."""
@@ -406,8 +398,8 @@ def load_domain(domain: str | Path) -> Domain:
     return Domain(reply["domain"], path)
 
 
-_InputReply = tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], "SubgoalCell | None"]
-"""An option's input fields, latent fields, argument marks and subgoal cell."""
+_InputReply = tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]
+"""An option's input fields, latent fields and argument marks."""
 
 
 def _option_text(option: Option | str) -> str:
@@ -553,25 +545,15 @@ class Domain:
         option_argument_marks/4; go_to(axe) reads every object, the axe's fields among them)."""
         return self._input_reply(option, slots)[2]
 
-    def subgoal_cell(self, option: Option | str, slots: int | None = None) -> SubgoalCell | None:
-        """Where ``option``'s subgoal is a cell, the latent field of the agent's cell and the
-        argument's instance fields (observation:option_subgoal_cell/5; go_to(axe): the agent's
-        cell, the axe's slots); None otherwise (every taxi option)."""
-        return self._input_reply(option, slots)[3]
-
     def _input_reply(self, option: Option | str, slots: int | None) -> _InputReply:
         n = self.default_slots if slots is None else slots
         key = (_option_text(option), n)
         if key not in self._inputs:
             reply = self._request("input_fields", option=key[0], slots=n)
-            subgoal = reply["subgoal"]
             self._inputs[key] = (
                 tuple(reply["fields"]),
                 tuple(reply["latent"]),
                 tuple(reply["marks"]),
-                None
-                if subgoal is None
-                else SubgoalCell(subgoal["latent"], tuple(subgoal["fields"])),
             )
         return self._inputs[key]
 

@@ -582,7 +582,7 @@ def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, An
             f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
             f"start a {config.agent} run on {config.domain}"
         )
-    for name in ("ground_latents", "argument_marks", "subgoal_offsets"):  # network inputs
+    for name in ("ground_latents", "argument_marks"):  # both change the networks' inputs
         if getattr(theirs, name) != getattr(config, name):
             raise CheckpointError(
                 f"--from {run}: its networks were trained with {name}="

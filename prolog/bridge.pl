@@ -26,9 +26,7 @@ Requests (`op` and its fields) and their replies:
   - layout {domain, slots}        -> {size, fields: [field]}
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text],
                                       latent: [index] (its fields of latent_layout),
-                                      marks: [0 | 1] (option_argument_marks/4),
-                                      subgoal: {latent: index, fields: [index]} | null
-                                      (option_subgoal_cell/5)}
+                                      marks: [0 | 1] (option_argument_marks/4)}
   - latent_layout {domain}        -> {size, fields: [field]}
   - hindsight {domain, slots, option} -> {latent: index | null, fields: [index], unless:
                                       [[fact]]} (its subgoal relabelled from a latent cell,
@@ -150,17 +148,12 @@ request("layout", Req, _{size: Size, fields: Fs}) :-
     slots_of(Req, Slots),
     observation_layout(D, Slots, Fields),
     layout_json(Fields, Size, Fs).
-request("input_fields", Req, _{fields: Fields, templates: Ts, latent: Latent, marks: Marks,
-                                subgoal: Subgoal}) :-
+request("input_fields", Req, _{fields: Fields, templates: Ts, latent: Latent, marks: Marks}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     option_of(Req, D, Option),
     option_input_fields(D, Slots, Option, Fields, Templates),
     option_argument_marks(D, Slots, Option, Marks),
-    (   option_subgoal_cell(D, Slots, Option, SLatent, SFields)
-    ->  Subgoal = _{latent: SLatent, fields: SFields}
-    ;   Subgoal = null
-    ),
     maplist(template_text, Templates, Ts),
     option_latent_fields(D, Option, Latent).
 request("latent_layout", Req, _{size: Size, fields: Fs}) :-

@@ -6,7 +6,6 @@
             option_argument_marks/4,    % +Domain, +Slots, +Option, -Marks
             latent_layout/2,            % +Domain, -Fields
             option_latent_fields/3,     % +Domain, +Option, -Fields
-            option_subgoal_cell/5,      % +Domain, +Slots, +Option, -Latent, -Fields
             option_hindsight/6,         % +Domain, +Slots, +Option, -Latent, -Fields, -Unless
             known_fact/3                % +Domain, +Slots, +Fact
           ]).
@@ -208,20 +207,26 @@ option_latent_fields(D, Option, Fields) :-
             Fields0),
     sort(Fields0, Fields).
 
-%!  option_subgoal_cell(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
-%!                      -Fields:list(integer)) is semidet.
+%!  option_hindsight(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
+%!                   -Fields:list(integer), -Unless:list(list)) is semidet.
 %
-%   Option's subgoal is a cell: its termination condition (the first terminates/2 clause of
-%   two conditions and no goals) pairs a latent cell fact with a fact about an option argument
-%   at the same cell, go_to(axe): [agent_at(L), at(axe, L)]. Latent is the latent field
-%   (latent_layout/2) of the first fact; Fields are the vector fields of the second (the
-%   argument's instance slots), with cell codecs of the same scale. Taxi's options end on
-%   other facts and have none.
-option_subgoal_cell(D, Slots, Option, Latent, Fields) :-
-    subgoal_cell(D, Slots, Option, Latent, Fields, _),
-    !.
-
-subgoal_cell(D, Slots, Option, Latent, Fields, Fact) :-
+%   Option's subgoal can be relabelled in hindsight: its termination condition (the first
+%   terminates/2 clause of two conditions and no goals) pairs a latent cell fact with a fact
+%   about an option argument at the same cell, go_to(axe): [agent_at(L), at(axe, L)]. Every
+%   cell the agent walks into is then the subgoal of a go_to whose axe lay there. Latent is
+%   the latent field (latent_layout/2) of the first fact; Fields are the vector fields of the
+%   second (the argument's instance slots), with cell codecs of the same scale.
+%
+%   The argument's cell must matter to nothing but the option's reward. It fails where the
+%   cell influences the next value of an `img:` literal in a statement of Option (a rock
+%   steers the agent: moving it would change the dynamics). Unless lists the conditions under
+%   which reaching the cell has a same-step effect besides (each a list of ground facts, from
+%   one same-step statement's other influents): go_to(wheat) has [[holding(axe)]], since
+%   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step that
+%   reaches the cell where one holds must earn what the environment really pays there
+%   (hdreprel.hindsight). It fails where such a condition is not ground or empty (no state
+%   could be relabelled safely).
+option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
     must_be(callable, Option),
     once(( D:terminates(Option, Conds),
            Conds = [_, _],
@@ -239,26 +244,7 @@ subgoal_cell(D, Slots, Option, Latent, Fields, Fact) :-
     literal_fields(Layout, Fact, Fields),
     Fields \== [],
     forall(( member(I, Fields), memberchk(field(I, _, _, Codec), Layout) ),
-           Codec = cell(_, _, _, Scale)).
-
-%!  option_hindsight(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
-%!                   -Fields:list(integer), -Unless:list(list)) is semidet.
-%
-%   Option's subgoal can be relabelled in hindsight: it is a cell (option_subgoal_cell/5, whose
-%   Latent and Fields these are), so every cell the agent walks into is the subgoal of a go_to
-%   whose axe lay there.
-%
-%   The argument's cell must matter to nothing but the option's reward. It fails where the
-%   cell influences the next value of an `img:` literal in a statement of Option (a rock
-%   steers the agent: moving it would change the dynamics). Unless lists the conditions under
-%   which reaching the cell has a same-step effect besides (each a list of ground facts, from
-%   one same-step statement's other influents): go_to(wheat) has [[holding(axe)]], since
-%   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step that
-%   reaches the cell where one holds must earn what the environment really pays there
-%   (hdreprel.hindsight). It fails where such a condition is not ground or empty (no state
-%   could be relabelled safely).
-option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
-    subgoal_cell(D, Slots, Option, Latent, Fields, Fact),
+           Codec = cell(_, _, _, Scale)),
     \+ steers(D, Option, Fact),
     findall(C, side_effect_condition(D, Option, Fact, C), Unless),
     forall(member(C, Unless), ( C \== [], ground(C) )),

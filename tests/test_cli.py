@@ -72,10 +72,6 @@ def test_abstraction_craftworld_text(capsys: pytest.CaptureFixture[str]) -> None
     assert "img:agent_at(_)" in out and "latent" in out and "statements used:" in out
     assert "structured input, role first: fields [9, 10, 11, 0, 1, 2," in out
     assert "then 24 argument marks, 1 for fields [9, 10, 11]" in out
-    assert (
-        "offset from the agent's cell (latent field 0) to the argument's first instance (field 9)"
-        in out
-    )
 
 
 def test_abstraction_json_gives_the_input(capsys: pytest.CaptureFixture[str]) -> None:
@@ -83,13 +79,8 @@ def test_abstraction_json_gives_the_input(capsys: pytest.CaptureFixture[str]) ->
     given = json.loads(out)["input"]
     assert given["fields"][:3] == [21, 22, 23] and len(given["fields"]) == 27
     assert [i for i, m in enumerate(given["argument_marks"]) if m] == [21, 22, 23]
-    assert given["subgoal_cell"] == {"latent": 0, "fields": [21, 22, 23]}
     _, out, _ = run(capsys, "abstraction", "taxi", "drop(p2)", "--json")
-    assert json.loads(out)["input"] == {
-        "fields": [3, 5, 4],
-        "argument_marks": [],
-        "subgoal_cell": None,
-    }
+    assert json.loads(out)["input"] == {"fields": [3, 5, 4], "argument_marks": []}
 
 
 def test_abstraction_of_lifted_option(capsys: pytest.CaptureFixture[str]) -> None:

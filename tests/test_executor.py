@@ -8,7 +8,6 @@ import pytest
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DOWN, LEFT, PICK, RIGHT, UP
 from hdreprel.executor import OptionEnd, OptionExecutor
-from hdreprel.grounding import LatentGrounder
 from hdreprel.merge import AbstractionInputs
 from hdreprel.prolog import Domain, Option, load_domain
 
@@ -142,30 +141,3 @@ def test_taxi_inputs_have_no_argument_marks(taxi: Domain) -> None:
         np.testing.assert_array_equal(
             marked.select(option, objects), objects[marked.entries(option)]
         )
-
-
-def test_subgoal_offsets_point_from_the_agent_to_the_argument() -> None:
-    craft = load_domain("craftworld")
-    grounder = LatentGrounder(craft.latent_layout(), (1, 10, 10))
-    inputs = AbstractionInputs(craft, slots=3, grounder=grounder, subgoal_offsets=True)
-    plain = AbstractionInputs(craft, slots=3, grounder=grounder)
-    layout = craft.layout(3)
-    facts = ["agent_at(cell(2,7))", "at(wheat,cell(5,3))", "holding(axe)", "at(rock,cell(0,0))"]
-    objects = layout.encode(facts)
-    latent = grounder.encode(grounder.classes(facts)[None])[0]
-    wheat, axe = Option("go_to", ("wheat",)), Option("go_to", ("axe",))
-    rock, pick = Option("go_to", ("rock",)), Option("pick", ("axe",))
-    assert inputs.spec(wheat) == inputs.spec(axe) == inputs.spec(rock)
-    assert inputs.spec(wheat).vector_dim == plain.spec(wheat).vector_dim + 3
-    x = inputs.select(wheat, objects, latent)
-    np.testing.assert_array_equal(x[:-3], plain.select(wheat, objects, latent))
-    np.testing.assert_allclose(x[-3:], [1.0, 0.3, -0.4])  # 3 rows down, 4 columns left
-    np.testing.assert_allclose(inputs.select(rock, objects, latent)[-3:], [1.0, -0.2, -0.7])
-    np.testing.assert_array_equal(inputs.select(axe, objects, latent)[-3:], 0.0)  # held
-    assert inputs.select(pick, objects, latent).shape == plain.select(pick, objects, latent).shape
-    # taxi's options end on other facts than a cell: no offsets
-    taxi = load_domain("taxi")
-    taxi_grounder = LatentGrounder(taxi.latent_layout(), (1, 8, 8))
-    t_inputs = AbstractionInputs(taxi, 3, taxi_grounder, subgoal_offsets=True)
-    drop = Option("drop", ("p1",))
-    assert t_inputs.spec(drop) == AbstractionInputs(taxi, 3, taxi_grounder).spec(drop)

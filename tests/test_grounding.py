@@ -147,14 +147,14 @@ def test_switched_off_gives_the_papers_inputs() -> None:
 def test_saved_configs_without_a_later_field_load_as_trained() -> None:
     """Fields added after a run was saved load with the value the run was trained with."""
     data = TrainConfig().to_json()
-    names = ("ground_latents", "hindsight", "mask_noops", "argument_marks", "subgoal_offsets")
+    names = ("ground_latents", "hindsight", "mask_noops", "argument_marks")
     for name in names:
         del data[name]
     config = TrainConfig.from_json(data)
-    assert tuple(getattr(config, name) for name in names) == (False, 0, False, False, False)
+    assert tuple(getattr(config, name) for name in names) == (False, 0, False, False)
 
 
-@pytest.mark.parametrize("name", ["ground_latents", "argument_marks", "subgoal_offsets"])
+@pytest.mark.parametrize("name", ["ground_latents", "argument_marks"])
 def test_transfer_needs_the_same_inputs(tmp_path: Path, name: str) -> None:
     base = TrainConfig(steps=200, eval_every=200, eval_episodes=1, learning_starts=128)
     train(dataclasses.replace(base, **{name: False}), tmp_path / "a", progress=False)

@@ -275,13 +275,6 @@ test(hindsight_where_beta_pairs_the_agent_cell_with_the_argument_cell) :-
     \+ option_hindsight(craftworld, 3, pick(axe), _, _, _),      % beta has no latent cell
     \+ option_hindsight(taxi, 1, drop(p1), _, _, _).
 
-test(subgoal_cells_also_where_hindsight_is_unsound) :-
-    option_subgoal_cell(craftworld, 3, go_to(axe), 0, [9, 10, 11]),
-    option_subgoal_cell(craftworld, 3, go_to(rock), 0, [0, 1, 2]),   % no hindsight there
-    \+ option_subgoal_cell(craftworld, 3, pick(axe), _, _),
-    \+ option_subgoal_cell(taxi, 3, drop(p1), _, _),
-    \+ option_subgoal_cell(taxi, 3, pick(p2), _, _).
-
 test(literal_kinds) :-
     literal_kind(taxi, 3, at(p1, _), structured([0])),
     literal_kind(taxi, 3, at_dest(p1), derived),
