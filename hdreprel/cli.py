@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -217,7 +216,7 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
     closure = domain.closure(args.option)
     statements = {s.id: s for s in domain.statements()}
     # a ground option's network input: its fields, role first, and its argument marks
-    ground = re.search(r"[(,]\s*[A-Z_]", closure.option) is None
+    ground = closure.ground
     fields = domain.input_fields(closure.option) if ground else ()
     marks = domain.argument_marks(closure.option) if ground else ()
     free = fields[len(fields) - len(marks) :]

@@ -131,6 +131,8 @@ class Closure:
     option: str
     literals: tuple[Literal, ...]
     fired: tuple[int, ...] = ()
+    ground: bool = True
+    """False for a lifted option (``drop(P)``: its arguments are roles)."""
 
     @property
     def texts(self) -> frozenset[str]:
@@ -605,4 +607,6 @@ def _closure(reply: dict[str, Any]) -> Closure:
     literals = tuple(
         Literal(lit["text"], lit["kind"], tuple(lit["fields"])) for lit in reply["literals"]
     )
-    return Closure(reply["option"]["text"], literals, tuple(reply.get("fired", ())))
+    return Closure(
+        reply["option"]["text"], literals, tuple(reply.get("fired", ())), reply["ground"]
+    )

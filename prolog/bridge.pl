@@ -17,8 +17,10 @@ Requests (`op` and its fields) and their replies:
   - plan {domain, facts, task, time_limit, explain?} -> {status: plan | no_plan |
                                       time_limit_exceeded, plan: [option], seconds,
                                       expansion: [text] (the methods used, when explain)}
-  - closure {domain, option}      -> {option, literals: [literal], fired: [id]}
-  - lifted_closure {domain, name, arity} -> {option, literals: [literal], fired: [id]}
+  - closure {domain, option}      -> {option, ground: bool (false: given with variables,
+                                      the lifted option), literals: [literal], fired: [id]}
+  - lifted_closure {domain, name, arity} -> {option, ground: false, literals: [literal],
+                                      fired: [id]}
   - terminated {domain, option, facts} -> {terminated: bool}
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
   - groundings {domain, facts, known: [option]} -> {groundings: [[name, [arg], terminated,
@@ -104,14 +106,18 @@ request("plan", Req, Reply) :-
     ;   Explain = false
     ),
     plan_reply(Result, Explain, D, Facts, Task, Seconds, Reply).
-request("closure", Req, _{option: OJ, literals: Ls, fired: Fired}) :-
+request("closure", Req, _{option: OJ, ground: Ground, literals: Ls, fired: Fired}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
+    (   sub_term(M, Option), nonvar(M), role_marker(M)  % given with variables: lifted
+    ->  Ground = false
+    ;   Ground = true
+    ),
     option_closure(D, Option, Literals, Fired),
     domain_slots(D, Slots),
     maplist(literal_json(D, Slots), Literals, Ls),
     option_json(Option, OJ).
-request("lifted_closure", Req, _{option: OJ, literals: Ls, fired: Fired}) :-
+request("lifted_closure", Req, _{option: OJ, ground: false, literals: Ls, fired: Fired}) :-
     domain_of(Req, D),
     field(Req, name, NameText),
     field(Req, arity, Arity),
