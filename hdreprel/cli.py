@@ -7,7 +7,7 @@
     hdreprel train --domain taxi --task 1 --agent hdreprel --steps 100000 --seed 0 --out DIR
     hdreprel train --out DIR --resume            (continue an interrupted run)
     hdreprel train ... --from RUN                (transfer: start from RUN's networks)
-    hdreprel eval RUN [--passengers N] [--episodes K] [--json]
+    hdreprel eval RUN [--checkpoint latest|best|step_N] [--passengers N] [--episodes K] [--json]
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
@@ -106,6 +106,12 @@ def _parser() -> argparse.ArgumentParser:
         help="taxi: evaluate with this many passengers (zero-shot generalization)",
     )
     evaluate.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    evaluate.add_argument(
+        "--checkpoint",
+        default="latest",
+        help="whose networks: latest (default), best (the run's best greedy evaluation: "
+        "success, then return) or step_<N>",
+    )
     evaluate.add_argument(
         "--mask-noops",
         action=argparse.BooleanOptionalAction,
@@ -298,7 +304,7 @@ def _eval(args: argparse.Namespace) -> int:
         if args.passengers < 1:
             raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
         overrides["passengers"] = args.passengers
-    config, agent, envs = load_run(args.run, args.episodes, **overrides)
+    config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, **overrides)
     mask_noops = config.mask_noops if args.mask_noops is None else args.mask_noops
     result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
     report = {
@@ -307,6 +313,8 @@ def _eval(args: argparse.Namespace) -> int:
         "task": config.task,
         "agent": config.agent,
         **overrides,
+        "checkpoint": args.checkpoint,
+        "checkpoint_step": step,
         "mask_noops": mask_noops,
         **result.to_json(),
     }
@@ -315,7 +323,8 @@ def _eval(args: argparse.Namespace) -> int:
     else:
         extra = f", {args.passengers} passengers" if args.passengers else ""
         print(
-            f"{config.agent} on {config.domain} task {config.task}{extra}: "
+            f"{config.agent} on {config.domain} task {config.task}{extra}, "
+            f"{args.checkpoint} networks (step {step}): "
             f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
             f"length {result.mean_length:.1f} over {result.episodes} episodes"
         )

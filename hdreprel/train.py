@@ -5,7 +5,8 @@ A run folder holds
     config.json          the TrainConfig, all of it
     metrics.csv          one row per evaluation, environment steps on the x-axis
     tb/                  TensorBoard events (when tensorboard is installed)
-    checkpoints/         latest.pt (everything to resume exactly), step_<N>.pt (networks)
+    checkpoints/         latest.pt (everything to resume exactly), step_<N>.pt (networks),
+                         best.pt (the networks of the best evaluation so far)
     learning_curve.png   greedy return and success against environment steps
     summary.json         the last evaluation, written when the run completes
 
@@ -25,6 +26,7 @@ import json
 import os
 import pickle
 import random
+import re
 import signal
 import sys
 import time
@@ -243,6 +245,38 @@ class RunFolder:
         )
         self.write_atomic(self.path / "checkpoints" / f"step_{step}.pt", networks.getvalue())
 
+    def save_best(
+        self, networks: dict[str, Any], config: TrainConfig, step: int, result: EvalResult
+    ) -> None:
+        """Keep ``networks`` as ``best.pt``: the evaluation ``result`` at ``step`` is the best
+        so far (``_better``)."""
+        buffer = io.BytesIO()
+        torch.save(
+            {
+                "step": step,
+                "config": config.to_json(),
+                "networks": networks,
+                "eval": result.to_json(),
+            },
+            buffer,
+        )
+        self.write_atomic(self.checkpoint_path("best"), buffer.getvalue())
+
+    def checkpoint_path(self, name: str) -> Path:
+        """The file of checkpoint ``name``: ``latest``, ``best`` or ``step_<N>``."""
+        if not re.fullmatch(r"latest|best|step_[0-9]+", name):
+            raise CheckpointError(
+                f"unknown checkpoint name {name!r}: expected latest, best or step_<N>"
+            )
+        return self.path / "checkpoints" / f"{name}.pt"
+
+    def checkpoint_names(self) -> list[str]:
+        """The checkpoints this run has written, ``step_<N>`` in step order."""
+        files = (self.path / "checkpoints").glob("*.pt")
+        names = {f.stem for f in files}
+        steps = sorted(int(n[5:]) for n in names if re.fullmatch(r"step_[0-9]+", n))
+        return [n for n in ("latest", "best") if n in names] + [f"step_{k}" for k in steps]
+
     def load_checkpoint(self, path: Path | None = None) -> dict[str, Any]:
         path = path or self.latest
         if not path.exists():
@@ -271,6 +305,12 @@ class RunFolder:
 
 def _format(value: Any) -> Any:
     return f"{value:.6g}" if isinstance(value, float) else value
+
+
+def _better(success: float, mean_return: float, best: tuple[float, float] | None) -> bool:
+    """Whether an evaluation beats ``best`` (success, return): higher greedy success, then
+    higher return; an equal one does not (the earliest best is kept)."""
+    return best is None or (success, mean_return) > best
 
 
 def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> bool:
@@ -430,6 +470,10 @@ def _train(
         recent: list[tuple[float, bool]] = state["recent"]
         losses: dict[str, list[float]] = state["losses"]
         rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
+        best = None
+        for r in rows:
+            if _better(float(r["eval_success"]), float(r["eval_return"]), best):
+                best = float(r["eval_success"]), float(r["eval_return"])
         folder.write_metrics(rows, columns)
         config.save(folder.config_file)
     else:
@@ -444,6 +488,7 @@ def _train(
         step = episodes = updates = ep_length = 0
         ep_return = 0.0
         recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
+        best = None
     window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
     board = _TensorBoard(out / "tb")
@@ -452,6 +497,7 @@ def _train(
     timers = Timers()
 
     def record_eval() -> EvalResult:
+        nonlocal best
         with timers.time("eval"):
             result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
         row: dict[str, Any] = {
@@ -475,6 +521,11 @@ def _train(
         recent.clear()
         rows.append({k: _format(v) for k, v in row.items()})
         folder.write_metrics(rows, columns)
+        # the best is judged on the rounded figures the metrics keep, as a resume reads them
+        success, mean_return = float(rows[-1]["eval_success"]), float(rows[-1]["eval_return"])
+        if _better(success, mean_return, best):
+            best = success, mean_return
+            folder.save_best(agent.network_states(), config, step, result)
         plot_learning_curve(rows, out / "learning_curve.png", title)
         board.scalars(
             step,
@@ -593,14 +644,21 @@ def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, An
 
 
 def load_run(
-    run: Path, episodes: int, **env_overrides: Any
-) -> tuple[TrainConfig, Agent, list[gymnasium.Env[Any, Any]]]:
-    """A run's config, its agent with the latest networks, and ``episodes`` evaluation
-    environments (``env_overrides``: e.g. ``passengers=5`` for zero-shot generalization)."""
+    run: Path, episodes: int, checkpoint: str = "latest", **env_overrides: Any
+) -> tuple[TrainConfig, Agent, list[gymnasium.Env[Any, Any]], int]:
+    """A run's config, its agent with the networks of ``checkpoint`` (``latest``, ``best``,
+    ``step_<N>``), ``episodes`` evaluation environments (``env_overrides``: e.g.
+    ``passengers=5`` for zero-shot generalization), and the step the networks are from."""
     folder = RunFolder(run)
     if not folder.config_file.exists():
         raise CheckpointError(f"{run} is not a run folder (no config.json)")
     config = TrainConfig.load(folder.config_file)
+    path = folder.checkpoint_path(checkpoint)
+    if not path.exists():
+        raise CheckpointError(
+            f"{run} has no checkpoint {checkpoint!r}; it has "
+            f"{', '.join(folder.checkpoint_names()) or 'none'}"
+        )
     if "passengers" in env_overrides and "max_episode_steps" not in env_overrides:
         # the episode limit of the preset with that many passengers, or of the largest one
         limits = {
@@ -619,7 +677,8 @@ def load_run(
         ) from e
     agent = build_agent(config, envs[0])
     try:
-        agent.transfer_from(folder.load_checkpoint()["networks"])
+        state = folder.load_checkpoint(path)
+        agent.transfer_from(state["networks"])
     except RuntimeError as e:  # a network of another shape (the baseline's whole vector)
         raise CheckpointError(f"the networks of {run} do not fit this environment: {e}") from e
-    return config, agent, envs
+    return config, agent, envs, int(state["step"])

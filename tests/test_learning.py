@@ -52,7 +52,7 @@ def test_hdreprel_learns_to_reach_its_first_subgoal(tmp_path: Path) -> None:
     assert isinstance(untrained, HDRePReLAgent)
     before = pick_success(untrained)
     train(CONFIG, tmp_path / "run", progress=False)
-    _, trained, _ = load_run(tmp_path / "run", 1)
+    _, trained, _, _ = load_run(tmp_path / "run", 1)
     assert isinstance(trained, HDRePReLAgent)
     after = pick_success(trained)
     assert before <= 0.05

@@ -126,6 +126,8 @@ def test_resume_after_sigterm_matches_uninterrupted_run(taxi_run: Path, tmp_path
     assert 0 < stopped_at < 1200
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     assert (out / "metrics.csv").read_text() == (taxi_run / "metrics.csv").read_text()
+    best = [RunFolder(r).load_checkpoint(r / "checkpoints" / "best.pt") for r in (out, taxi_run)]
+    assert best[0]["step"] == best[1]["step"]
 
 
 def test_transfer_and_eval(
@@ -140,6 +142,41 @@ def test_transfer_and_eval(
     first = RunFolder(out).metric_rows()[0]
     assert float(first["eval_return"]) == pytest.approx(zero_shot["mean_return"])
     assert zero_shot["passengers"] == 2
+
+
+def test_best_checkpoint_holds_the_best_evaluation(
+    taxi_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = RunFolder(taxi_run).metric_rows()
+    ranked = [(float(r["eval_success"]), float(r["eval_return"]), -int(r["step"])) for r in rows]
+    best_step = -max(ranked)[2]  # highest success, then return; the earliest of equals
+    best = RunFolder(taxi_run).load_checkpoint(taxi_run / "checkpoints" / "best.pt")
+    assert best["step"] == best_step
+    assert best["eval"]["success_rate"] == pytest.approx(max(ranked)[0])
+    # evaluated again on the same seeds, the best networks give that evaluation's figures
+    episodes = str(TINY["eval_episodes"])
+    assert (
+        main(["eval", str(taxi_run), "--checkpoint", "best", "--episodes", episodes, "--json"]) == 0
+    )
+    report = json.loads(capsys.readouterr().out)
+    assert report["checkpoint"] == "best" and report["checkpoint_step"] == best_step
+    assert report["mean_return"] == pytest.approx(best["eval"]["mean_return"])
+    assert main(["eval", str(taxi_run), "--checkpoint", "step_600", "--episodes", "1"]) == 0
+    assert "step_600 networks (step 600)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("step_7", "has no checkpoint 'step_7'; it has latest, best, step_600, step_1200"),
+        ("final", "unknown checkpoint name 'final'"),
+    ],
+)
+def test_eval_of_a_missing_checkpoint_says_what_there_is(
+    taxi_run: Path, capsys: pytest.CaptureFixture[str], name: str, message: str
+) -> None:
+    assert main(["eval", str(taxi_run), "--checkpoint", name, "--episodes", "1"]) == EXIT_RUN
+    assert message in capsys.readouterr().err
 
 
 def test_eval_with_more_passengers(taxi_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
