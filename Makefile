@@ -59,10 +59,10 @@ train: setup
 resume: setup
 	$(VENV)/bin/hdreprel train --out $(RUN) --resume
 
-# Greedy evaluation of a run: make eval RUN=folder [PASSENGERS=3] [EPISODES=100]
+# Greedy evaluation of a run: make eval RUN=folder [PASSENGERS=3] [EPISODES=100] [CHECKPOINT=best]
 eval: setup
 	$(VENV)/bin/hdreprel eval $(RUN) $(if $(PASSENGERS),--passengers $(PASSENGERS)) \
-		$(if $(EPISODES),--episodes $(EPISODES))
+		$(if $(EPISODES),--episodes $(EPISODES)) $(if $(CHECKPOINT),--checkpoint $(CHECKPOINT))
 
 # Transfer (+T): make transfer FROM=runs/taxi-1-hdreprel-s0 TASK=2 [AGENT=hdreprel SEED=0]
 transfer: setup
