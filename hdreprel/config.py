@@ -28,7 +28,7 @@ LEGACY_DEFAULTS = {
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
 DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
-    "craftworld": {"bound_targets": True},
+    "craftworld": {"bound_targets": True, "gamma": 0.95},
 }
 """Each domain's departures from the defaults, for new runs (``TrainConfig.for_domain``, the
 CLI): the values its results were measured with (README, Results)."""
@@ -57,7 +57,9 @@ class TrainConfig:
     lr: float = _f(
         1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see README)"
     )
-    gamma: float = _f(0.99, "discount factor")
+    gamma: float = _f(
+        0.99, "discount factor (the paper's; Craftworld's preset differs: see README, Craftworld)"
+    )
     batch_size: int = _f(128, "minibatch size of an update")
     buffer_size: int = _f(100_000, "replay capacity, per option agent")
     hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the Q-network MLP")

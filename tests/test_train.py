@@ -341,7 +341,10 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     def config(*argv: str, base: TrainConfig | None = None) -> TrainConfig:
         return config_from_arguments(parser.parse_args(list(argv)), base)
 
-    assert DOMAIN_PRESETS["craftworld"] == {"bound_targets": True}
+    assert DOMAIN_PRESETS["craftworld"] == {"bound_targets": True, "gamma": 0.95}
+    assert config("--domain", "craftworld").gamma == 0.95
+    assert config("--domain", "craftworld", "--gamma", "0.9").gamma == 0.9
+    assert config("--domain", "taxi").gamma == 0.99
     assert config("--domain", "craftworld").bound_targets
     assert TrainConfig.for_domain("craftworld", task="break_rock").bound_targets
     assert not config("--domain", "craftworld", "--no-bound-targets").bound_targets
