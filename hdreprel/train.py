@@ -313,6 +313,14 @@ def _better(success: float, mean_return: float, best: tuple[float, float] | None
     return best is None or (success, mean_return) > best
 
 
+def _steps_label(value: float, _position: object = None) -> str:
+    """An axis label for a step count: 0, 500, 25K, 1.5M."""
+    for size, suffix in ((1e6, "M"), (1e3, "K")):
+        if abs(value) >= size:
+            return f"{value / size:g}{suffix}"
+    return f"{value:g}"
+
+
 def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> bool:
     """Write the learning-curve PNG; False when matplotlib is not installed."""
     try:
@@ -320,6 +328,7 @@ def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> b
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        import matplotlib.ticker
     except ImportError:
         return False
     steps = [float(r["step"]) for r in rows]
@@ -328,8 +337,10 @@ def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> b
     ax_r.set(xlabel="environment steps", ylabel="greedy return (environment reward)")
     ax_s.plot(steps, [float(r["eval_success"]) for r in rows], marker=".", color="tab:green")
     ax_s.set(xlabel="environment steps", ylabel="greedy success rate", ylim=(-0.02, 1.02))
+    steps_label = matplotlib.ticker.FuncFormatter(_steps_label)
     for ax in (ax_r, ax_s):
         ax.grid(alpha=0.3)
+        ax.xaxis.set_major_formatter(steps_label)  # 200K, not 200000 (they ran together)
     fig.suptitle(title)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")

@@ -27,6 +27,7 @@ from hdreprel.train import (
     CheckpointError,
     RunFolder,
     _Progress,
+    _steps_label,
     build_agent,
     evaluate,
     make_env,
@@ -351,3 +352,13 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     assert not config("--domain", "taxi").bound_targets and not config().bound_targets
     saved = TrainConfig(domain="craftworld", task="make_bread")  # e.g. a run being resumed
     assert not config("--steps", "5", base=saved).bound_targets
+
+
+def test_learning_curve_labels_steps_in_thousands() -> None:
+    assert [_steps_label(v) for v in (0, 500, 25_000, 200_000, 1_500_000)] == [
+        "0",
+        "500",
+        "25K",
+        "200K",
+        "1.5M",
+    ]
