@@ -587,8 +587,8 @@ class HDRePReLAgent:
     # --- learning ----------------------------------------------------------------------------
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        """A training phase: each option's learner does its share of the updates, and the
-        grounding network its own, side by side (``run_side_by_side``)."""
+        """A training phase: each option's learner does its share of the updates, then the
+        grounding network its own."""
         jobs = {
             lifted.split("/")[0]: learner.updates(self.config, rng)
             for lifted, learner in sorted(self.learners.items())
