@@ -2,11 +2,9 @@
 
 Trains each agent for a short run past ``learning_starts`` and prints environment steps/s,
 updates/s, and where the time went: the environment, Prolog (plans, closures, option status
-checks), action selection (forward passes), the grounding network's reads while acting,
-storing transitions, and the training phases (the double-DQN updates, run side by side with
-each other and with the grounding network's on ``update_threads`` threads; updates/s is per
-second of those phases). ``--update-dtype``, ``--updates-per-step`` and ``--update-threads``
-override the defaults (to compare).
+checks), action selection (forward passes), the grounding network (its reads while acting and
+its updates), storing transitions, and the double-DQN updates. ``--update-dtype`` and
+``--updates-per-step`` override the defaults (to compare).
 """
 
 from __future__ import annotations
@@ -45,20 +43,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--update-dtype", default=None)
     parser.add_argument("--updates-per-step", type=float, default=None)
-    parser.add_argument("--update-threads", type=int, default=None)
     args = parser.parse_args()
     overrides = {
         k: v
         for k, v in (
             ("update_dtype", args.update_dtype),
             ("updates_per_step", args.updates_per_step),
-            ("update_threads", args.update_threads),
         )
         if v is not None
     }
-    prolog_seconds, read_seconds = [0.0], [0.0]
+    prolog_seconds, read_seconds, ground_seconds = [0.0], [0.0], [0.0]
     _timed(prolog._Engine, "request", prolog_seconds)
     _timed(LatentGrounder, "read_one", read_seconds)
+    _timed(LatentGrounder, "update", ground_seconds)
     evaluate = training.evaluate
 
     def untimed_evaluate(*args: Any, **kwargs: Any) -> Any:
@@ -73,11 +70,10 @@ def main() -> None:
     base = TrainConfig(**overrides)  # type: ignore[arg-type]
     print(
         f"training throughput, taxi task 1, {STEPS} env steps, {base.updates_per_step} "
-        f"updates per step, {base.update_dtype} updates, {base.threads} torch thread(s), "
-        f"{base.update_threads} update thread(s)"
+        f"updates per step, {base.update_dtype} updates, 1 thread"
     )
     for agent in ("hdreprel", "dqn"):
-        prolog_seconds[0] = read_seconds[0] = 0.0
+        prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = 0.0
         config = TrainConfig(
             agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5, **overrides
         )  # type: ignore[arg-type]
@@ -94,14 +90,14 @@ def main() -> None:
             "env": seconds.get("env", 0.0),
             "prolog": prolog_seconds[0],
             "act": seconds.get("act", 0.0) - read_seconds[0],
-            "grounding reads": read_seconds[0],
+            "grounding": read_seconds[0] + ground_seconds[0],
             "store": seconds.get("observe", 0.0)
             - (prolog_seconds[0] if agent == "hdreprel" else 0.0),
-            "training phases": seconds.get("update", 0.0),
+            "updates": seconds.get("update", 0.0) - ground_seconds[0],
         }
         print(
             f"  {agent:<9} {STEPS / train_wall:7.0f} env steps/s  "
-            f"{updates / split['training phases']:6.0f} updates/s  ({updates} updates)"
+            f"{updates / split['updates']:6.0f} updates/s  ({updates} updates)"
         )
         print(
             "            time split: "

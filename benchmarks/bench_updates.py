@@ -10,9 +10,7 @@ and batch 128, it times
 - ``sample+update``: ``ReplayBuffer.sample`` then ``update``, what a training phase does;
 - ``plain``: a straightforward double-DQN update of the same network (``nn.Conv2d`` layers,
   default Adam and clipping), the yardstick the update is meant to beat;
-- ``act``: one greedy ``DoubleDQN.act`` on a single observation (µs per call);
-- ``2 side by side``: updates of two such learners run at once on two threads
-  (``agents.run_side_by_side``, as a training phase runs its option learners), both counted.
+- ``act``: one greedy ``DoubleDQN.act`` on a single observation (µs per call).
 
 The figures are measured in short windows taken in turns (so a busy spell of the machine
 slows all of them alike), ``--repeats`` windows each; the best and the median are printed.
@@ -31,7 +29,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hdreprel.agents import run_side_by_side
 from hdreprel.dqn import DoubleDQN, DQNConfig, configure_torch
 from hdreprel.nets import ImageShape
 from hdreprel.replay import Batch, ReplayBuffer
@@ -43,8 +40,6 @@ _NETWORKS: tuple[tuple[str, ImageShape, int], ...] = (
 _BATCH = 128
 _FILL = 10_000
 _PRESAMPLED = 32
-_SIDE_BY_SIDE = 16
-"""Updates per learner in one call of the side-by-side step (a short training phase)."""
 
 
 def filled_buffer(
@@ -113,11 +108,6 @@ def plain_update_step(image_shape: ImageShape, vector_dim: int) -> Callable[[Bat
     return update
 
 
-def updates_of(learner: DoubleDQN, batches: list[Batch]) -> Callable[[], list[float]]:
-    """A training-phase job: ``learner``'s updates on ``batches``."""
-    return lambda: [learner.update(b) for b in batches]
-
-
 def rates_in_turns(
     steps: dict[str, Callable[[], object]], seconds: float, repeats: int
 ) -> dict[str, list[float]]:
@@ -146,14 +136,7 @@ def main() -> None:
     args = parser.parse_args()
     configure_torch(1)
     print(f"torch {torch.__version__}, 1 thread, batch {_BATCH}; best / median of {args.repeats}")
-    header = (
-        "update/s",
-        "bf16 update/s",
-        "sample+update/s",
-        "plain/s",
-        "act µs",
-        "2 side by side/s",
-    )
+    header = ("update/s", "bf16 update/s", "sample+update/s", "plain/s", "act µs")
     print(f"{'network':<24}" + "".join(f"{h:>18}" for h in header))
     for name, image_shape, vector_dim in _NETWORKS:
         rng = np.random.default_rng(0)
@@ -161,7 +144,6 @@ def main() -> None:
         dqn = DoubleDQN(DQNConfig(), image_shape, vector_dim, seed=0)
         low = DoubleDQN(DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, seed=0)
         plain = plain_update_step(image_shape, vector_dim)
-        pair = [(s, DoubleDQN(DQNConfig(), image_shape, vector_dim, seed=s)) for s in (1, 2)]
         batches = [buffer.sample(_BATCH, rng) for _ in range(_PRESAMPLED)]
         image = batches[0].images
         assert image is not None
@@ -173,18 +155,12 @@ def main() -> None:
             "sample+update": lambda: dqn.update(buffer.sample(_BATCH, rng)),  # noqa: B023
             "plain": lambda: plain(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
             "act": lambda: dqn.act(obs_image, obs_vector, 0.0, rng),  # noqa: B023
-            "2 side by side": lambda: run_side_by_side(
-                {str(i): updates_of(learner, batches[:_SIDE_BY_SIDE]) for i, learner in pair},  # noqa: B023
-                threads=2,
-            ),
         }
         measured = rates_in_turns(steps, args.seconds, args.repeats)
         cells = []
         for step_name, rates in measured.items():
             if step_name == "act":  # a latency: the best is the smallest
                 best, median = 1e6 / max(rates), 1e6 / statistics.median(rates)
-            elif step_name == "2 side by side":  # each call is 2 * _SIDE_BY_SIDE updates
-                best, median = (2 * _SIDE_BY_SIDE * f(rates) for f in (max, statistics.median))
             else:
                 best, median = max(rates), statistics.median(rates)
             cells.append(f"{best:>9.0f} / {median:<6.0f}")

@@ -32,9 +32,6 @@ finished run of an option is replayed with its argument on the cells the agent r
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -106,37 +103,6 @@ class Controller(Protocol):
         ...
 
 
-Job = Callable[[], list[float]]
-"""One learner's share of a training phase, its batches already drawn: calling it runs the
-updates and returns their losses."""
-
-
-def run_side_by_side(jobs: dict[str, Job], threads: int) -> dict[str, list[float]]:
-    """Run a training phase's jobs on up to ``threads`` threads; the losses, by job name.
-
-    The jobs are independent learners (each its own networks, optimizer, buffer and batches,
-    drawn before the phase in a fixed order), so the result does not depend on ``threads``
-    or on how the threads interleave. Most of an update runs inside torch kernels, which
-    release the GIL: two learners on two cores take little more than the larger one alone.
-    """
-    if threads == 1 or len(jobs) == 1:
-        return {name: job() for name, job in jobs.items()}
-    futures = {name: _update_pool(threads).submit(job) for name, job in jobs.items()}
-    return {name: future.result() for name, future in futures.items()}
-
-
-@functools.cache
-def _update_pool(threads: int) -> ThreadPoolExecutor:
-    """The process's pool of update threads; each flushes subnormal floats to zero, as
-    ``configure_torch`` makes the main thread do (the setting is per thread)."""
-    return ThreadPoolExecutor(
-        threads,
-        thread_name_prefix="hdreprel-update",
-        initializer=torch.set_flush_denormal,
-        initargs=(True,),
-    )
-
-
 def dqn_config(config: TrainConfig) -> DQNConfig:
     """The learner hyperparameters of a run."""
     return DQNConfig(
@@ -199,18 +165,17 @@ class _Learner:
         self.window.pop(0)
         self.new_transitions += 1
 
-    def updates(self, config: TrainConfig, rng: np.random.Generator) -> Job:
-        """This training phase's updates: their batches drawn from ``rng`` now, learned when
-        the job is called."""
+    def train(self, config: TrainConfig, rng: np.random.Generator) -> list[float]:
         self.update_credit += config.updates_per_step * self.new_transitions
         self.new_transitions = 0
         if len(self.buffer) < config.batch_size:
-            return list
+            return []
         n = int(self.update_credit)
         self.update_credit -= n
         bound = self.buffer.return_bound() if config.bound_targets else None
-        draws = [self.buffer.draw(config.batch_size, rng) for _ in range(n)]
-        return lambda: [self.dqn.update(self.buffer.gather(i), bound) for i in draws]
+        return [
+            self.dqn.update(self.buffer.sample(config.batch_size, rng), bound) for _ in range(n)
+        ]
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -272,11 +237,10 @@ class _Grounding:
         self.steps += 1
         return before, self.truth
 
-    def updates(self, rng: np.random.Generator) -> Job:
-        """This training phase's updates (``_Learner.updates``)."""
+    def train(self, rng: np.random.Generator) -> list[float]:
         n, self.steps = divmod(self.steps, self.every)
-        draws = [self.grounder.draw(rng) for _ in range(n)]
-        return lambda: [self.grounder.learn(i) for i in draws if i is not None]
+        losses = [self.grounder.update(rng) for _ in range(n)]
+        return [x for x in losses if x is not None]
 
     def state_dict(self) -> dict[str, Any]:
         return {"grounder": self.grounder.state_dict(), "truth": self.truth, "steps": self.steps}
@@ -589,13 +553,13 @@ class HDRePReLAgent:
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
         """A training phase: each option's learner does its share of the updates, then the
         grounding network its own."""
-        jobs = {
-            lifted.split("/")[0]: learner.updates(self.config, rng)
+        losses = {
+            lifted.split("/")[0]: learner.train(self.config, rng)
             for lifted, learner in sorted(self.learners.items())
         }
         if self.grounding is not None:
-            jobs[GROUNDING] = self.grounding.updates(rng)
-        return run_side_by_side(jobs, self.config.update_threads)
+            losses[GROUNDING] = self.grounding.train(rng)
+        return losses
 
     def greedy(self) -> GreedyHDRePReL:
         return GreedyHDRePReL(self)
@@ -808,10 +772,10 @@ class DQNAgent(GreedyDQN):
         )
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        jobs = {"q": self.learner.updates(self.config, rng)}
+        losses = {"q": self.learner.train(self.config, rng)}
         if self.grounding is not None:
-            jobs[GROUNDING] = self.grounding.updates(rng)
-        return run_side_by_side(jobs, self.config.update_threads)
+            losses[GROUNDING] = self.grounding.train(rng)
+        return losses
 
     def greedy(self) -> GreedyDQN:
         return GreedyDQN(self.learner.dqn, self.grounder)

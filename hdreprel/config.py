@@ -142,11 +142,6 @@ class TrainConfig:
     eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
     checkpoint_every: int = _f(10_000, "environment steps between checkpoints")
     threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
-    update_threads: int = _f(
-        2,
-        "threads that run a training phase's learners side by side (each option's double DQN, "
-        "the grounding network); the results do not depend on it",
-    )
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -187,7 +182,6 @@ class TrainConfig:
             ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
             ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
             ("threads", self.threads >= 1, "at least 1"),
-            ("update_threads", self.update_threads >= 1, "at least 1"),
         ]
         for name, ok, expected in checks:
             if not ok:

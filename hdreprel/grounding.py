@@ -205,21 +205,11 @@ class LatentGrounder:
     def update(self, rng: np.random.Generator) -> float | None:
         """One Adam step on the summed cross-entropy of a sampled batch; None until the
         examples fill a batch."""
-        index = self.draw(rng)
-        return None if index is None else self.learn(index)
-
-    def draw(self, rng: np.random.Generator) -> npt.NDArray[np.int64] | None:
-        """The examples of an update's batch, drawn with ``rng``; None (drawing nothing) until
-        the examples fill a batch. ``update`` is ``learn(draw(...))``."""
         if self._size < self.batch_size:
             return None
-        index: npt.NDArray[np.int64] = rng.integers(self._size, size=self.batch_size)
-        return index
-
-    def learn(self, index: npt.NDArray[np.int64]) -> float:
-        """One Adam step on the examples at ``index`` (from ``draw``); returns the loss."""
-        images = image_values(self._images[index], self.image_scale)
-        classes = torch.from_numpy(self._classes[index])
+        idx = rng.integers(self._size, size=self.batch_size)
+        images = image_values(self._images[idx], self.image_scale)
+        classes = torch.from_numpy(self._classes[idx])
         logits = self.network(images)
         loss = sum(
             (F.cross_entropy(x, classes[:, i]) for i, x in enumerate(logits)),

@@ -175,22 +175,11 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """``batch_size`` transitions drawn uniformly with replacement, with ``rng``."""
-        return self.gather(self.draw(batch_size, rng))
-
-    def draw(self, batch_size: int, rng: np.random.Generator) -> npt.NDArray[np.int64]:
-        """Where a sample's transitions lie: ``batch_size`` uniform draws with replacement,
-        with ``rng`` (``sample`` is ``gather(draw(...))``; drawing apart from gathering lets
-        a training phase take all its draws from the run's generator in a fixed order, then
-        gather and learn on other threads)."""
         if self._size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size!r}")
-        index: npt.NDArray[np.int64] = rng.integers(0, self._size, size=batch_size)
-        return index
-
-    def gather(self, index: npt.NDArray[np.int64]) -> Batch:
-        """The transitions at ``index`` (from ``draw``), as a Batch."""
+        index = rng.integers(0, self._size, size=batch_size)
         # np.take makes one fresh contiguous array per field and torch.from_numpy shares it:
         # one copy per field, none for the conversion.
         images = next_images = None

@@ -3,14 +3,12 @@ learned from the groundings that were not running."""
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 import numpy as np
 import pytest
-import torch
 
-from hdreprel.agents import HDRePReLAgent, _Learner, run_side_by_side
+from hdreprel.agents import HDRePReLAgent, _Learner
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.prolog import Option
@@ -88,47 +86,11 @@ def test_update_budget_follows_new_transitions() -> None:
     rng = np.random.default_rng(0)
     for t in range(130):
         push(lrn, t, 0.0)
-    assert len(lrn.updates(config, rng)()) == 32  # 130 * 0.25 = 32.5: the half carries over
+    assert len(lrn.train(config, rng)) == 32  # 130 * 0.25 = 32.5: the half carries over
     assert lrn.update_credit == pytest.approx(0.5)
     for t in range(2):
         push(lrn, t, 0.0)
-    assert len(lrn.updates(config, rng)()) == 1
-
-
-def test_a_phase_draws_its_batches_before_it_learns() -> None:
-    lrn = learner(1)
-    config = TrainConfig(learning_starts=128, batch_size=4, buffer_size=200)
-    for t in range(130):
-        push(lrn, t, 0.0)
-    rng = np.random.default_rng(0)
-    before = lrn.dqn.updates
-    job = lrn.updates(config, rng)
-    after_draws = rng.bit_generator.state
-    assert lrn.dqn.updates == before  # nothing learned yet, every batch drawn
-    assert len(job()) == 130 and lrn.dqn.updates == before + 130
-    assert rng.bit_generator.state == after_draws
-
-
-def test_side_by_side_jobs_return_in_order_and_flush_subnormals() -> None:
-    threads: list[str] = []
-
-    def tiny_product() -> list[float]:
-        threads.append(threading.current_thread().name)
-        # 1e-30 * 1e-10 is subnormal in float32: a thread that flushes them gets 0
-        return [float(torch.tensor([1e-30]) * 1e-10)]
-
-    losses = run_side_by_side({"b": tiny_product, "a": tiny_product, "c": list}, threads=2)
-    assert losses == {"b": [0.0], "a": [0.0], "c": []} and list(losses) == ["b", "a", "c"]
-    assert len(threads) == 2 and all(name.startswith("hdreprel-update") for name in threads)
-    assert run_side_by_side({"a": lambda: [1.0]}, threads=2) == {"a": [1.0]}
-
-
-def test_a_failing_side_by_side_job_raises() -> None:
-    def broken() -> list[float]:
-        raise RuntimeError("no batch")
-
-    with pytest.raises(RuntimeError, match="no batch"):
-        run_side_by_side({"a": list, "b": broken}, threads=2)
+    assert len(lrn.train(config, rng)) == 1
 
 
 # The agent at (0, 0) runs go_to(axe); one step right puts it on the hammer.

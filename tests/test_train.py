@@ -83,13 +83,6 @@ def test_same_seed_same_metrics(taxi_run: Path, tmp_path: Path) -> None:
     ).read_text()
 
 
-def test_update_threads_do_not_change_the_run(taxi_run: Path, tmp_path: Path) -> None:
-    # taxi_run trains pick, drop and the grounding network side by side on two threads
-    assert TrainConfig().update_threads == 2
-    train(tiny(update_threads=1), tmp_path / "one", progress=False)
-    assert (tmp_path / "one" / "metrics.csv").read_text() == (taxi_run / "metrics.csv").read_text()
-
-
 def test_other_seed_other_metrics(taxi_run: Path, tmp_path: Path) -> None:
     train(tiny(seed=1), tmp_path / "seed1", progress=False)
     assert (tmp_path / "seed1" / "metrics.csv").read_text() != (
