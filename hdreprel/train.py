@@ -481,10 +481,6 @@ def _train(
         recent: list[tuple[float, bool]] = state["recent"]
         losses: dict[str, list[float]] = state["losses"]
         rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
-        best = None
-        for r in rows:
-            if _better(float(r["eval_success"]), float(r["eval_return"]), best):
-                best = float(r["eval_success"]), float(r["eval_return"])
         folder.write_metrics(rows, columns)
         config.save(folder.config_file)
     else:
@@ -499,7 +495,10 @@ def _train(
         step = episodes = updates = ep_length = 0
         ep_return = 0.0
         recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
-        best = None
+    best: tuple[float, float] | None = None  # (success, return) of the best evaluation so far
+    for r in rows:
+        if _better(float(r["eval_success"]), float(r["eval_return"]), best):
+            best = float(r["eval_success"]), float(r["eval_return"])
     window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
     board = _TensorBoard(out / "tb")
