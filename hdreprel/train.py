@@ -236,35 +236,26 @@ class RunFolder:
         os.replace(tmp, target)
 
     def save_checkpoint(self, state: dict[str, Any], step: int) -> None:
-        buffer = io.BytesIO()
-        torch.save(state, buffer)
-        self.write_atomic(self.latest, buffer.getvalue())
-        networks = io.BytesIO()
-        torch.save(
-            {"step": step, "config": state["config"], "networks": state["networks"]}, networks
-        )
-        self.write_atomic(self.path / "checkpoints" / f"step_{step}.pt", networks.getvalue())
+        self._save(self.latest, state)
+        networks = {"step": step, "config": state["config"], "networks": state["networks"]}
+        self._save(self.checkpoint_path(f"step_{step}"), networks)
 
     def save_best(
         self, networks: dict[str, Any], config: TrainConfig, step: int, result: EvalResult
     ) -> None:
         """Keep ``networks`` as ``best.pt``: the evaluation ``result`` at ``step`` is the best
         so far (``_better``)."""
+        best = {"step": step, "config": config.to_json(), "networks": networks}
+        self._save(self.checkpoint_path("best"), {**best, "eval": result.to_json()})
+
+    def _save(self, target: Path, state: dict[str, Any]) -> None:
         buffer = io.BytesIO()
-        torch.save(
-            {
-                "step": step,
-                "config": config.to_json(),
-                "networks": networks,
-                "eval": result.to_json(),
-            },
-            buffer,
-        )
-        self.write_atomic(self.checkpoint_path("best"), buffer.getvalue())
+        torch.save(state, buffer)
+        self.write_atomic(target, buffer.getvalue())
 
     def checkpoint_path(self, name: str) -> Path:
         """The file of checkpoint ``name``: ``latest``, ``best`` or ``step_<N>``."""
-        if not re.fullmatch(r"latest|best|step_[0-9]+", name):
+        if name not in ("latest", "best") and not _STEP_CHECKPOINT.fullmatch(name):
             raise CheckpointError(
                 f"unknown checkpoint name {name!r}: expected latest, best or step_<N>"
             )
@@ -272,9 +263,8 @@ class RunFolder:
 
     def checkpoint_names(self) -> list[str]:
         """The checkpoints this run has written, ``step_<N>`` in step order."""
-        files = (self.path / "checkpoints").glob("*.pt")
-        names = {f.stem for f in files}
-        steps = sorted(int(n[5:]) for n in names if re.fullmatch(r"step_[0-9]+", n))
+        names = {f.stem for f in (self.path / "checkpoints").glob("*.pt")}
+        steps = sorted(int(n[5:]) for n in names if _STEP_CHECKPOINT.fullmatch(n))
         return [n for n in ("latest", "best") if n in names] + [f"step_{k}" for k in steps]
 
     def load_checkpoint(self, path: Path | None = None) -> dict[str, Any]:
@@ -307,10 +297,19 @@ def _format(value: Any) -> Any:
     return f"{value:.6g}" if isinstance(value, float) else value
 
 
-def _better(success: float, mean_return: float, best: tuple[float, float] | None) -> bool:
-    """Whether an evaluation beats ``best`` (success, return): higher greedy success, then
-    higher return; an equal one does not (the earliest best is kept)."""
-    return best is None or (success, mean_return) > best
+_STEP_CHECKPOINT = re.compile(r"step_[0-9]+")
+"""The name of a checkpoint that holds the networks at one step."""
+
+
+def _score(row: dict[str, Any]) -> tuple[float, float]:
+    """A metrics row's evaluation as (greedy success, return), the order ``_better`` ranks."""
+    return float(row["eval_success"]), float(row["eval_return"])
+
+
+def _better(score: tuple[float, float], best: tuple[float, float] | None) -> bool:
+    """Whether an evaluation's ``score`` beats ``best``: higher greedy success, then higher
+    return; an equal one does not (the earliest best is kept)."""
+    return best is None or score > best
 
 
 def _steps_label(value: float, _position: object = None) -> str:
@@ -497,8 +496,8 @@ def _train(
         recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
     best: tuple[float, float] | None = None  # (success, return) of the best evaluation so far
     for r in rows:
-        if _better(float(r["eval_success"]), float(r["eval_return"]), best):
-            best = float(r["eval_success"]), float(r["eval_return"])
+        if _better(_score(r), best):
+            best = _score(r)
     window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
     board = _TensorBoard(out / "tb")
@@ -532,9 +531,8 @@ def _train(
         rows.append({k: _format(v) for k, v in row.items()})
         folder.write_metrics(rows, columns)
         # the best is judged on the rounded figures the metrics keep, as a resume reads them
-        success, mean_return = float(rows[-1]["eval_success"]), float(rows[-1]["eval_return"])
-        if _better(success, mean_return, best):
-            best = success, mean_return
+        if _better(_score(rows[-1]), best):
+            best = _score(rows[-1])
             folder.save_best(agent.network_states(), config, step, result)
         plot_learning_curve(rows, out / "learning_curve.png", title)
         board.scalars(

@@ -109,7 +109,7 @@ request("plan", Req, Reply) :-
 request("closure", Req, _{option: OJ, ground: Ground, literals: Ls, fired: Fired}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
-    (   sub_term(M, Option), nonvar(M), role_marker(M)  % given with variables: lifted
+    (   mentions_role(Option)  % given with variables: lifted
     ->  Ground = false
     ;   Ground = true
     ),
@@ -332,7 +332,7 @@ option_json(Option, _{name: Name, args: Args, text: Text}) :-
 
 literal_json(D, Slots, L, _{text: Text, kind: Kind, fields: Fields}) :-
     template_text(L, Text),
-    (   sub_term(M, L), nonvar(M), role_marker(M)
+    (   mentions_role(L)
     ->  mapsubterms(unbind_role, L, L1),  % a lifted template: its kind, no fields yet
         literal_kind(D, Slots, L1, Kind0),
         Fields = []
@@ -350,6 +350,13 @@ literal_json(D, Slots, L, _{text: Text, kind: Kind, fields: Fields}) :-
 unbind_role(M, _) :-
     nonvar(M),
     role_marker(M).
+
+% Term (an option, a literal) has a role marker in it: it is a lifted template.
+mentions_role(Term) :-
+    sub_term(M, Term),
+    nonvar(M),
+    role_marker(M),
+    !.
 
 % The size of a layout and its fields as JSON.
 layout_json(Fields, Size, Fs) :-
