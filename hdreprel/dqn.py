@@ -178,6 +178,11 @@ class DoubleDQN:
         self.target.requires_grad_(False)
         self._online_params: list[Tensor] = list(self.online.parameters())
         self._target_params: list[Tensor] = list(self.target.parameters())
+        # Each network's parameters are views of one flat tensor, so that one operation steps
+        # them all: Adam (measured: 143 -> 98 µs on taxi's network) and the target's step
+        # (49 -> 19 µs).
+        self._online_flat = _flatten_parameters(self._online_params)
+        self._target_flat = _flatten_parameters(self._target_params)
         # The gradients live in one buffer, which update overwrites (one norm and one scale
         # clip them all); each parameter's .grad is its view of it, for Optimizer.step.
         self._grad_buffer = torch.zeros(sum(p.numel() for p in self._online_params))
@@ -187,7 +192,7 @@ class DoubleDQN:
             p.grad = self._grad_buffer[offset : offset + p.numel()].view_as(p)
             self._grads.append(p.grad)
             offset += p.numel()
-        self._steps: Tensor | None = None  # see _fused_adam_step
+        self._adam_state: tuple[Tensor, Tensor, Tensor] | None = None  # see _fused_adam_step
         self.optimizer = self._new_optimizer()
         # A bfloat16 update runs on bfloat16 copies of both networks but for their Q-value
         # heads, which they share with the float32 networks. Each network's other parameters
@@ -200,8 +205,6 @@ class DoubleDQN:
             online_low, online_low_flat = _low_precision(self.online)
             target_low, target_low_flat = _low_precision(self.target)
             body = online_low_flat.numel()
-            online_flat = _flatten_parameters(self._online_params)
-            target_flat = _flatten_parameters(self._target_params)
             self._low_buffer = torch.zeros(body, dtype=torch.bfloat16)
             self._low_grads, offset = [], 0
             for p, g in zip(online_low.parameters(), self._grads, strict=True):
@@ -215,8 +218,8 @@ class DoubleDQN:
                 target_low,
                 online_low_flat,
                 target_low_flat,
-                online_flat[:body],
-                target_flat[:body],
+                self._online_flat[:body],
+                self._target_flat[:body],
             )
         self.updates = 0
         """Gradient steps taken so far (it times the target network's steps)."""
@@ -318,14 +321,17 @@ class DoubleDQN:
         return loss
 
     def _fused_adam_step(self) -> bool:
-        """``self.optimizer.step()`` by a direct call of its fused kernel, where the optimizer
-        is fused and has its state (else False: the caller steps it, which creates the
-        state). It is the same computation without ``Optimizer.step``'s bookkeeping: measured
-        in a taxi update, 0.10 ms against 0.25 ms.
+        """``self.optimizer.step()`` by one direct call of its fused kernel on the flat
+        parameters, where the optimizer is fused and has its state, one step count for all
+        parameters (else False: the caller steps it, which creates the state). It is the same
+        computation without ``Optimizer.step``'s bookkeeping and per-tensor work: measured in
+        a taxi update, 0.10 ms against 0.25 ms.
 
         The state stays the optimizer's, a plain ``torch.optim.Adam`` state, except that the
-        parameters' step counts are views of one tensor, so that one ``add_`` counts them all
-        (a state loaded from elsewhere is re-viewed so on its first step here).
+        parameters' moments are views of two flat tensors, and their step counts views of one
+        tensor, so that one ``add_`` counts them all (a state loaded from elsewhere is re-viewed
+        so on its first step here). They stay distinct tensors: a plain Adam that loads the
+        state steps each count once.
         """
         optimizer = self.optimizer
         group = optimizer.param_groups[0]
@@ -333,19 +339,30 @@ class DoubleDQN:
         if not (optimizer.state and group.get("fused") and plain):
             return False
         states = [optimizer.state[p] for p in self._online_params]
-        if self._steps is None or states[0]["step"]._base is not self._steps:
-            self._steps = torch.stack([s["step"] for s in states])
+        flat = self._adam_state
+        if flat is None or any(
+            states[0][key]._base is not t for key, t in zip(_ADAM_STATE, flat, strict=True)
+        ):
+            steps = torch.stack([s["step"] for s in states])
+            if not torch.all(steps == steps[0]):
+                return False
+            flat = self._adam_state = (
+                _flatten_state(states, "exp_avg"),
+                _flatten_state(states, "exp_avg_sq"),
+                steps,
+            )
             for i, s in enumerate(states):
-                s["step"] = self._steps[i]
-        self._steps.add_(1)
+                s["step"] = steps[i]
+        exp_avg, exp_avg_sq, steps = flat
+        steps.add_(1)
         beta1, beta2 = group["betas"]
         torch._fused_adam_(
-            self._online_params,
-            self._grads,
-            [s["exp_avg"] for s in states],
-            [s["exp_avg_sq"] for s in states],
+            [self._online_flat],
+            [self._grad_buffer],
+            [exp_avg],
+            [exp_avg_sq],
             [],
-            [s["step"] for s in states],
+            [steps[0]],
             amsgrad=False,
             lr=group["lr"],
             beta1=beta1,
@@ -359,11 +376,9 @@ class DoubleDQN:
     def _step_target(self) -> None:
         with torch.no_grad():
             if self.config.target_tau == 1.0:
-                torch._foreach_copy_(self._target_params, self._online_params)
+                self._target_flat.copy_(self._online_flat)
             else:
-                torch._foreach_lerp_(
-                    self._target_params, self._online_params, self.config.target_tau
-                )
+                self._target_flat.lerp_(self._online_flat, self.config.target_tau)
 
     def _new_optimizer(self) -> torch.optim.Adam:
         config = self.config
@@ -420,6 +435,23 @@ def _flatten_parameters(params: Sequence[Tensor]) -> Tensor:
     for p in params:
         p.data = flat[offset : offset + p.numel()].view_as(p)
         offset += p.numel()
+    return flat
+
+
+_ADAM_STATE = ("exp_avg", "exp_avg_sq", "step")
+"""The per-parameter tensors of a plain Adam state, in the order ``_fused_adam_step`` keeps
+them flat."""
+
+
+def _flatten_state(states: Sequence[dict[str, Tensor]], key: str) -> Tensor:
+    """Make each state's ``key`` tensor a view of one new flat tensor (as
+    ``_flatten_parameters``); return it."""
+    flat = torch.cat([s[key].reshape(-1) for s in states])
+    offset = 0
+    for s in states:
+        n = s[key].numel()
+        s[key] = flat[offset : offset + n].view_as(s[key])
+        offset += n
     return flat
 
 

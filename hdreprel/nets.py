@@ -106,7 +106,7 @@ class ImageEncoder(nn.Module):
         tapes = []
         for i, ((_, plan), band) in enumerate(zip(self.layers, self._bands(), strict=True)):
             patches = first_patches if i == 0 and first_patches is not None else plan.patches(x, n)
-            out = torch.addmm(band[-1], patches, band[:-1]).relu_()
+            out = _linear(patches, band[:-1].t(), band[-1], relu=True)
             tapes.append(_ConvTape(patches, band, out))
             x = out
         return x.view(n, -1), tapes
@@ -377,10 +377,8 @@ class QNetwork(nn.Module):
             # the dtype of each layer's weights (one of a bfloat16 update's is float32)
             x = x.to(linear.weight.dtype)
             inputs.append(x)
-            x = F.linear(x, linear.weight, linear.bias)
-            if i + 1 < len(self.linears):
-                # In place: a linear layer's backward needs its input, never its output.
-                x = x.relu_()
+            # A linear layer's backward needs its input, never its output.
+            x = _linear(x, linear.weight, linear.bias, relu=i + 1 < len(self.linears))
         return x, Tape(int(vector.shape[0]), conv_tapes, inputs)
 
     def gradients(self, tape: Tape, grad_q: Tensor, out: Sequence[Tensor]) -> None:
@@ -423,6 +421,31 @@ class QNetwork(nn.Module):
             plan.weight_and_bias_grads(grad, conv_tape.patches[:conv_rows], *conv_grads[i])
             if i > 0:
                 grad = plan.input_grad(grad, conv_tape.band, rows)
+
+
+def _linear(x: Tensor, weight: Tensor, bias: Tensor, *, relu: bool) -> Tensor:
+    """``F.linear(x, weight, bias)``, then a ReLU in place if ``relu``.
+
+    In bfloat16 it is one call of oneDNN's linear with the bias and the ReLU fused in, which
+    gives the same values: torch's bfloat16 ``addmm`` first copies the bias into the output
+    and then accumulates onto it. Measured, one thread: 1280x32 @ 32x80 (taxi's first conv
+    layer) 90 -> 55 µs, 256x155 @ 155x256 80 -> 60 µs. In float32 (MKL) the fused call is no
+    faster.
+    """
+    if x.dtype == torch.bfloat16 and _FUSED_LINEAR is not None:
+        fused: Tensor = _FUSED_LINEAR(x, weight, bias, "relu" if relu else "none", [], "")
+        return fused
+    out = F.linear(x, weight, bias)
+    return out.relu_() if relu else out
+
+
+_FUSED_LINEAR = (
+    torch.ops.mkldnn._linear_pointwise
+    if torch.backends.mkldnn.is_available()  # type: ignore[no-untyped-call]
+    and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+    else None
+)
+"""oneDNN's linear with a fused activation, where this torch build has it."""
 
 
 def _relu_backward(grad: Tensor, out: Tensor) -> Tensor:
