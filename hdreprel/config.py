@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from hdreprel.dqn import UPDATE_DTYPES
+from hdreprel.dqn import UPDATE_DTYPES, native_bfloat16
 
 DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
@@ -25,6 +25,7 @@ LEGACY_DEFAULTS = {
     "hindsight": 0,
     "mask_noops": False,
     "argument_marks": False,
+    "update_dtype": "float32",
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
 DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
@@ -84,9 +85,10 @@ class TrainConfig:
         "exceeds 0 (no return can be larger then; see README, Craftworld)",
     )
     update_dtype: str = _f(
-        "float32",
-        "dtype of the updates' matrix products: float32 or bfloat16 (the Q-value head, the "
-        "loss and Adam stay float32; see README, Benchmarks)",
+        "auto",
+        "dtype of the updates' matrix products: float32, bfloat16 (the Q-value head, the loss "
+        "and Adam stay float32), or auto: bfloat16 where the CPU has AMX units, else float32; "
+        "config.json records which (see README, Benchmarks)",
     )
     # --- batch-mode cadence and exploration (the paper gives none) ---
     collect_steps: int = _f(100, "environment steps collected between two training phases")
@@ -144,6 +146,8 @@ class TrainConfig:
     threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
 
     def __post_init__(self) -> None:
+        if self.update_dtype == "auto":  # resolved here, so that config.json says which
+            object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
         checks: list[tuple[str, bool, str]] = [
             ("domain", self.domain in DOMAINS, f"one of {', '.join(DOMAINS)}"),
             ("agent", self.agent in AGENTS, f"one of {', '.join(AGENTS)}"),
@@ -161,7 +165,11 @@ class TrainConfig:
             ("huber_delta", self.huber_delta > 0, "positive"),
             ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
             ("grad_clip", self.grad_clip > 0, "positive"),
-            ("update_dtype", self.update_dtype in UPDATE_DTYPES, f"one of {UPDATE_DTYPES}"),
+            (
+                "update_dtype",
+                self.update_dtype in UPDATE_DTYPES,
+                f"one of {', '.join(UPDATE_DTYPES)} or auto",
+            ),
             ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
             ("n_step", self.n_step >= 1, "at least 1"),
             ("collect_steps", self.collect_steps >= 1, "at least 1"),

@@ -86,6 +86,13 @@ def double_dqn_targets(
 UPDATE_DTYPES = ("float32", "bfloat16")
 
 
+def native_bfloat16() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (Intel AMX tiles), where a
+    bfloat16 update is the faster one (README, Benchmarks)."""
+    probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
+    return bool(probe()) if probe is not None else False
+
+
 def _f(default: Any, help: str) -> Any:
     return field(default=default, metadata={"help": help})
 

@@ -147,11 +147,11 @@ def test_switched_off_gives_the_papers_inputs() -> None:
 def test_saved_configs_without_a_later_field_load_as_trained() -> None:
     """Fields added after a run was saved load with the value the run was trained with."""
     data = TrainConfig().to_json()
-    names = ("ground_latents", "hindsight", "mask_noops", "argument_marks")
+    names = ("ground_latents", "hindsight", "mask_noops", "argument_marks", "update_dtype")
     for name in names:
         del data[name]
     config = TrainConfig.from_json(data)
-    assert tuple(getattr(config, name) for name in names) == (False, 0, False, False)
+    assert tuple(getattr(config, name) for name in names) == (False, 0, False, False, "float32")
 
 
 @pytest.mark.parametrize("name", ["ground_latents", "argument_marks"])

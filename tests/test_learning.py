@@ -1,59 +1,39 @@
 """HDRePReL learns: a small, real training run on taxi task 1 with a fixed seed.
 
-Full task success takes 30K-35K environment steps (about four minutes here; see README,
-"Results"); within the suite's budget of two minutes the run gets 15K steps, enough for the
-first option's learner to learn to reach its subgoal: the greedy pick(p1) policy, which never
-boards its passenger before training, boards it in a clear share of the evaluation episodes
-after it (60% measured with the default config; the test asks for 20%).
+Full task success (≥ 95% of the greedy evaluation episodes) takes 25K-40K environment steps
+with the defaults (README, "Results"); within the suite's budget of two minutes the run gets
+20K. Before training the greedy agent succeeds in none of the 20 evaluation episodes; after
+20K steps with the defaults, seed 0 succeeds in 65% of them with float32 updates and in 55%
+with bfloat16 ones (``update_dtype`` auto picks bfloat16 where the CPU has AMX units). The
+test asks for 20%: seeds 1 and 2 measured 90% and 35% (float32), 50% and 40% (bfloat16).
+
+An earlier version of this test trained 15K steps with ε decaying over 8K and asked how often
+the greedy pick(p1) boarded its passenger: 0-40% over three seeds and both dtypes, seed 0 at
+exactly the threshold. The faster decay also learned slower: 10-45% task success at 25K.
 """
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
-from hdreprel.agents import HDRePReLAgent, greedy_actions
 from hdreprel.config import TrainConfig
-from hdreprel.train import EVAL_SEED_BASE, build_agent, load_run, make_env, seed_everything, train
+from hdreprel.train import train
 
 CONFIG = TrainConfig(
-    steps=15_000,
+    steps=20_000,
     seed=0,
-    epsilon_decay_steps=8_000,
-    eval_every=15_000,
-    eval_episodes=5,
-    checkpoint_every=15_000,
+    eval_every=20_000,
+    eval_episodes=20,
+    checkpoint_every=20_000,
 )
-EPISODES = 20
 
 
-def pick_success(agent: HDRePReLAgent, steps: int = 60) -> float:
-    """How often the greedy policy's first option, pick(p1), boards p1 within ``steps``."""
-    env = make_env(CONFIG)
-    boarded = 0
-    for i in range(EPISODES):
-        obs, info = env.reset(seed=EVAL_SEED_BASE + i)
-        controller = agent.greedy()
-        controller.reset(obs, info)
-        for _ in range(steps):
-            dqn, image, vector = controller.policy_input(obs)
-            action = int(greedy_actions(dqn, [image], [vector])[0])
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            controller.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
-            obs = next_obs
-            if "in_taxi(p1)" in info["facts"] or terminated:
-                boarded += 1
-                break
-    return boarded / EPISODES
-
-
-def test_hdreprel_learns_to_reach_its_first_subgoal(tmp_path: Path) -> None:
-    seed_everything(CONFIG.seed)
-    untrained = build_agent(CONFIG, make_env(CONFIG))
-    assert isinstance(untrained, HDRePReLAgent)
-    before = pick_success(untrained)
+def test_hdreprel_learns_taxi_task_1(tmp_path: Path) -> None:
     train(CONFIG, tmp_path / "run", progress=False)
-    _, trained, _, _ = load_run(tmp_path / "run", 1)
-    assert isinstance(trained, HDRePReLAgent)
-    after = pick_success(trained)
-    assert before <= 0.05
-    assert after >= 0.2, f"greedy pick(p1) boarded in {after:.0%} of episodes after training"
+    with (tmp_path / "run" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [0, 20_000]
+    before, after = (float(r["eval_success"]) for r in rows)
+    assert before == 0.0
+    assert after >= 0.2, f"greedy success {after:.0%} after 20K steps (untrained: 0%)"

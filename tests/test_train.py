@@ -16,6 +16,7 @@ import gymnasium
 import numpy as np
 import pytest
 
+from hdreprel import config as config_module
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import (
     DOMAIN_PRESETS,
@@ -345,6 +346,21 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     assert not config("--domain", "taxi").bound_targets and not config().bound_targets
     saved = TrainConfig(domain="craftworld", task="make_bread")  # e.g. a run being resumed
     assert not config("--steps", "5", base=saved).bound_targets
+
+
+@pytest.mark.parametrize(("native", "dtype"), [(True, "bfloat16"), (False, "float32")])
+def test_update_dtype_auto_is_resolved_for_the_machine(
+    monkeypatch: pytest.MonkeyPatch, native: bool, dtype: str
+) -> None:
+    """auto becomes bfloat16 on a CPU with AMX units and float32 elsewhere, when the config is
+    made, so config.json records the dtype the run trained with; a given dtype is kept."""
+    monkeypatch.setattr(config_module, "native_bfloat16", lambda: native)
+    assert TrainConfig().update_dtype == dtype
+    assert TrainConfig.from_json(TrainConfig().to_json()).update_dtype == dtype
+    for given in ("float32", "bfloat16"):
+        assert TrainConfig(update_dtype=given).update_dtype == given
+    with pytest.raises(ValueError, match=r"update_dtype='float16'.*float32, bfloat16 or auto"):
+        TrainConfig(update_dtype="float16")
 
 
 def test_learning_curve_labels_steps_in_thousands() -> None:
