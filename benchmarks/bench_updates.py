@@ -5,9 +5,10 @@ network (image 1x8x8, vector 27: the baseline's input; an option's vector is sma
 Craftworld-sized one (image 1x10x10, vector 48), both with the paper's MLP (256x256, 6 actions)
 and batch 128, it times
 
-- ``update``: ``DoubleDQN.update`` alone, on batches sampled up front;
-- ``bf16 update``: the same with ``update_dtype="bfloat16"`` (matrix products in bfloat16);
-- ``sample+update``: ``ReplayBuffer.sample`` then ``update``, what a training phase does;
+- ``update``: ``DoubleDQN.update`` alone, float32, on batches sampled up front;
+- ``bf16 update``: the same with ``update_dtype="bfloat16"`` (matrix products in bfloat16;
+  what training uses by default on a CPU with AMX units);
+- ``sample+update``: ``ReplayBuffer.sample`` then the float32 ``update``;
 - ``plain``: a straightforward double-DQN update of the same network (``nn.Conv2d`` layers,
   default Adam and clipping), the yardstick the update is meant to beat;
 - ``act``: one greedy ``DoubleDQN.act`` on a single observation (µs per call).
