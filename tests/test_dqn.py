@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from hdreprel.dqn import UPDATE_DTYPES, DoubleDQN, DQNConfig, double_dqn_targets, masked_argmax
-from hdreprel.nets import ImageEncoder, QNetwork
+from hdreprel.nets import ImageEncoder, QNetwork, _linear
 from hdreprel.replay import Batch, ReplayBuffer
 
 TAXI_IMAGE = (1, 8, 8)
@@ -381,6 +381,33 @@ def test_target_network_steps() -> None:
     polyak.update(batches[2])
     expected = before + 0.25 * (_first_weight(polyak.online) - before)
     torch.testing.assert_close(_first_weight(polyak.target), expected)
+
+
+def test_every_target_parameter_takes_the_polyak_step() -> None:
+    """The target steps as one flat tensor: each of its parameters moves, none is left out."""
+    dqn = DoubleDQN(DQNConfig(target_tau=0.25), TAXI_IMAGE, 4, seed=0)
+    before = [p.clone() for p in dqn.target.parameters()]
+    dqn.update(_random_batches(1, TAXI_IMAGE, 4)[0])
+    for b, t, o in zip(before, dqn.target.parameters(), dqn.online.parameters(), strict=True):
+        torch.testing.assert_close(t, b + 0.25 * (o - b))
+
+
+@pytest.mark.parametrize(("rows", "inputs", "outputs"), [(1280, 32, 80), (256, 155, 256)])
+@pytest.mark.parametrize("relu", [True, False])
+def test_bfloat16_layers_compute_what_linear_and_relu_compute(
+    rows: int, inputs: int, outputs: int, relu: bool
+) -> None:
+    """A bfloat16 layer is one fused oneDNN call (where torch has it); its values are those of
+    F.linear, then the ReLU, in bfloat16 (the shapes: taxi's first conv layer, the first
+    hidden layer). The conv layers pass a transposed band matrix as the weight."""
+    torch.manual_seed(0)
+    x = torch.randn(rows, inputs).to(torch.bfloat16)
+    band = torch.randn(inputs + 1, outputs).to(torch.bfloat16)
+    weight, bias = band[:-1].t(), band[-1]
+    expected = torch.nn.functional.linear(x, weight, bias)
+    if relu:
+        expected = expected.relu()
+    assert torch.equal(_linear(x, weight, bias, relu=relu), expected)
 
 
 def test_act_is_epsilon_greedy_and_greedy_draws_nothing() -> None:
