@@ -184,21 +184,18 @@ class DoubleDQN:
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
         self._online_params: list[Tensor] = list(self.online.parameters())
-        self._target_params: list[Tensor] = list(self.target.parameters())
         # Each network's parameters are views of one flat tensor, so that one operation steps
         # them all: Adam (measured: 143 -> 98 µs on taxi's network) and the target's step
         # (49 -> 19 µs).
         self._online_flat = _flatten_parameters(self._online_params)
-        self._target_flat = _flatten_parameters(self._target_params)
+        self._target_flat = _flatten_parameters(list(self.target.parameters()))
         # The gradients live in one buffer, which update overwrites (one norm and one scale
         # clip them all); each parameter's .grad is its view of it, for Optimizer.step.
-        self._grad_buffer = torch.zeros(sum(p.numel() for p in self._online_params))
-        self._grads: list[Tensor] = []
-        offset = 0
-        for p in self._online_params:
-            p.grad = self._grad_buffer[offset : offset + p.numel()].view_as(p)
-            self._grads.append(p.grad)
-            offset += p.numel()
+        self._grad_buffer, self._grads = _flat_views(
+            [torch.zeros_like(p) for p in self._online_params]
+        )
+        for p, g in zip(self._online_params, self._grads, strict=True):
+            p.grad = g
         self._adam_state: tuple[Tensor, Tensor, Tensor] | None = None  # see _fused_adam_step
         self.optimizer = self._new_optimizer()
         # A bfloat16 update runs on bfloat16 copies of both networks but for their Q-value
@@ -350,16 +347,10 @@ class DoubleDQN:
         if flat is None or any(
             states[0][key]._base is not t for key, t in zip(_ADAM_STATE, flat, strict=True)
         ):
-            steps = torch.stack([s["step"] for s in states])
-            if not torch.all(steps == steps[0]):
+            if len({float(s["step"]) for s in states}) != 1:
                 return False
-            flat = self._adam_state = (
-                _flatten_state(states, "exp_avg"),
-                _flatten_state(states, "exp_avg_sq"),
-                steps,
-            )
-            for i, s in enumerate(states):
-                s["step"] = steps[i]
+            exp_avg, exp_avg_sq, steps = (_flatten_state(states, key) for key in _ADAM_STATE)
+            flat = self._adam_state = (exp_avg, exp_avg_sq, steps)
         exp_avg, exp_avg_sq, steps = flat
         steps.add_(1)
         beta1, beta2 = group["betas"]
@@ -435,13 +426,21 @@ class DoubleDQN:
         self.optimizer = self._new_optimizer()
 
 
+def _flat_views(tensors: Sequence[Tensor]) -> tuple[Tensor, list[Tensor]]:
+    """One new flat tensor holding ``tensors``' values in order, and each one's view of it."""
+    flat = torch.cat([t.detach().reshape(-1) for t in tensors])
+    views, offset = [], 0
+    for t in tensors:
+        views.append(flat[offset : offset + t.numel()].view_as(t))
+        offset += t.numel()
+    return flat, views
+
+
 def _flatten_parameters(params: Sequence[Tensor]) -> Tensor:
     """Make ``params`` views of one new flat tensor (same values, same order); return it."""
-    flat = torch.cat([p.detach().reshape(-1) for p in params])
-    offset = 0
-    for p in params:
-        p.data = flat[offset : offset + p.numel()].view_as(p)
-        offset += p.numel()
+    flat, views = _flat_views(params)
+    for p, view in zip(params, views, strict=True):
+        p.data = view
     return flat
 
 
@@ -453,12 +452,9 @@ them flat."""
 def _flatten_state(states: Sequence[dict[str, Tensor]], key: str) -> Tensor:
     """Make each state's ``key`` tensor a view of one new flat tensor (as
     ``_flatten_parameters``); return it."""
-    flat = torch.cat([s[key].reshape(-1) for s in states])
-    offset = 0
-    for s in states:
-        n = s[key].numel()
-        s[key] = flat[offset : offset + n].view_as(s[key])
-        offset += n
+    flat, views = _flat_views([s[key] for s in states])
+    for s, view in zip(states, views, strict=True):
+        s[key] = view
     return flat
 
 

@@ -494,10 +494,8 @@ def _train(
         step = episodes = updates = ep_length = 0
         ep_return = 0.0
         recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
-    best: tuple[float, float] | None = None  # (success, return) of the best evaluation so far
-    for r in rows:
-        if _better(_score(r), best):
-            best = _score(r)
+    # (success, return) of the best evaluation so far
+    best: tuple[float, float] | None = max(map(_score, rows), default=None)
     window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
     board = _TensorBoard(out / "tb")
