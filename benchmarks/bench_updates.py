@@ -8,6 +8,9 @@ and batch 128, it times
 - ``update``: ``DoubleDQN.update`` alone, float32, on batches sampled up front;
 - ``bf16 update``: the same with ``update_dtype="bfloat16"`` (matrix products in bfloat16;
   what training uses by default on a CPU with AMX units);
+- ``bf16 batch 8``: the bfloat16 update on batches of 8, which is nearly all fixed cost (the
+  ~150 small tensor operations of an update, whatever their size): what a smaller batch, or
+  several learners' updates batched into one, cannot save;
 - ``sample+update``: ``ReplayBuffer.sample`` then the float32 ``update``;
 - ``plain``: a straightforward double-DQN update of the same network (``nn.Conv2d`` layers,
   default Adam and clipping), the yardstick the update is meant to beat;
@@ -39,6 +42,7 @@ _NETWORKS: tuple[tuple[str, ImageShape, int], ...] = (
     ("craftworld", (1, 10, 10), 48),
 )
 _BATCH = 128
+_SMALL_BATCH = 8
 _FILL = 10_000
 _PRESAMPLED = 32
 
@@ -137,7 +141,14 @@ def main() -> None:
     args = parser.parse_args()
     configure_torch(1)
     print(f"torch {torch.__version__}, 1 thread, batch {_BATCH}; best / median of {args.repeats}")
-    header = ("update/s", "bf16 update/s", "sample+update/s", "plain/s", "act µs")
+    header = (
+        "update/s",
+        "bf16 update/s",
+        f"bf16 batch {_SMALL_BATCH}/s",
+        "sample+update/s",
+        "plain/s",
+        "act µs",
+    )
     print(f"{'network':<24}" + "".join(f"{h:>18}" for h in header))
     for name, image_shape, vector_dim in _NETWORKS:
         rng = np.random.default_rng(0)
@@ -146,6 +157,7 @@ def main() -> None:
         low = DoubleDQN(DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, seed=0)
         plain = plain_update_step(image_shape, vector_dim)
         batches = [buffer.sample(_BATCH, rng) for _ in range(_PRESAMPLED)]
+        small = [buffer.sample(_SMALL_BATCH, rng) for _ in range(_PRESAMPLED)]
         image = batches[0].images
         assert image is not None
         obs_image, obs_vector = image[0].numpy(), batches[0].vectors[0].numpy()
@@ -153,6 +165,7 @@ def main() -> None:
         steps: dict[str, Callable[[], object]] = {
             "update": lambda: dqn.update(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
             "bf16 update": lambda: low.update(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
+            "bf16 small": lambda: low.update(small[next(turn) % _PRESAMPLED]),  # noqa: B023
             "sample+update": lambda: dqn.update(buffer.sample(_BATCH, rng)),  # noqa: B023
             "plain": lambda: plain(batches[next(turn) % _PRESAMPLED]),  # noqa: B023
             "act": lambda: dqn.act(obs_image, obs_vector, 0.0, rng),  # noqa: B023
