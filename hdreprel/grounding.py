@@ -49,6 +49,8 @@ class GroundingNetwork(nn.Module):
     column's score); "absent" has a learned logit of its own.
     """
 
+    _neighbourhoods: Tensor
+
     def __init__(self, image_shape: ImageShape, scales: tuple[int, ...], width: int = 16) -> None:
         super().__init__()
         c, h, w = image_shape
@@ -59,6 +61,15 @@ class GroundingNetwork(nn.Module):
                     f"(one per cell); the image is {h}x{w}"
                 )
         self.fields = len(scales)
+        # Each pixel's 3x3 neighbourhood in the image padded by one pixel, flattened: for
+        # each pixel (row-major), its entries in F.unfold's order (channel, kernel row,
+        # kernel column). One index_select of these is F.unfold's result, made contiguous,
+        # and ~6x faster on these images (measured, 128 taxi images: 37 against 216 µs).
+        row, col, channel, dy, dx = torch.meshgrid(
+            *(torch.arange(n) for n in (h, w, c, 3, 3)), indexing="ij"
+        )
+        neighbourhoods = ((channel * (h + 2) + row + dy) * (w + 2) + col + dx).reshape(-1)
+        self.register_buffer("_neighbourhoods", neighbourhoods, persistent=False)
         self.pixels = nn.Sequential(
             nn.Linear(c * 9, width),  # the 3x3 layer, on each pixel's neighbourhood
             nn.ReLU(),
@@ -71,8 +82,9 @@ class GroundingNetwork(nn.Module):
     def forward(self, images: Tensor) -> list[Tensor]:
         """Per latent field, the logits ``(B, H * W + 1)`` of its cell (row-major), then of
         "absent", for a batch of images."""
-        n = images.shape[0]
-        patches = F.unfold(images, 3, padding=1).transpose(1, 2)  # (n, h * w, c * 9)
+        n, c, h, w = images.shape
+        padded = F.pad(images, (1, 1, 1, 1)).view(n, -1)
+        patches = padded.index_select(1, self._neighbourhoods).view(n, h * w, c * 9)
         maps = self.pixels(patches)  # (n, h * w, fields)
         return [
             torch.cat((maps[..., f], self.absent[f].expand(n, 1)), dim=1)

@@ -9,11 +9,13 @@ from typing import Any
 import gymnasium
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
-from hdreprel.grounding import LatentGrounder
+from hdreprel.grounding import GroundingNetwork, LatentGrounder
 from hdreprel.prolog import Option, load_domain
 from hdreprel.train import build_agent, make_env, train
 
@@ -39,6 +41,25 @@ def test_latent_layout_and_truth() -> None:
 def test_a_cell_field_needs_one_pixel_per_cell() -> None:
     with pytest.raises(ValueError, match="needs an image of 8x8 pixels"):
         LatentGrounder(load_domain("taxi").latent_layout(), (1, 10, 10))
+
+
+@pytest.mark.parametrize("image_shape", [(1, 8, 8), (2, 5, 5)])
+def test_grounding_network_is_a_3x3_convolution_as_unfold_computes_it(
+    image_shape: tuple[int, int, int],
+) -> None:
+    torch.manual_seed(0)
+    _, h, w = image_shape
+    network = GroundingNetwork(image_shape, (h,) * 2)
+    images = torch.rand(3, *image_shape)
+    # the textbook version: F.unfold's neighbourhoods through the same layers
+    patches = F.unfold(images, 3, padding=1).transpose(1, 2)
+    maps = network.pixels(patches)
+    logits = network(images)
+    assert len(logits) == 2
+    for f, x in enumerate(logits):
+        assert x.shape == (3, h * w + 1)
+        assert torch.equal(x[:, :-1], maps[..., f])
+        assert torch.equal(x[:, -1], network.absent[f].expand(3))
 
 
 def test_options_read_the_latent_entries_their_closure_names() -> None:
