@@ -8,9 +8,8 @@ and batch 128, it times
 - ``update``: ``DoubleDQN.update`` alone, float32, on batches sampled up front;
 - ``bf16 update``: the same with ``update_dtype="bfloat16"`` (matrix products in bfloat16;
   what training uses by default on a CPU with AMX units);
-- ``bf16 batch 8``: the bfloat16 update on batches of 8, which is nearly all fixed cost (the
-  ~150 small tensor operations of an update, whatever their size): what a smaller batch, or
-  several learners' updates batched into one, cannot save;
+- ``bf16 batch 8``: the bfloat16 update on batches of 8: nearly all of it is the fixed cost of
+  an update's ~150 small tensor operations, the part that does not shrink with the batch;
 - ``sample+update``: ``ReplayBuffer.sample`` then the float32 ``update``;
 - ``plain``: a straightforward double-DQN update of the same network (``nn.Conv2d`` layers,
   default Adam and clipping), the yardstick the update is meant to beat;
