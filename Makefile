@@ -24,7 +24,7 @@ demo: setup
 	$(VENV)/bin/hdreprel abstraction taxi 'drop(p1)'
 	$(VENV)/bin/hdreprel plan craftworld --task make_bread --seed 0
 	$(VENV)/bin/hdreprel abstraction craftworld 'go_to(axe)'
-	$(VENV)/bin/hdreprel train --domain taxi --task 1 --steps 10000 --eval-every 2500 \
+	$(VENV)/bin/hdreprel train --domain taxi --task 1 --steps 30000 --eval-every 5000 \
 		--out runs/demo-$$(date +%Y%m%d-%H%M%S)
 
 # Both suites run; the target fails if either fails.
