@@ -70,7 +70,7 @@ def main() -> None:
     base = TrainConfig(**overrides)  # type: ignore[arg-type]
     print(
         f"training throughput, taxi task 1, {STEPS} env steps, {base.updates_per_step} "
-        f"updates per step, {base.update_dtype} updates, 1 thread"
+        f"updates per step, {base.update_dtype} updates, {base.threads} torch thread(s)"
     )
     for agent in ("hdreprel", "dqn"):
         prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = 0.0

@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from hdreprel.nets import ImageShape
+from hdreprel.nets import ImageShape, index_grids
 from hdreprel.prolog import ObservationLayout
 from hdreprel.replay import image_codes, image_values
 
@@ -65,9 +65,7 @@ class GroundingNetwork(nn.Module):
         # each pixel (row-major), its entries in F.unfold's order (channel, kernel row,
         # kernel column). One index_select of these is F.unfold's result, made contiguous,
         # and ~6x faster on these images (measured, 128 taxi images: 37 against 216 µs).
-        row, col, channel, dy, dx = torch.meshgrid(
-            *(torch.arange(n) for n in (h, w, c, 3, 3)), indexing="ij"
-        )
+        row, col, channel, dy, dx = index_grids(h, w, c, 3, 3)
         neighbourhoods = ((channel * (h + 2) + row + dy) * (w + 2) + col + dx).reshape(-1)
         self.register_buffer("_neighbourhoods", neighbourhoods, persistent=False)
         self.pixels = nn.Sequential(

@@ -203,7 +203,7 @@ class _MatmulConv(nn.Module):
 
         # weight_grad_index: for each output column in a block, then each weight (o, c, a, b),
         # the flat band entry it fills; a weight's gradient is the sum over the columns.
-        at, wo, wc, wa, wb = _grid(block, o, c, k, k)
+        at, wo, wc, wa, wb = index_grids(block, o, c, k, k)
         col = wb + at
         patch = (wc * k + wa) * span + col if first else (wa * span + col) * c + wc
         entry = (patch * (block * o) + at * o + wo).reshape(-1)
@@ -215,10 +215,10 @@ class _MatmulConv(nn.Module):
         self.in_shape = (h, w, c)
         self.fold_unit = w * c if block == out_w else c
         if block == out_w:
-            out_row, row = _grid(out_h, k)
+            out_row, row = index_grids(out_h, k)
             fold = out_row + row
         else:
-            out_row, out_col, row, col = _grid(out_h, out_w, k, k)
+            out_row, out_col, row, col = index_grids(out_h, out_w, k, k)
             fold = (out_row + row) * w + out_col + col
         self.register_buffer("fold_index", None if first else fold.reshape(-1), False)
 
@@ -228,11 +228,11 @@ class _MatmulConv(nn.Module):
         first, c, k, o, span, entries = self._geometry
         # Each patch column's (channel, input row, input column), in the patch's order:
         if first:
-            channel, row, col = _grid(c, k, span)
+            channel, row, col = index_grids(c, k, span)
         else:
-            row, col, channel = _grid(k, span, c)
+            row, col, channel = index_grids(k, span, c)
         channel, row, col = (t.reshape(-1, 1) for t in (channel, row, col))
-        out_col, out_channel = (t.reshape(1, -1) for t in _grid(self.block, o))
+        out_col, out_channel = (t.reshape(1, -1) for t in index_grids(self.block, o))
         tap = col - out_col  # the kernel column joining input and output column
         weight = entries + ((out_channel * c + channel) * k + row) * k + tap.clamp(0, k - 1)
         index = torch.where((tap >= 0) & (tap < k), weight, zero)
@@ -278,7 +278,7 @@ _MAX_FIRST_ROW_BAND_WASTE = 3.0
 """The same for the first layer."""
 
 
-def _grid(*sizes: int) -> list[Tensor]:
+def index_grids(*sizes: int) -> list[Tensor]:
     """Index grids over ``sizes``, one per axis (``torch.meshgrid``, "ij")."""
     return list(torch.meshgrid(*(torch.arange(n) for n in sizes), indexing="ij"))
 
