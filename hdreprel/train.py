@@ -659,6 +659,9 @@ def load_run(
     if not folder.config_file.exists():
         raise CheckpointError(f"{run} is not a run folder (no config.json)")
     config = TrainConfig.load(folder.config_file)
+    # as in training: one thread, subnormals flushed (without, a 5-episode evaluation on 2
+    # passengers took 52 s instead of 8 s here, the other core busy)
+    configure_torch(config.threads)
     path = folder.checkpoint_path(checkpoint)
     if not path.exists():
         raise CheckpointError(
