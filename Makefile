@@ -11,7 +11,8 @@ RUN ?= runs/$(DOMAIN)-$(TASK)-$(AGENT)-s$(SEED)
 ARGS ?=
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
-.PHONY: setup demo test test-prolog test-python lint bench repl train resume eval transfer clean
+.PHONY: setup demo test test-prolog test-python lint bench repl train resume eval transfer \
+	reproduce figures clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -68,6 +69,16 @@ eval: setup
 transfer: setup
 	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
 		--seed $(SEED) --steps $(STEPS) --from $(FROM) --out $(RUN)+T $(ARGS)
+
+# The paper's Figures 5 and 6: every (task, agent, seed) of GRID on Ray (a local cluster, or
+# RAY_ADDRESS's); run it again to resume. Then the report from the runs' committed results.
+GRID ?= experiments/paper.toml
+RESULTS ?= results/paper
+reproduce: setup
+	$(VENV)/bin/hdreprel experiment $(GRID) $(ARGS)
+
+figures: setup
+	$(VENV)/bin/hdreprel report $(RESULTS) --out docs
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi|craftworld
 # or a path to a domain file).

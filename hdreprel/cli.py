@@ -31,6 +31,7 @@ from hdreprel.config import (
     TrainConfig,
     add_config_arguments,
     config_from_arguments,
+    transfer_config,
 )
 from hdreprel.errors import CheckpointError, TrainingInterrupted
 from hdreprel.prolog import (
@@ -93,10 +94,41 @@ def _parser() -> argparse.ArgumentParser:
         dest="transfer",
         type=Path,
         metavar="RUN",
-        help="start from the networks of RUN (+T; fresh replay buffers)",
+        help="start from the networks of RUN (+T; fresh replay buffers, and exploration "
+        "goes on from RUN's final epsilon unless --epsilon-start is given)",
     )
     train.add_argument("--quiet", action="store_true", help="no progress line")
     add_config_arguments(train)
+
+    experiment = sub.add_parser(
+        "experiment", help="run every (task, agent, seed) of a grid file on Ray, resumably"
+    )
+    experiment.add_argument("grid", type=Path, help="a grid file, e.g. experiments/paper.toml")
+    experiment.add_argument(
+        "--out", type=Path, help="folder of the run folders (default runs/<grid name>)"
+    )
+    experiment.add_argument(
+        "--results",
+        type=Path,
+        help="where each finished run's small files are copied, to commit (default "
+        "results/<grid name>)",
+    )
+    experiment.add_argument(
+        "--address",
+        help="a running Ray cluster (host:port, ray://host:port or auto; default RAY_ADDRESS, "
+        "else a local cluster on this machine)",
+    )
+    experiment.add_argument(
+        "--num-cpus", type=int, help="CPUs of the local cluster (default: all; one run each)"
+    )
+    experiment.add_argument("--check", action="store_true", help="check the grid file and stop")
+    experiment.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    report = sub.add_parser("report", help="figures and results.md from a grid's run folders")
+    report.add_argument("runs", type=Path, help="a grid's run or results folder (holds grid.json)")
+    report.add_argument(
+        "--out", type=Path, default=Path("docs"), help="where results.md and figures/ go (docs)"
+    )
 
     evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
     evaluate.add_argument("run", type=Path, help="a run folder")
@@ -137,6 +169,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train(args)
         if args.command == "eval":
             return _eval(args)
+        if args.command == "experiment":
+            return _experiment(args)
+        if args.command == "report":
+            return _report(args)
         domain = load_domain(args.domain)
         if args.command == "plan":
             return _plan(domain, args)
@@ -148,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 128 + e.signum
+    except ConnectionError as e:  # an unreachable Ray cluster
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except CheckpointError as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_RUN
@@ -284,6 +323,10 @@ def _train(args: argparse.Namespace) -> int:
         config = config_from_arguments(args, TrainConfig.load(folder.config_file))
     else:
         config = config_from_arguments(args)
+        source = None if args.transfer is None else args.transfer / "config.json"
+        if source is not None and source.exists():  # else train() says there is no run
+            given = {k for k in TrainConfig.__dataclass_fields__ if getattr(args, k) is not None}
+            config = transfer_config(config, TrainConfig.load(source), given)
     result = train(
         config, args.out, resume=args.resume, transfer=args.transfer, progress=not args.quiet
     )
@@ -328,6 +371,45 @@ def _eval(args: argparse.Namespace) -> int:
             f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
             f"length {result.mean_length:.1f} over {result.episodes} episodes"
         )
+    return 0
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from hdreprel.grid import load_grid
+
+    grid = load_grid(args.grid)
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise ValueError(f"--num-cpus must be at least 1, not {args.num_cpus}")
+    print(
+        f"{grid.file}: {len(grid.runs)} runs ({len(grid.tasks)} tasks), "
+        f"{sum(r.config.steps for r in grid.runs):,} environment steps in all",
+        file=sys.stderr,
+    )
+    if args.check:
+        return 0
+    from hdreprel.experiment import run_grid
+
+    out = args.out or Path("runs") / grid.name
+    results = args.results or Path("results") / grid.name
+    result = run_grid(grid, out, results, args.address, args.num_cpus, not args.quiet)
+    counts = {s: result.count(s) for s in ("finished", "failed", "skipped", "interrupted")}
+    print(
+        "hdreprel: grid "
+        + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+        + f" of {len(grid.runs)} runs ({out}; results in {results})",
+        file=sys.stderr,
+    )
+    if result.interrupted:
+        print("hdreprel: run the same command again to resume", file=sys.stderr)
+    return result.exit_status
+
+
+def _report(args: argparse.Namespace) -> int:
+    from hdreprel.report import write_report
+
+    written = write_report(args.runs, args.out)
+    for path in written:
+        print(path)
     return 0
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -205,7 +206,9 @@ class TrainConfig:
 
     def epsilon(self, step: int) -> float:
         """The exploration rate after ``step`` environment steps (linear decay)."""
-        frac = min(1.0, step / self.epsilon_decay_steps)
+        if step >= self.epsilon_decay_steps:
+            return self.epsilon_end  # exactly (1 + 1 * (0.1 - 1) is 0.09999999999999998)
+        frac = step / self.epsilon_decay_steps
         return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
 
     def to_json(self) -> dict[str, Any]:
@@ -272,3 +275,34 @@ def config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = N
     if base is None:
         return TrainConfig.for_domain(changes.pop("domain", TrainConfig.domain), **changes)
     return dataclasses.replace(base, **changes)
+
+
+def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[str]) -> TrainConfig:
+    """The config of a run that starts from the networks of a run trained with ``source``
+    (+T): its exploration goes on from where the source's ended (ε starts at the source's
+    final value), unless ``given``, the fields the user set, names ``epsilon_start``.
+
+    Restarting at ε = 1 on fresh buffers made a transferred taxi agent that succeeds
+    zero-shot fall to 0.05 within 5K steps: the curve then measured the restart, not the
+    transfer (README, Training).
+    """
+    if "epsilon_start" in given:
+        return config
+    start = source.epsilon(source.steps)
+    return dataclasses.replace(
+        config, epsilon_start=start, epsilon_end=min(config.epsilon_end, start)
+    )
+
+
+def config_arguments(config: TrainConfig) -> list[str]:
+    """The ``hdreprel train`` flags that give ``config`` exactly (every field spelled out)."""
+    argv: list[str] = []
+    for f in fields(TrainConfig):
+        flag, value = "--" + f.name.replace("_", "-"), getattr(config, f.name)
+        if isinstance(value, bool):
+            argv.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, tuple):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, repr(value) if isinstance(value, float) else str(value)]
+    return argv

@@ -419,7 +419,11 @@ def _stop_on_signals() -> Iterator[Callable[[], int | None]]:
     def handler(signum: int, frame: FrameType | None) -> None:
         caught.append(signum)
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, handler) for s in signals}
+    # a parent may hand its blocked signals down: a process started from a Ray worker has
+    # SIGINT blocked, and would never see the grid's Ctrl-C
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
     try:
         yield lambda: caught[0] if caught else None
     finally:

@@ -22,6 +22,7 @@ from hdreprel.config import (
     DOMAIN_PRESETS,
     TrainConfig,
     add_config_arguments,
+    config_arguments,
     config_from_arguments,
 )
 from hdreprel.train import (
@@ -371,3 +372,28 @@ def test_learning_curve_labels_steps_in_thousands() -> None:
         "200K",
         "1.5M",
     ]
+
+
+def test_a_transferred_run_explores_from_where_its_source_ended(
+    taxi_run: Path, tmp_path: Path
+) -> None:
+    source = TrainConfig.load(taxi_run / "config.json")
+    argv = ["train", "--from", str(taxi_run), "--quiet", "--task", "2", "--steps", "300"]
+    argv += ["--hidden", "32", "32", "--channels", "4", "8", "--eval-every", "300"]
+    argv += ["--eval-episodes", "1", "--learning-starts", "128", "--batch-size", "32"]
+    assert main([*argv, "--out", str(tmp_path / "continued")]) == 0
+    continued = TrainConfig.load(tmp_path / "continued" / "config.json")
+    assert continued.epsilon_start == source.epsilon(source.steps) == source.epsilon_end
+    assert continued.epsilon(0) == source.epsilon_end
+    # a given --epsilon-start wins
+    assert main([*argv, "--out", str(tmp_path / "restarted"), "--epsilon-start", "1"]) == 0
+    assert TrainConfig.load(tmp_path / "restarted" / "config.json").epsilon_start == 1.0
+
+
+def test_config_arguments_give_the_same_config_back() -> None:
+    config = TrainConfig.for_domain(
+        "craftworld", task="break_rock", hidden=(64,), lr=3e-4, all_groundings=False, seed=7
+    )
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser)
+    assert config_from_arguments(parser.parse_args(config_arguments(config))) == config

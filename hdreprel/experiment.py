@@ -1,0 +1,461 @@
+"""Run an experiment grid (``hdreprel.grid``) on Ray: one Ray task of one CPU per run.
+
+Ray Core rather than Ray Tune: a grid is a fixed list of runs, and the only scheduling it
+needs is that a +T run waits for its source, which an object ref passed as an argument says
+exactly. Tune would add what this project already has in its run folders (trial folders,
+checkpointing, resuming, result logging), a second copy of each, kept its own way.
+
+Each task trains its run in a child process (``python -m hdreprel.cli train``: one Prolog
+engine and one torch per run, and a crash takes only that run with it), writing its output to
+a log file beside the run folder, then runs the task's zero-shot evaluations into
+``zero_shot.json``. Running a grid again skips finished runs, resumes interrupted ones from
+their checkpoint and starts the rest. The small files of each finished run are returned to
+the driver, which copies them into the results folder (to commit), so a cluster without a
+shared file system still brings every result home; a +T run reads its source's checkpoint,
+so on a cluster of several machines the run folders need one shared path.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, TextIO
+
+from hdreprel.config import TrainConfig, config_arguments
+from hdreprel.grid import Grid, GridRun
+
+RESULT_FILES = ("config.json", "metrics.csv", "summary.json", "zero_shot.json")
+"""The small files of a finished run that go into the results folder (never checkpoints)."""
+INTERRUPTED = (128 + signal.SIGINT, 128 + signal.SIGTERM)
+"""Exit statuses of ``hdreprel train`` stopped by a signal, after its checkpoint."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a Ray task needs to know to train one run; plain data, so it travels."""
+
+    name: str
+    folder: str
+    log: str
+    config: dict[str, Any]
+    source_folder: str | None = None
+    zero_shot_passengers: tuple[int, ...] = ()
+    zero_shot_episodes: int = 0
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How one run ended: ``finished``, ``failed``, ``interrupted`` or ``skipped``."""
+
+    name: str
+    status: str
+    message: str = ""
+    log: str = ""
+    files: dict[str, str] = field(default_factory=dict)
+
+
+# --- one run, inside its Ray task --------------------------------------------------------
+
+
+def run_state(folder: Path, config: TrainConfig) -> tuple[str, str]:
+    """What ``folder`` holds for a run of ``config``, and why: ``new``, ``finished``,
+    ``interrupted`` (a checkpoint to resume), ``no-checkpoint`` (started, stopped before its
+    first checkpoint) or ``other`` (a run of another config, or files that are no run)."""
+    config_file = folder / "config.json"
+    if not config_file.exists():
+        if folder.exists() and any(folder.iterdir()):
+            names = ", ".join(sorted(p.name for p in folder.iterdir())[:5])
+            return "other", f"{folder} holds files but no run ({names})"
+        return "new", ""
+    try:
+        saved = TrainConfig.load(config_file)
+    except ValueError as e:
+        return "other", str(e)
+    differ = _differences(saved, config)
+    if differ:
+        return "other", f"{folder} holds a run of another config ({differ}); move it away to rerun"
+    summary = folder / "summary.json"
+    if summary.exists() and _summary_step(summary) >= config.steps:
+        return "finished", ""
+    if (folder / "checkpoints" / "latest.pt").exists():
+        return "interrupted", ""
+    return "no-checkpoint", ""
+
+
+def _differences(saved: TrainConfig, wanted: TrainConfig) -> str:
+    """The fields (other than steps, which may grow) where two configs differ, as text."""
+    a, b = saved.to_json(), wanted.to_json()
+    return ", ".join(
+        f"{k}: {a[k]!r} there, {b[k]!r} here" for k in a if k != "steps" and a[k] != b[k]
+    )
+
+
+def _summary_step(path: Path) -> int:
+    try:
+        return int(json.loads(path.read_text())["step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return -1
+
+
+def execute(spec: RunSpec, source: Outcome | None = None) -> Outcome:
+    """Train (or resume) one run, then evaluate it zero-shot; never raises for a run that
+    fails, except KeyboardInterrupt (Ray's cancel), after the child has checkpointed."""
+    if source is not None and source.status != "finished":
+        return Outcome(spec.name, "skipped", f"its source {source.name} is {source.status}")
+    folder, log_path = Path(spec.folder), Path(spec.log)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    config = TrainConfig.from_json(spec.config)
+    with open(log_path, "a") as log:
+        state, why = run_state(folder, config)
+        if state == "other":
+            return Outcome(spec.name, "failed", why, spec.log)
+        if state == "no-checkpoint":
+            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+            aside = folder.with_name(f"{folder.name}.no-checkpoint-{stamp}")
+            folder.rename(aside)
+            _note(log, f"{folder} stopped before its first checkpoint; moved to {aside}")
+        if state != "finished":
+            argv = ["train", "--out", spec.folder, "--quiet"]
+            if state == "interrupted":
+                argv += ["--resume", "--steps", str(config.steps)]
+            else:
+                argv += config_arguments(config)
+                if spec.source_folder is not None:
+                    argv += ["--from", spec.source_folder]
+            status = _child(argv, log)
+            if status in INTERRUPTED:
+                return Outcome(spec.name, "interrupted", "checkpointed", spec.log)
+            if status != 0:
+                why = f"train exited with status {status}: {_last_line(log_path)}"
+                return Outcome(spec.name, "failed", why, spec.log)
+        if spec.zero_shot_passengers and not (folder / "zero_shot.json").exists():
+            _zero_shot(spec, log)
+    files = {n: (folder / n).read_text() for n in RESULT_FILES if (folder / n).exists()}
+    return Outcome(spec.name, "finished", _result_line(files), spec.log, files)
+
+
+def _child(argv: list[str], log: TextIO) -> int:
+    """Run ``hdreprel ARGV`` with its output in ``log``; on KeyboardInterrupt (Ctrl-C, or
+    Ray cancelling the task) ask it to checkpoint and stop, wait for it, and re-raise."""
+    command = [sys.executable, "-m", "hdreprel.cli", *argv]
+    _note(log, " ".join(command))
+    child = subprocess.Popen(
+        command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        start_new_session=True,  # signals reach it from here only, once
+    )  # fmt: skip
+    try:
+        while child.poll() is None:
+            time.sleep(0.25)  # short sleeps, so that an interrupt is seen at once
+    except KeyboardInterrupt:
+        _note(log, "the grid is stopping: asking the run to checkpoint and stop")
+        child.send_signal(signal.SIGINT)
+        child.wait()
+        raise
+    return child.returncode
+
+
+def _zero_shot(spec: RunSpec, log: TextIO) -> None:
+    """Greedy evaluations of the run's latest networks on other passenger counts."""
+    results: list[dict[str, Any]] = []
+    for n in spec.zero_shot_passengers:
+        argv = ["eval", spec.folder, "--passengers", str(n), "--episodes"]
+        command = [sys.executable, "-m", "hdreprel.cli", *argv, str(spec.zero_shot_episodes)]
+        _note(log, " ".join(command) + " --json")
+        done = subprocess.run(
+            [*command, "--json"], stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL,
+            text=True, check=False,
+        )  # fmt: skip
+        if done.returncode == 0:
+            reply = json.loads(done.stdout)
+            keys = ("episodes", "success_rate", "mean_return", "mean_length", "checkpoint_step")
+            results.append({"passengers": n, **{k: reply[k] for k in keys}})
+        else:  # the baseline cannot read more passengers than its vector has slots
+            results.append({"passengers": n, "error": _last_line(Path(log.name))})
+    text = json.dumps({"checkpoint": "latest", "results": results}, indent=2) + "\n"
+    target = Path(spec.folder) / "zero_shot.json"
+    tmp = target.with_name(target.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(target)
+
+
+def _note(log: TextIO, line: str) -> None:
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
+    log.write(f"=== {stamp} {line}\n")
+    log.flush()
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1].strip() if lines else ""
+
+
+def _result_line(files: dict[str, str]) -> str:
+    try:
+        summary = json.loads(files["summary.json"])
+        final = summary["final_eval"]
+        return f"greedy success {final['success_rate']:.2f} at step {summary['step']}"
+    except (KeyError, ValueError, TypeError):
+        return ""
+
+
+# --- the driver ------------------------------------------------------------------------------
+
+
+@dataclass
+class GridResult:
+    """What happened to each run of a grid this time."""
+
+    outcomes: dict[str, Outcome] = field(default_factory=dict)
+    interrupted: bool = False
+
+    def count(self, status: str) -> int:
+        return sum(o.status == status for o in self.outcomes.values())
+
+    @property
+    def exit_status(self) -> int:
+        """130 when interrupted, else the number of runs that failed (at most 100)."""
+        return 130 if self.interrupted else min(self.count("failed"), 100)
+
+
+def check_address(address: str | None) -> None:
+    """Fail at once, naming it, when a Ray cluster address cannot be reached (ray.init
+    would retry for minutes); ``None`` and ``auto`` are left to ray.init."""
+    if not address or address in ("auto", "local"):
+        return
+    match = re.fullmatch(r"(?:ray://)?\[?([^\]/]+?)\]?:(\d+)", address)
+    if match is None:
+        raise ConnectionError(f"Ray address {address!r} is not host:port or ray://host:port")
+    host, port = match.group(1), int(match.group(2))
+    try:
+        socket.create_connection((host, port), timeout=5).close()
+    except OSError as e:
+        raise ConnectionError(f"cannot reach a Ray cluster at {address}: {e}") from e
+
+
+def run_grid(
+    grid: Grid,
+    out: Path,
+    results: Path | None,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    progress: bool = True,
+) -> GridResult:
+    """Run every run of ``grid`` that is not finished, with run folders under ``out`` and the
+    finished runs' small files copied under ``results``. Ctrl-C stops the grid with every
+    running run checkpointed."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    check_address(address)
+    out = out.resolve()
+    grid.save(out / "grid.json")
+    if results is not None:
+        grid.save(results / "grid.json")
+    result = GridResult()
+    todo = _runs_to_do(grid, out, results, result)
+    if not todo:
+        return result
+    ray.init(
+        address=address,
+        num_cpus=num_cpus if address is None else None,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level=logging.WARNING,
+    )
+    # SIGTERM stops the grid as Ctrl-C does (ray.init installed a handler that only logs)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        with _progress_bar(grid, todo, out, progress) as bar:
+            _schedule(ray, todo, out, results, result, bar)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        ray.shutdown()
+    return result
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _runs_to_do(grid: Grid, out: Path, results: Path | None, result: GridResult) -> list[GridRun]:
+    """The runs to submit; the others are recorded as finished. A finished run whose folder
+    is gone (only its results are here) runs again if a +T run still needs its networks."""
+    done: set[str] = set()
+    for run in grid.runs:
+        if _finished(run, out / run.name) or (
+            results is not None and _finished(run, results / run.name)
+        ):
+            done.add(run.name)
+    needed = {r.source for r in grid.runs if r.name not in done and r.source is not None}
+    for name in needed:
+        if name in done and not (out / name / "checkpoints" / "latest.pt").exists():
+            done.discard(name)
+    for name in done:
+        result.outcomes[name] = Outcome(name, "finished", "finished earlier")
+    return [r for r in grid.runs if r.name not in done]
+
+
+def _finished(run: GridRun, folder: Path) -> bool:
+    state, _ = run_state(folder, run.config)
+    zero_shot = run.task.zero_shot is None or (folder / "zero_shot.json").exists()
+    return state == "finished" and zero_shot
+
+
+def _spec(run: GridRun, out: Path) -> RunSpec:
+    zero_shot = run.task.zero_shot
+    return RunSpec(
+        name=run.name,
+        folder=str(out / run.name),
+        log=str(out / f"{run.name}.log"),
+        config=run.config.to_json(),
+        source_folder=None if run.source is None else str(out / run.source),
+        zero_shot_passengers=() if zero_shot is None else zero_shot.passengers,
+        zero_shot_episodes=0 if zero_shot is None else zero_shot.episodes,
+    )
+
+
+def _schedule(
+    ray: Any,
+    todo: list[GridRun],
+    out: Path,
+    results: Path | None,
+    result: GridResult,
+    bar: _Bar,
+) -> None:
+    remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+    refs: dict[str, Any] = {}
+    for run in todo:  # sources come first in a grid
+        source = refs.get(run.source) if run.source is not None else None
+        refs[run.name] = remote.remote(_spec(run, out), source)
+    pending = {ref: name for name, ref in refs.items()}
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            for ref in ready:
+                outcome = _outcome(ray, ref, pending.pop(ref))
+                result.outcomes[outcome.name] = outcome
+                _report(outcome, results, bar)
+            bar.refresh(result, set(pending.values()))
+    except KeyboardInterrupt:
+        result.interrupted = True
+        bar.write("hdreprel: stopping the grid; each running run writes its checkpoint first")
+        for ref in pending:
+            ray.cancel(ref)
+        ray.wait(list(pending), num_returns=len(pending), timeout=600)
+        for name in pending.values():
+            result.outcomes.setdefault(name, Outcome(name, "interrupted", "stopped by Ctrl-C"))
+
+
+def _outcome(ray: Any, ref: Any, name: str) -> Outcome:
+    try:
+        outcome: Outcome = ray.get(ref)
+    except ray.exceptions.TaskCancelledError:
+        return Outcome(name, "interrupted", "cancelled")
+    except ray.exceptions.RayError as e:  # the worker died, or the source's task did
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        return Outcome(name, "failed", f"Ray: {first}")
+    return outcome
+
+
+def _report(outcome: Outcome, results: Path | None, bar: _Bar) -> None:
+    if outcome.status == "finished" and results is not None:
+        folder = results / outcome.name
+        if folder.exists():
+            shutil.rmtree(folder)  # an older copy of the same run, replaced whole
+        folder.mkdir(parents=True)
+        for name, text in outcome.files.items():
+            (folder / name).write_text(text)
+    where = f"; log: {outcome.log}" if outcome.log and outcome.status == "failed" else ""
+    bar.write(f"{outcome.status:>11} {outcome.name}: {outcome.message}{where}")
+
+
+# --- progress ----------------------------------------------------------------------------------
+
+_STEP = re.compile(rb"step +(\d+)/\d+")
+
+
+class _Bar:
+    """Runs done / running / left and the time left, as a tqdm bar over environment steps."""
+
+    def __init__(self, grid: Grid, todo: list[GridRun], out: Path, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.out = out
+        self.todo = {r.name: r for r in todo}
+        self.started = time.time()
+        self.total_runs = len(grid.runs)
+        self.done_before = len(grid.runs) - len(todo)
+        total = sum(r.config.steps for r in todo)
+        self.initial = sum(self._steps(r) for r in todo)
+        self.bar = tqdm(
+            total=total, initial=self.initial, unit="step", unit_scale=True, desc="grid",
+            disable=not enabled, mininterval=1.0, dynamic_ncols=True,
+        )  # fmt: skip
+
+    def _steps(self, run: GridRun) -> int:
+        """The steps a run has done, read from its log's last progress line or its summary."""
+        folder = self.out / run.name
+        if _summary_step(folder / "summary.json") >= run.config.steps:
+            return run.config.steps
+        try:
+            with open(self.out / f"{run.name}.log", "rb") as f:
+                f.seek(0, os.SEEK_END)
+                f.seek(max(0, f.tell() - 4096))
+                found = _STEP.findall(f.read())
+        except OSError:
+            return 0
+        return min(int(found[-1]), run.config.steps) if found else 0
+
+    def refresh(self, result: GridResult, pending: set[str]) -> None:
+        steps = sum(
+            self.todo[n].config.steps if result.outcomes.get(n, Outcome(n, "")).status == "finished"
+            else self._steps(self.todo[n])
+            for n in self.todo
+        )  # fmt: skip
+        self.bar.update(max(0, steps - self.bar.n))
+        running = sum(self._log_touched(n) for n in pending)
+        finished = self.done_before + result.count("finished")
+        self.bar.set_postfix_str(
+            f"runs done {finished}/{self.total_runs}, running {running}, "
+            f"left {len(pending) - running}, failed {result.count('failed')}",
+            refresh=False,
+        )
+
+    def _log_touched(self, name: str) -> bool:
+        try:
+            return (self.out / f"{name}.log").stat().st_mtime >= self.started
+        except OSError:
+            return False
+
+    def write(self, line: str) -> None:
+        self.bar.write(line, file=sys.stderr)
+
+
+@contextmanager
+def _progress_bar(grid: Grid, todo: list[GridRun], out: Path, enabled: bool) -> Iterator[_Bar]:
+    bar = _Bar(grid, todo, out, enabled)
+    try:
+        yield bar
+    finally:
+        bar.bar.close()
+
+
+def outcome_json(outcome: Outcome) -> dict[str, Any]:
+    """An outcome without its files, for ``--json`` and logs."""
+    return {k: v for k, v in asdict(outcome).items() if k != "files"}

@@ -1,0 +1,384 @@
+"""An experiment grid: a TOML file naming tasks, agents and seeds, read into one run per cell.
+
+    [grid]
+    agents = ["hdreprel", "dqn"]
+    seeds = [0, 1, 2, 3, 4]
+
+    [train]                      # any `hdreprel train` flag, for every run of the grid
+    eval_every = 5000
+
+    [tasks.taxi-1]
+    domain = "taxi"
+    task = "1"
+    steps = 50000
+    figure = "taxi"              # the report's figure and panel the task's curves go in
+    panel = "task 1"
+    why = "both agents plateau at 1.00 by 40K"
+    zero_shot = { passengers = [2, 3, 5], episodes = 100 }
+
+    [tasks.taxi-1to2]            # +T: each seed's run starts from the same seed's taxi-1 run
+    from = "taxi-1"
+    domain = "taxi"
+    task = "2"
+    steps = 30000
+    figure = "taxi"
+    panel = "task 2"
+    [tasks.taxi-1to2.train]      # flags for this task's runs only
+    eval_every = 2500
+
+Every mistake is a GridError that names the file and the key, raised before any run starts.
+Reading a grid starts nothing: Ray is ``hdreprel.experiment``'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from hdreprel.config import AGENTS, TrainConfig, transfer_config
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+GRID_KEYS = ("grid", "train", "tasks")
+TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")
+ZERO_SHOT_KEYS = ("passengers", "episodes")
+SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
+"""Config fields a grid sets from its own keys, never through a ``train`` table."""
+
+
+class GridError(ValueError):
+    """A grid file that cannot be run: names the file and the key at fault."""
+
+    def __init__(self, file: Path, key: str, message: str) -> None:
+        self.file, self.key = file, key
+        super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
+
+
+@dataclass(frozen=True)
+class ZeroShot:
+    """Greedy evaluations of a task's finished runs on other sizes of its environment."""
+
+    passengers: tuple[int, ...]
+    episodes: int
+
+
+@dataclass(frozen=True)
+class GridTask:
+    """One task of a grid: a (domain, task) preset, a step budget, where its curves go."""
+
+    name: str
+    domain: str
+    task: str
+    steps: int
+    source: str | None
+    """The grid task whose same-agent, same-seed run each run of this one starts from (+T)."""
+    figure: str
+    panel: str
+    why: str
+    train: Mapping[str, Any]
+    zero_shot: ZeroShot | None
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One cell of the grid: a task, an agent and a seed, with the whole config it trains."""
+
+    task: GridTask
+    agent: str
+    seed: int
+    config: TrainConfig
+
+    @property
+    def name(self) -> str:
+        """``<task>/<agent>-s<seed>``: the run's folder below the grid's output folder."""
+        return f"{self.task.name}/{self.agent}-s{self.seed}"
+
+    @property
+    def source(self) -> str | None:
+        """The name of the run this one starts from (+T), or None."""
+        if self.task.source is None:
+            return None
+        return f"{self.task.source}/{self.agent}-s{self.seed}"
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid file read and checked: its tasks and runs in file order (sources first)."""
+
+    file: Path
+    name: str
+    tasks: tuple[GridTask, ...]
+    runs: tuple[GridRun, ...]
+
+    def run(self, name: str) -> GridRun:
+        return next(r for r in self.runs if r.name == name)
+
+    def to_json(self) -> dict[str, Any]:
+        """What the report needs: the tasks, and each run's expected config."""
+        return {
+            "file": str(self.file),
+            "name": self.name,
+            "tasks": [
+                {
+                    **{k: v for k, v in dataclasses.asdict(t).items() if k != "train"},
+                    "train": dict(t.train),
+                }
+                for t in self.tasks
+            ],
+            "runs": {
+                r.name: {
+                    "task": r.task.name,
+                    "agent": r.agent,
+                    "seed": r.seed,
+                    "source": r.source,
+                    "config": r.config.to_json(),
+                }
+                for r in self.runs
+            },
+        }
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_json(), indent=2) + "\n")
+        tmp.replace(path)
+
+
+def load_grid(path: Path) -> Grid:
+    """Read and check the grid file at ``path``; a GridError names what is wrong."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise GridError(path, "", f"cannot read the grid file: {e.strerror or e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise GridError(path, "", f"not valid TOML: {e}") from e
+    _known_keys(path, "", data, GRID_KEYS)
+    header = _table(path, "grid", data.get("grid", {}))
+    _known_keys(path, "grid", header, ("agents", "seeds", "name"))
+    agents = _string_list(path, "grid.agents", header.get("agents", list(AGENTS)))
+    for i, agent in enumerate(agents):
+        if agent not in AGENTS:
+            raise GridError(
+                path, f"grid.agents[{i}]", f"unknown agent {agent!r}; known: {', '.join(AGENTS)}"
+            )
+    seeds = header.get("seeds", [0])
+    if not isinstance(seeds, list) or not all(_is_int(s) and s >= 0 for s in seeds):
+        raise GridError(path, "grid.seeds", f"expected a list of seeds >= 0, not {seeds!r}")
+    for key, values in (("grid.agents", agents), ("grid.seeds", seeds)):
+        if len(set(values)) != len(values):
+            raise GridError(
+                path, key, f"names a value twice, so two runs would share a name: {values}"
+            )
+    name = header.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise GridError(path, "grid.name", f"expected a non-empty string, not {name!r}")
+    common = _train_flags(path, "train", data.get("train", {}))
+    try:  # a flag of the whole grid out of range is named where it is written
+        TrainConfig(**common)
+    except ValueError as e:
+        raise GridError(path, f"train.{_field_of(e)}", str(e)) from e
+    tasks_table = _table(path, "tasks", data.get("tasks", {}))
+    if not tasks_table:
+        raise GridError(path, "tasks", "the grid has no tasks")
+    tasks = [_task(path, name_, spec, common) for name_, spec in tasks_table.items()]
+    by_name = {t.name: t for t in tasks}
+    for t in tasks:
+        if t.source is None:
+            continue
+        key = f"tasks.{t.name}.from"
+        if t.source not in by_name:
+            raise GridError(path, key, f"{t.source!r} is not a task of this grid")
+        if by_name[t.source].domain != t.domain:
+            raise GridError(
+                path, key, f"a {by_name[t.source].domain} task cannot start a {t.domain} task"
+            )
+    ordered = _sources_first(path, tasks, by_name)
+    runs: list[GridRun] = []
+    configs: dict[str, TrainConfig] = {}
+    for t in ordered:
+        for agent in agents:
+            for seed in seeds:
+                config = _config(path, t, agent, int(seed))
+                run = GridRun(t, agent, int(seed), config)
+                if run.source is not None:
+                    run = dataclasses.replace(
+                        run, config=transfer_config(config, configs[run.source], t.train)
+                    )
+                configs[run.name] = run.config
+                runs.append(run)
+    return Grid(path, name, tuple(ordered), tuple(runs))
+
+
+def _task(path: Path, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
+    where = f"tasks.{name}"
+    spec = _table(path, where, spec)
+    _known_keys(path, where, spec, TASK_KEYS)
+    for key in ("domain", "task", "steps"):
+        if key not in spec:
+            raise GridError(path, f"{where}.{key}", "missing")
+    domain, task = spec["domain"], spec["task"]
+    if not isinstance(domain, str):
+        raise GridError(path, f"{where}.domain", f"expected a string, not {domain!r}")
+    if not isinstance(task, str | int) or isinstance(task, bool):
+        raise GridError(path, f"{where}.task", f"expected a string, not {task!r}")
+    from hdreprel.envs.presets import task_preset  # gymnasium, not torch
+
+    try:
+        preset = task_preset(domain, task)
+    except ValueError as e:
+        key = "domain" if "domain" in str(e).split(";")[0] else "task"
+        raise GridError(path, f"{where}.{key}", str(e)) from e
+    steps = spec["steps"]
+    if not _is_int(steps) or steps < 1:
+        raise GridError(path, f"{where}.steps", f"expected a step count >= 1, not {steps!r}")
+    source = spec.get("from")
+    if source is not None and not isinstance(source, str):
+        raise GridError(path, f"{where}.from", f"expected a task name, not {source!r}")
+    texts = {}
+    for key, default in (("figure", domain), ("panel", name), ("why", "")):
+        value = spec.get(key, default)
+        if not isinstance(value, str):
+            raise GridError(path, f"{where}.{key}", f"expected a string, not {value!r}")
+        texts[key] = value
+    zero_shot = None
+    if "zero_shot" in spec:
+        zero_shot = _zero_shot(path, f"{where}.zero_shot", spec["zero_shot"], preset.kwargs)
+    flags = {**common, **_train_flags(path, f"{where}.train", spec.get("train", {}))}
+    return GridTask(
+        name, domain, preset.task, int(steps), source, texts["figure"], texts["panel"],
+        texts["why"], flags, zero_shot,
+    )  # fmt: skip
+
+
+def _zero_shot(path: Path, where: str, spec: Any, env_kwargs: Mapping[str, Any]) -> ZeroShot:
+    spec = _table(path, where, spec)
+    _known_keys(path, where, spec, ZERO_SHOT_KEYS)
+    if "passengers" not in env_kwargs:
+        raise GridError(path, where, "only tasks whose environment takes passengers have one")
+    passengers = spec.get("passengers", [])
+    if (
+        not isinstance(passengers, list)
+        or not passengers
+        or not all(_is_int(p) and p >= 1 for p in passengers)
+    ):
+        raise GridError(
+            path, f"{where}.passengers", f"expected a list of counts >= 1, not {passengers!r}"
+        )
+    episodes = spec.get("episodes", 100)
+    if not _is_int(episodes) or episodes < 1:
+        raise GridError(path, f"{where}.episodes", f"expected a count >= 1, not {episodes!r}")
+    return ZeroShot(tuple(int(p) for p in passengers), int(episodes))
+
+
+def _config(path: Path, task: GridTask, agent: str, seed: int) -> TrainConfig:
+    try:
+        return TrainConfig.for_domain(
+            task.domain, task=task.task, agent=agent, seed=seed, steps=task.steps, **task.train
+        )
+    except ValueError as e:
+        name = _field_of(e)
+        key = f"tasks.{task.name}.train.{name}" if name in task.train else f"tasks.{task.name}"
+        raise GridError(path, key, str(e)) from e
+
+
+def _field_of(error: ValueError) -> str:
+    """The field a TrainConfig range error names ("config lr=-1.0 is out of range: ...")."""
+    text = str(error)
+    return text.split()[1].split("=")[0] if text.startswith("config ") else ""
+
+
+def _train_flags(path: Path, where: str, table: Any) -> dict[str, Any]:
+    """A ``train`` table checked against TrainConfig's fields: known names, right types."""
+    table = _table(path, where, table)
+    known = {f.name: f for f in fields(TrainConfig)}
+    flags: dict[str, Any] = {}
+    for key, value in table.items():
+        name = key.replace("-", "_")
+        if name in SET_BY_GRID:
+            raise GridError(
+                path, f"{where}.{key}", "is set by the grid itself (tasks, grid.agents, grid.seeds)"
+            )
+        if name not in known:
+            raise GridError(
+                path, f"{where}.{key}", "unknown train flag (see hdreprel train --help)"
+            )
+        flags[name] = _typed(path, f"{where}.{key}", value, known[name].default)
+    return flags
+
+
+def _typed(path: Path, key: str, value: Any, default: Any) -> Any:
+    """``value`` as the type of the field whose default is ``default``, or a GridError."""
+    kind = type(default)
+    ok: bool
+    if kind is bool:
+        ok = isinstance(value, bool)
+    elif kind is int:
+        ok = _is_int(value)
+    elif kind is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        value = float(value) if ok else value
+    elif kind is tuple:
+        ok = isinstance(value, list) and all(_is_int(v) for v in value)
+        value = tuple(value) if ok else value
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        expected = {bool: "true or false", int: "an integer", float: "a finite number"}.get(
+            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
+        )
+        raise GridError(path, key, f"expected {expected}, not {value!r}")
+    return value
+
+
+def _sources_first(
+    path: Path, tasks: list[GridTask], by_name: dict[str, GridTask]
+) -> list[GridTask]:
+    """The tasks in file order, except that a task comes after the task it starts from."""
+    ordered: list[GridTask] = []
+    placing: set[str] = set()
+
+    def place(task: GridTask) -> None:
+        if task in ordered:
+            return
+        if task.name in placing:
+            raise GridError(path, f"tasks.{task.name}.from", "the +T sources form a cycle")
+        placing.add(task.name)
+        if task.source is not None:
+            place(by_name[task.source])
+        ordered.append(task)
+
+    for task in tasks:
+        place(task)
+    return ordered
+
+
+def _known_keys(path: Path, where: str, table: dict[str, Any], known: tuple[str, ...]) -> None:
+    for key in table:
+        if key not in known:
+            full = f"{where}.{key}" if where else key
+            raise GridError(path, full, f"unknown key; expected one of {', '.join(known)}")
+
+
+def _table(path: Path, key: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise GridError(path, key, f"expected a table, not {value!r}")
+    return value
+
+
+def _string_list(path: Path, key: str, value: Any) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
+        raise GridError(path, key, f"expected a non-empty list of names, not {value!r}")
+    return value
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)

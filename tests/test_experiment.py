@@ -1,0 +1,230 @@
+"""Experiment grids: every bad grid file, and the smoke grid through a real local Ray cluster,
+killed, interrupted and resumed."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hdreprel.cli import EXIT_BAD_INPUT, main
+from hdreprel.config import TrainConfig
+from hdreprel.experiment import check_address
+from hdreprel.grid import GridError, load_grid
+
+ROOT = Path(__file__).resolve().parents[1]
+
+GOOD = """
+[grid]
+agents = ["hdreprel", "dqn"]
+seeds = [0, 1]
+
+[train]
+eval_every = 500
+
+[tasks.t1]
+domain = "taxi"
+task = "1"
+steps = 2000
+zero_shot = { passengers = [2, 3], episodes = 5 }
+
+[tasks.t2]
+from = "t1"
+domain = "taxi"
+task = "2"
+steps = 1000
+[tasks.t2.train]
+lr = 0.0005
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "grid.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_grid_file_gives_one_run_per_task_agent_and_seed(tmp_path: Path) -> None:
+    grid = load_grid(write(tmp_path, GOOD))
+    assert [r.name for r in grid.runs] == [
+        "t1/hdreprel-s0", "t1/hdreprel-s1", "t1/dqn-s0", "t1/dqn-s1",
+        "t2/hdreprel-s0", "t2/hdreprel-s1", "t2/dqn-s0", "t2/dqn-s1",
+    ]  # fmt: skip
+    first, transfer = grid.run("t1/dqn-s1"), grid.run("t2/dqn-s1")
+    assert first.config == TrainConfig(
+        domain="taxi", task="1", agent="dqn", seed=1, steps=2000, eval_every=500
+    )
+    assert transfer.source == "t1/dqn-s1"
+    # the task's own flags on top of the grid's, and exploration goes on from the source's end
+    assert transfer.config.lr == 0.0005 and transfer.config.eval_every == 500
+    assert transfer.config.epsilon_start == pytest.approx(first.config.epsilon(2000))
+    assert grid.tasks[0].zero_shot is not None and grid.tasks[0].zero_shot.passengers == (2, 3)
+
+
+def test_a_task_named_before_its_source_runs_after_it(tmp_path: Path) -> None:
+    text = GOOD.replace(
+        "[tasks.t1]",
+        "[tasks.t0]\nfrom = 't1'\ndomain = 'taxi'\ntask = '3'\nsteps = 5\n\n[tasks.t1]",
+    )
+    assert [t.name for t in load_grid(write(tmp_path, text)).tasks] == ["t1", "t0", "t2"]
+
+
+@pytest.mark.parametrize(
+    ("change", "key", "says"),
+    [
+        (('task = "1"', 'task = "9"'), "tasks.t1.task", "unknown taxi task '9'"),
+        (
+            ('domain = "taxi"\ntask = "1"', 'domain = "tax"\ntask = "1"'),
+            "tasks.t1.domain",
+            "unknown domain",
+        ),
+        (('"hdreprel", "dqn"', '"hdreprel", "ppo"'), "grid.agents[1]", "unknown agent 'ppo'"),
+        (("eval_every = 500", "eval_evry = 500"), "train.eval_evry", "unknown train flag"),
+        (("lr = 0.0005", 'batch_size = "x"'), "tasks.t2.train.batch_size", "expected an integer"),
+        (("lr = 0.0005", "lr = inf"), "tasks.t2.train.lr", "expected a finite number"),
+        (("lr = 0.0005", "lr = -1"), "tasks.t2.train.lr", "out of range"),
+        (("eval_every = 500", "gamma = 2"), "train.gamma", "out of range"),
+        (("eval_every = 500", "seed = 3"), "train.seed", "set by the grid"),
+        (('from = "t1"', 'from = "t9"'), "tasks.t2.from", "'t9' is not a task of this grid"),
+        (("seeds = [0, 1]", "seeds = [0, 1, 0]"), "grid.seeds", "two runs would share a name"),
+        (("steps = 1000", "steps = 0"), "tasks.t2.steps", "expected a step count >= 1"),
+        (("steps = 1000", "stepz = 1000"), "tasks.t2.stepz", "unknown key"),
+        (
+            ("episodes = 5", "episodes = 5, passengerz = 1"),
+            "tasks.t1.zero_shot.passengerz",
+            "unknown key",
+        ),
+    ],
+)
+def test_every_mistake_names_the_file_and_the_key(
+    tmp_path: Path, change: tuple[str, str], key: str, says: str
+) -> None:
+    assert change[0] in GOOD
+    path = write(tmp_path, GOOD.replace(change[0], change[1], 1))
+    with pytest.raises(GridError) as caught:
+        load_grid(path)
+    assert caught.value.key == key
+    assert str(caught.value).startswith(f"{path}: {key}: ") and says in str(caught.value)
+
+
+def test_a_duplicate_task_and_broken_toml_name_the_line(tmp_path: Path) -> None:
+    path = write(tmp_path, GOOD + "\n[tasks.t1]\ndomain = 'taxi'\n")
+    with pytest.raises(GridError, match=r"grid.toml: not valid TOML: .*line 2[0-9]"):
+        load_grid(path)
+
+
+def test_zero_shot_needs_an_environment_with_passengers(tmp_path: Path) -> None:
+    text = GOOD.replace('domain = "taxi"\ntask = "1"', 'domain = "craftworld"\ntask = "make_bread"')
+    text = text.replace('from = "t1"\n', "")
+    with pytest.raises(GridError, match=r"tasks\.t1\.zero_shot: only tasks whose environment"):
+        load_grid(write(tmp_path, text))
+
+
+def test_the_shipped_grids_are_valid() -> None:
+    paper = load_grid(ROOT / "experiments" / "paper.toml")
+    assert len(paper.runs) == 80 and {r.seed for r in paper.runs} == {0, 1, 2, 3, 4}
+    assert paper.run("taxi-2to3/dqn-s4").source == "taxi-1to2/dqn-s4"
+    assert all(t.why for t in paper.tasks)  # every budget says why
+    smoke = load_grid(ROOT / "experiments" / "smoke.toml")
+    assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 8
+
+
+def test_an_unreachable_cluster_is_one_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t0 = time.monotonic()
+    with pytest.raises(ConnectionError, match=r"cannot reach a Ray cluster at 127\.0\.0\.1:9"):
+        check_address("127.0.0.1:9")
+    with pytest.raises(ConnectionError, match="not host:port"):
+        check_address("nowhere")
+    status = main(["experiment", str(write(tmp_path, GOOD)), "--out", str(tmp_path / "runs"),
+                   "--address", "ray://127.0.0.1:9", "--quiet"])  # fmt: skip
+    assert status == EXIT_BAD_INPUT and "cannot reach a Ray cluster" in capsys.readouterr().err
+    assert time.monotonic() - t0 < 20 and not (tmp_path / "runs").exists()
+
+
+# --- the smoke grid on a real local Ray cluster ---------------------------------------------
+
+
+def _children(folder: Path) -> list[int]:
+    """The pids of `hdreprel train` processes training into ``folder``."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"train" in argv and str(folder).encode() in argv:
+            pids.append(int(proc.name))
+    return pids
+
+
+def _wait_for(condition: object, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():  # type: ignore[operator]
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _steps(folder: Path) -> list[int]:
+    with open(folder / "metrics.csv", newline="") as f:
+        return [int(r["step"]) for r in csv.DictReader(f)]
+
+
+def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path: Path) -> None:
+    out, results = tmp_path / "runs", tmp_path / "results"
+    command = [sys.executable, "-m", "hdreprel.cli", "experiment",
+               str(ROOT / "experiments" / "smoke.toml"), "--out", str(out),
+               "--results", str(results), "--quiet"]  # fmt: skip
+    env = {**os.environ, "RAY_ADDRESS": ""}
+    grid = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        # one run is killed outright once it has a checkpoint ...
+        killed = out / "taxi-1" / "hdreprel-s0"
+        _wait_for(lambda: (killed / "checkpoints" / "latest.pt").exists(), 240, "a checkpoint")
+        for pid in _children(killed):
+            os.kill(pid, signal.SIGKILL)
+        # ... and once another run is training, the grid gets Ctrl-C
+        training = out / "taxi-1" / "dqn-s0" / "metrics.csv"  # written inside the loop
+        _wait_for(training.exists, 240, "a dqn run in its training loop")
+        grid.send_signal(signal.SIGINT)
+        _, err = grid.communicate(timeout=240)
+    finally:
+        grid.kill()
+    assert grid.returncode == 130, err
+    assert "failed taxi-1/hdreprel-s0: train exited with status -9" in err
+    assert f"log: {out}/taxi-1/hdreprel-s0.log" in err
+    assert "run the same command again to resume" in err
+    interrupted = out / "taxi-1" / "dqn-s0"
+    assert (interrupted / "checkpoints" / "latest.pt").exists()
+    assert not (interrupted / "summary.json").exists()
+    assert not _children(out)  # nothing left running
+
+    again = subprocess.run(command, stderr=subprocess.PIPE, text=True, env=env, timeout=600)
+    assert again.returncode == 0, again.stderr
+    grid_file = load_grid(ROOT / "experiments" / "smoke.toml")
+    for run in grid_file.runs:
+        folder = out / run.name
+        assert json.loads((folder / "summary.json").read_text())["step"] == run.config.steps
+        assert _steps(folder) == list(range(0, run.config.steps + 1, 500))  # none twice
+        assert TrainConfig.load(folder / "config.json") == run.config
+        kept = sorted(p.name for p in (results / run.name).iterdir())
+        expected = ["config.json", "metrics.csv", "summary.json"]
+        assert kept == sorted(expected + (["zero_shot.json"] if run.task.zero_shot else []))
+    assert "--resume" in (out / "taxi-1" / "hdreprel-s0.log").read_text()
+    zero_shot = json.loads((results / "taxi-1" / "dqn-s1" / "zero_shot.json").read_text())
+    assert [r["passengers"] for r in zero_shot["results"]] == [2, 3]
+    assert all(r["episodes"] == 5 for r in zero_shot["results"])
+
+    # a third time, everything is finished: nothing runs
+    third = subprocess.run(command, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
+    assert third.returncode == 0 and "8 finished of 8 runs" in third.stderr
