@@ -1,0 +1,139 @@
+"""The grid report on fixture run folders: the table's values, the runs it leaves out, the
+figures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from hdreprel.cli import main
+from hdreprel.grid import load_grid
+from hdreprel.report import improvement, interval, read_results, results_markdown
+
+GRID = """
+[grid]
+agents = ["hdreprel", "dqn"]
+seeds = [0, 1, 2]
+
+[train]
+eval_every = 500
+
+[tasks.t1]
+domain = "taxi"
+task = "1"
+steps = 2000
+figure = "taxi"
+panel = "task 1"
+zero_shot = { passengers = [2, 3], episodes = 10 }
+
+[tasks.t2]
+from = "t1"
+domain = "taxi"
+task = "2"
+steps = 2000
+figure = "taxi"
+panel = "task 2"
+"""
+
+SUCCESS = {  # greedy success at steps 0, 500, ..., 2000
+    "t1/hdreprel-s0": [0, 0.5, 1.0, 1.0, 1.0],  # >= 95% at 1K, area 0.75
+    "t1/hdreprel-s1": [0, 0, 0.5, 0.95, 1.0],  # at 1.5K, area 0.4875
+    "t1/hdreprel-s2": [0, 0, 0, 0, 0.9],  # never, area 0.1125
+    "t1/dqn-s0": [0, 0, 0, 0, 0],
+    "t1/dqn-s1": [0, 0, 0, 0, 0],
+    "t1/dqn-s2": [0, 0, 0, 0, 0],  # trained with another lr: not counted
+    "t2/hdreprel-s0": [1, 1, 1, 1, 1],
+    "t2/hdreprel-s1": [1, 0.5, 1, 1, 1],
+    "t2/hdreprel-s2": [1, 1, 1, 1, 1],
+}  # t2/dqn-*: never run
+
+
+@pytest.fixture(scope="module")
+def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp_path = tmp_path_factory.mktemp("grid")
+    (tmp_path / "grid.toml").write_text(GRID)
+    grid = load_grid(tmp_path / "grid.toml")
+    root = tmp_path / "results"
+    grid.save(root / "grid.json")
+    for run in grid.runs:
+        if run.name not in SUCCESS:
+            continue
+        folder = root / run.name
+        folder.mkdir(parents=True)
+        config = run.config
+        if run.name == "t1/dqn-s2":
+            config = dataclasses.replace(config, lr=0.002)
+        config.save(folder / "config.json")
+        rows = ["step,episodes,eval_return,eval_success"]
+        rows += [f"{500 * i},{i},{10 * s - 5},{s}" for i, s in enumerate(SUCCESS[run.name])]
+        (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
+        (folder / "summary.json").write_text(json.dumps({"step": 2000}))
+        if run.task.name == "t1":
+            results = [{"passengers": 2, "success_rate": 1.0 if run.agent == "hdreprel" else 0.0}]
+            results.append(
+                {"passengers": 3, "success_rate": 0.9}
+                if run.agent == "hdreprel"
+                else {"passengers": 3, "error": "does not fit"}
+            )
+            (folder / "zero_shot.json").write_text(json.dumps({"results": results}))
+    return root
+
+
+@pytest.fixture(scope="module")
+def text(grid_folder: Path) -> str:
+    return results_markdown(read_results(grid_folder))
+
+
+def test_the_table_holds_each_task_and_agent(text: str) -> None:
+    rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in text.splitlines()
+            if line.startswith("| t")}  # fmt: skip
+    final = interval([1.0, 1.0, 0.9])
+    area = interval([0.75, 0.4875, 0.1125])
+    first = interval([1000, 1500, 2000])  # the seed that never gets there, at its budget
+    assert final[0] == pytest.approx(0.9667, abs=1e-4) and area[0] == pytest.approx(0.45)
+    assert first[1] <= 1500 <= first[2]
+    ours = rows[("t1", "HDRePReL")]
+    assert "| 3 | 1K, 1.5K, never |" in ours
+    assert f"≥ 1.5K [{first[1] / 1000:g}K, {first[2] / 1000:g}K]" in ours
+    assert f"| {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}] |" in ours
+    assert f"| {area[0]:.2f} [{area[1]:.2f}, {area[2]:.2f}] |" in ours
+    assert "| t1 | DQN | 2 | never, never | ≥ 2K | 0.00 | 0.00 |" in text  # seed 2 left out
+    assert "| t2 | DQN | 0 | - |" in text
+    # HDRePReL's areas all beat the baseline's: P(improvement) = 1 in every resample
+    assert improvement([0.75, 0.4875, 0.1125], [0.0, 0.0]) == (1.0, 1.0, 1.0)
+    assert "| t1 | 1.00 | 3 vs 2 | HDRePReL ahead |" in text
+
+
+def test_runs_of_another_config_or_unfinished_are_listed_not_counted(text: str) -> None:
+    assert "- `t1/dqn-s2`: another config: lr 0.002 (the grid: 0.001)" in text
+    assert "- `t2/dqn-s0`: not run yet" in text
+    assert "8 of 12 runs are finished and counted" in text
+
+
+def test_zero_shot_and_transfer_are_reported(text: str) -> None:
+    assert "| HDRePReL | 3 | 1.00 | 0.90 |" in text
+    assert "| DQN | 2 | 0.00 | cannot take them (its input has fewer slots) |" in text
+    assert "- HDRePReL trained on t1, zero-shot on 3 passengers: 0.90." in text
+    start = "HDRePReL +T starts at 1.00"
+    assert f"- t2: {start}, area " in text and "(from scratch on" not in text.split(start)[1][:60]
+
+
+def test_report_writes_the_figures_and_results(
+    grid_folder: Path, tmp_path: Path, text: str
+) -> None:
+    docs = tmp_path / "docs"
+    assert main(["report", str(grid_folder), "--out", str(docs)]) == 0
+    figure = docs / "figures" / "taxi.png"
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 10_000
+    # the same runs, the same report, to the byte (the bootstrap is seeded)
+    assert (docs / "results.md").read_text() == text
+
+
+def test_report_of_a_folder_without_a_grid(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["report", str(tmp_path)]) == 2
+    assert "holds no grid.json" in capsys.readouterr().err
