@@ -128,7 +128,7 @@ def execute(spec: RunSpec, source: Outcome | None = None) -> Outcome:
             folder.rename(aside)
             _note(log, f"{folder} stopped before its first checkpoint; moved to {aside}")
         if state != "finished":
-            argv = ["train", "--out", spec.folder, "--quiet"]
+            argv = ["train", "--out", spec.folder]  # its progress lines feed the grid's bar
             if state == "interrupted":
                 argv += ["--resume", "--steps", str(config.steps)]
             else:
