@@ -113,6 +113,16 @@ def _summary_step(path: Path) -> int:
 def execute(spec: RunSpec, source: Outcome | None = None) -> Outcome:
     """Train (or resume) one run, then evaluate it zero-shot; never raises for a run that
     fails, except KeyboardInterrupt (Ray's cancel), after the child has checkpointed."""
+    # Ray's cancel raises KeyboardInterrupt through Python's SIGINT handler, which a worker
+    # lacks when the grid was started with SIGINT ignored (`hdreprel experiment ... &`)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return _execute(spec, source)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _execute(spec: RunSpec, source: Outcome | None) -> Outcome:
     if source is not None and source.status != "finished":
         return Outcome(spec.name, "skipped", f"its source {source.name} is {source.status}")
     folder, log_path = Path(spec.folder), Path(spec.log)
@@ -263,6 +273,9 @@ def run_grid(
 
     address = address or os.environ.get("RAY_ADDRESS") or None
     check_address(address)
+    # a local cluster's workers run at Ray's niceness 15 unless told otherwise; the runs are
+    # the job here, and at 15 any other load on the machine starved them (30 steps/s)
+    os.environ.setdefault("RAY_worker_niceness", "0")
     out = out.resolve()
     grid.save(out / "grid.json")
     if results is not None:
