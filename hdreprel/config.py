@@ -33,7 +33,7 @@ DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
     "craftworld": {"bound_targets": True, "gamma": 0.95},
 }
 """Each domain's departures from the defaults, for new runs (``TrainConfig.for_domain``, the
-CLI): the values its results were measured with (README, Results)."""
+CLI): the values its results were measured with (docs/history.md)."""
 
 
 def _f(default: Any, help: str) -> Any:
@@ -57,10 +57,10 @@ class TrainConfig:
     seed: int = _f(0, "seed of python, numpy, torch and the environment")
     # --- learning (paper Table I where it speaks) ---
     lr: float = _f(
-        1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see README)"
+        1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see docs/design.md)"
     )
     gamma: float = _f(
-        0.99, "discount factor (the paper's; Craftworld's preset differs: see README, Craftworld)"
+        0.99, "discount factor (the paper's; Craftworld's preset differs: see docs/history.md)"
     )
     batch_size: int = _f(128, "minibatch size of an update")
     buffer_size: int = _f(100_000, "replay capacity, per option agent")
@@ -83,13 +83,13 @@ class TrainConfig:
     bound_targets: bool = _f(
         False,
         "clip the TD targets at the largest terminal reward stored while no non-terminal one "
-        "exceeds 0 (no return can be larger then; see README, Craftworld)",
+        "exceeds 0 (no return can be larger then; see docs/design.md)",
     )
     update_dtype: str = _f(
         "auto",
         "dtype of the updates' matrix products: float32, bfloat16 (the Q-value head, the loss "
         "and Adam stay float32), or auto: bfloat16 where the CPU has AMX units, else float32; "
-        "config.json records which (see README, Benchmarks)",
+        "config.json records which (see docs/benchmarks.md)",
     )
     # --- batch-mode cadence and exploration (the paper gives none) ---
     collect_steps: int = _f(100, "environment steps collected between two training phases")
@@ -107,36 +107,36 @@ class TrainConfig:
     mask_noops: bool = _f(
         True,
         "greedy actions only among those the environment's info['action_mask'] says change "
-        "the state (no walking into walls, no pick with nothing to pick; see README)",
+        "the state (no walking into walls, no pick with nothing to pick; see docs/design.md)",
     )
     epsilon_start: float = _f(1.0, "initial exploration rate")
     epsilon_end: float = _f(
-        0.1, "final exploration rate (0.05 left whole depot pairs unlearned; see README)"
+        0.1, "final exploration rate (0.05 left whole depot pairs unlearned; see docs/design.md)"
     )
     epsilon_decay_steps: int = _f(50_000, "environment steps of linear epsilon decay")
     option_step_limit: int = _f(100, "steps an option may run before the executor replans")
     all_groundings: bool = _f(
         True,
         "also learn each lifted option from every step as its other applicable groundings "
-        "would have seen it (one-step transitions; see README)",
+        "would have seen it (one-step transitions; see docs/design.md)",
     )
     argument_marks: bool = _f(
         True,
         "end each option's input with a 0/1 per field its argument-free templates select, 1 "
         "where the field is the argument's (Craftworld's go_to reads every object: which one "
-        "is X; taxi has none; observation:option_argument_marks/4, see README)",
+        "is X; taxi has none; observation:option_argument_marks/4, see docs/design.md)",
     )
     hindsight: int = _f(
         4,
         "hindsight subgoals per step of an option whose domain file allows them (Craftworld's "
         "go_to: each cell the agent reached later in the run, as where its target lay; "
-        "observation:option_hindsight/6, see README); 0: off",
+        "observation:option_hindsight/6, see docs/design.md); 0: off",
     )
     ground_latents: bool = _f(
         True,
         "train a grounding network on the latent facts of training steps (where the taxi or "
         "the agent is); options with the img: literal, and the baseline, get its reading of "
-        "the image as input (see README)",
+        "the image as input (see docs/design.md)",
     )
     grounding_every: int = _f(8, "environment steps per update of the grounding network")
     grounding_lr: float = _f(3e-3, "Adam learning rate of the grounding network")
@@ -284,7 +284,7 @@ def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[st
 
     Restarting at ε = 1 on fresh buffers made a transferred taxi agent that succeeds
     zero-shot fall to 0.05 within 5K steps: the curve then measured the restart, not the
-    transfer (README, Training).
+    transfer (docs/design.md, Transfer).
     """
     if "epsilon_start" in given:
         return config

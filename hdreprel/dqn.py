@@ -88,7 +88,7 @@ UPDATE_DTYPES = ("float32", "bfloat16")
 
 def native_bfloat16() -> bool:
     """Whether this CPU multiplies bfloat16 matrices in hardware (Intel AMX tiles), where a
-    bfloat16 update is the faster one (README, Benchmarks)."""
+    bfloat16 update is the faster one (docs/benchmarks.md)."""
     probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
     return bool(probe()) if probe is not None else False
 

@@ -3,7 +3,7 @@
 The paper lets the CNN embedding stand for an option's ``img:`` literals and learns it from
 the TD error alone. On Craftworld that is not enough: go_to(X) must compare the agent's cell,
 which only the image shows, with X's cell in the vector, and TD learning never found the
-agent in the embedding precisely enough (README, "Results"). The facts that the executor
+agent in the embedding precisely enough (docs/history.md). The facts that the executor
 reads anyway during training say where the agent is, so a small network can learn it by
 supervision: the domain file declares what (``latent_field/1``, a cell codec per latent
 fact), ``LatentGrounder`` learns to classify the cell of each latent fact from the image,
@@ -43,7 +43,7 @@ class GroundingNetwork(nn.Module):
     the same weights at every pixel, so it finds the taxi or the agent wherever it stands on
     whatever map. The Q-networks' CNN (Table I) flattens positions into features; trained to
     classify the cell it learned the maps it had seen rather than the pixel (measured:
-    README, "Grounding the latent facts"). A cell field's scale must be the image's height
+    docs/design.md, "Grounding the latent facts"). A cell field's scale must be the image's height
     and width: one pixel per cell. A field's cell is classified over all pixels at once (a
     misfiring pixel then competes with the true one instead of adding to a row's or a
     column's score); "absent" has a learned logit of its own.
@@ -97,7 +97,7 @@ class LatentGrounder:
     supported. The *latent vector* that options read has, per field, a one-hot row and a
     one-hot column (``2 * scale`` entries, all zero where the fact holds nowhere): a cell as
     an index, not as two scalars, which is what the Q-networks learn from fastest (measured:
-    README, "Grounding the latent facts"). ``capacity`` examples are kept in a ring, images
+    docs/design.md, "Grounding the latent facts"). ``capacity`` examples are kept in a ring, images
     as the replay buffers keep them (uint8 codes ``value * image_scale``, exact or refused);
     ``update`` draws ``batch_size`` of them uniformly with the caller's generator.
     """

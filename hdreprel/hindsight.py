@@ -3,7 +3,7 @@
 
 Craftworld's go_to(X) earns t_R only on the step that reaches X; a random walk on a 10x10 map
 does so on well under 1% of its steps, and the subgoal transitions were too rare for the
-network ever to learn them (README, "Results"). Where the domain file allows it
+network ever to learn them (docs/history.md). Where the domain file allows it
 (``observation:option_hindsight/6``: beta pairs the agent's latent cell with the option
 argument's cell, and the argument's cell steers nothing), a finished run of the option is
 replayed with the argument moved: for step t and a later step j of the run, the argument's
@@ -19,7 +19,7 @@ environment paid the last time the option really reached its subgoal under that 
 (the environments are deterministic: -1 + 30, always); until the option has done so once,
 such states are not replayed for it. Paying t_R + R there instead taught the option two
 values for one input; replaying only the steps that miss the cell left the values next to it
-anchored by nothing, and a run diverged (README, "Results").
+anchored by nothing, and a run diverged (docs/history.md).
 
 The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
 itself first: no random numbers, so a run stays a function of its seed. They go in turn to
