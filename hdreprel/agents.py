@@ -275,6 +275,9 @@ class HDRePReLAgent:
         self.groundings: dict[str, Option] = {}  # the option each learner was first made for
         self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
         self._transfer: dict[str, dict[str, Any]] = {}
+        self.untrained: set[str] = set()
+        """Lifted options that started without networks although others were given (a
+        checkpoint from a run in which they never ran)."""
         self._pending: (
             tuple[Option, npt.NDArray[np.float32] | None, npt.NDArray[np.float32]] | None
         ) = None
@@ -306,6 +309,8 @@ class HDRePReLAgent:
             dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim)
             if lifted in self._transfer:
                 dqn.load_networks_from(self._transfer[lifted])
+            elif self._transfer:
+                self.untrained.add(lifted)
             buffer = ReplayBuffer(self.config.buffer_size, image, spec.vector_dim)
             self.learners[lifted] = _Learner(dqn, buffer, spec.uses_image, self.config.n_step)
             self.groundings[lifted] = option

@@ -12,8 +12,8 @@
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
 file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with
-problems, 4 an unusable run or checkpoint, 130/143 training stopped by SIGINT/SIGTERM (a
-checkpoint was saved).
+problems, 4 an unusable run, run folder or checkpoint, 5 training diverged (summary.json
+records it), 130/143 training stopped by SIGINT/SIGTERM (a checkpoint was saved).
 The JSON output is described in README.md ("JSON output") and kept stable.
 """
 
@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +35,7 @@ from hdreprel.config import (
     config_from_arguments,
     transfer_config,
 )
-from hdreprel.errors import CheckpointError, TrainingInterrupted
+from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.prolog import (
     Domain,
     DomainLoadError,
@@ -49,6 +51,7 @@ EXIT_NO_PLAN = 1
 EXIT_BAD_INPUT = 2
 EXIT_DOMAIN = 3
 EXIT_RUN = 4
+EXIT_FAILED = 5
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -83,7 +86,12 @@ def _parser() -> argparse.ArgumentParser:
     abstraction.add_argument("--json", action="store_true", help="print JSON")
 
     train = sub.add_parser("train", help="train an agent (HDRePReL or the DQN baseline)")
-    train.add_argument("--out", type=Path, required=True, help="the run folder")
+    train.add_argument("--out", type=_run_folder, required=True, help="the run folder")
+    train.add_argument(
+        "--restart",
+        action="store_true",
+        help="move the run in --out aside (to --out.old-<time>) and start a new one there",
+    )
     train.add_argument(
         "--resume",
         action="store_true",
@@ -161,6 +169,12 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_folder(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("a run folder must be named (it is empty)")
+    return Path(text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hdreprel`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -177,6 +191,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "plan":
             return _plan(domain, args)
         return _abstraction(domain, args)
+    except RunFinished as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return 0
+    except TrainingDiverged as e:
+        print(f"hdreprel: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:  # before training installed its own handlers
+        print("\nhdreprel: interrupted before training started", file=sys.stderr)
+        return 128 + signal.SIGINT
     except TrainingInterrupted as e:
         print(
             f"\nhdreprel: {e}; continue with: hdreprel train --out {e.checkpoint.parents[1]} "
@@ -302,6 +325,8 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from hdreprel.train import RunFolder, train
 
+    if args.resume and args.restart:
+        raise ValueError("--resume continues a run and --restart starts it again: give one")
     if args.resume:
         if args.transfer is not None:
             raise ValueError("--resume continues a run; it cannot also start --from another")
@@ -322,6 +347,8 @@ def _train(args: argparse.Namespace) -> int:
             )
         config = config_from_arguments(args, TrainConfig.load(folder.config_file))
     else:
+        if args.restart:
+            _move_aside(args.out)
         config = config_from_arguments(args)
         source = None if args.transfer is None else args.transfer / "config.json"
         if source is not None and source.exists():  # else train() says there is no run
@@ -337,6 +364,20 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _move_aside(folder: Path) -> None:
+    """``--restart``: the old run keeps its files, under a new name beside it (never while
+    another process trains it)."""
+    from hdreprel.train import RunFolder
+
+    if not folder.exists():
+        return
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+    aside = folder.with_name(f"{folder.name}.old-{stamp}")
+    with RunFolder(folder).locked():
+        folder.rename(aside)
+    print(f"hdreprel: moved the old {folder} to {aside}", file=sys.stderr)
+
+
 def _eval(args: argparse.Namespace) -> int:
     from hdreprel.train import evaluate, load_run
 
@@ -350,6 +391,12 @@ def _eval(args: argparse.Namespace) -> int:
     config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, **overrides)
     mask_noops = config.mask_noops if args.mask_noops is None else args.mask_noops
     result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
+    for lifted in sorted(getattr(agent, "untrained", ())):
+        print(
+            f"hdreprel: note: {lifted} has no network in the checkpoint (it never ran in "
+            "training) and acted untrained",
+            file=sys.stderr,
+        )
     report = {
         "run": str(args.run),
         "domain": config.domain,
@@ -370,6 +417,11 @@ def _eval(args: argparse.Namespace) -> int:
             f"{args.checkpoint} networks (step {step}): "
             f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
             f"length {result.mean_length:.1f} over {result.episodes} episodes"
+            + (
+                f"; in {result.no_plan} of them the planner found no plan (counted as failures)"
+                if result.no_plan
+                else ""
+            )
         )
     return 0
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -147,6 +148,8 @@ class TrainConfig:
     threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_type(f.name, getattr(self, f.name), f.default)
         if self.update_dtype == "auto":  # resolved here, so that config.json says which
             object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
         checks: list[tuple[str, bool, str]] = [
@@ -216,6 +219,8 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        if not isinstance(data, dict):
+            raise ValueError(f"a config is a JSON object of fields, not {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -231,11 +236,40 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
+        """The config saved at ``path``, checked as a new one is; errors name the file."""
         try:
             data = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"cannot read the run config {path}: {e}") from e
-        return cls.from_json(data)
+        try:
+            return cls.from_json(data)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from e
+
+
+def _check_type(name: str, value: Any, default: Any) -> None:
+    """A field's value must have its default's type (an int does for a float); floats must
+    be finite (``--lr inf`` trained NaN from the first update)."""
+    kind = type(default)
+    if kind is bool:
+        ok = isinstance(value, bool)
+    elif kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif kind is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if ok and not math.isfinite(value):
+            raise ValueError(f"config {name}={value!r} is out of range: expected a finite number")
+    elif kind is tuple:
+        ok = isinstance(value, tuple) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        )
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        expected = {bool: "true or false", int: "an integer", float: "a number"}.get(
+            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
+        )
+        raise ValueError(f"config {name}={value!r} has the wrong type: expected {expected}")
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:

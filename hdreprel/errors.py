@@ -19,3 +19,18 @@ class TrainingInterrupted(Exception):
         super().__init__(
             f"interrupted by signal {signum} at step {step}; checkpoint saved to {checkpoint}"
         )
+
+
+class RunFinished(CheckpointError):
+    """``--resume`` of a finished run with no more steps to train: nothing was changed."""
+
+
+class TrainingDiverged(RuntimeError):
+    """A learner's loss became NaN or infinite; the run stopped and recorded the failure."""
+
+    def __init__(self, learner: str, step: int, checkpoint: Path) -> None:
+        self.learner, self.step, self.checkpoint = learner, step, checkpoint
+        super().__init__(
+            f"training diverged: the loss of {learner} is not finite at step {step}; the last "
+            f"checkpoint from before is {checkpoint}, and summary.json records the failure"
+        )

@@ -36,6 +36,7 @@ from typing import Any, TextIO
 
 from hdreprel.config import TrainConfig, config_arguments
 from hdreprel.grid import Grid, GridRun
+from hdreprel.train import RunFolder
 
 RESULT_FILES = ("config.json", "metrics.csv", "summary.json", "zero_shot.json")
 """The small files of a finished run that go into the results folder (never checkpoints)."""
@@ -72,27 +73,24 @@ class Outcome:
 
 def run_state(folder: Path, config: TrainConfig) -> tuple[str, str]:
     """What ``folder`` holds for a run of ``config``, and why: ``new``, ``finished``,
-    ``interrupted`` (a checkpoint to resume), ``no-checkpoint`` (started, stopped before its
-    first checkpoint) or ``other`` (a run of another config, or files that are no run)."""
-    config_file = folder / "config.json"
-    if not config_file.exists():
-        if folder.exists() and any(folder.iterdir()):
-            names = ", ".join(sorted(p.name for p in folder.iterdir())[:5])
-            return "other", f"{folder} holds files but no run ({names})"
-        return "new", ""
+    ``interrupted`` (``--resume`` continues it, from step 0 if it has no checkpoint yet, or
+    extends it to more steps) or ``other`` (files that are no run, a run of another config,
+    a run that failed)."""
+    state, why = RunFolder(folder).state()
+    if state in ("new", "foreign"):
+        return ("new", "") if state == "new" else ("other", why)
     try:
-        saved = TrainConfig.load(config_file)
+        saved = TrainConfig.load(folder / "config.json")
     except ValueError as e:
         return "other", str(e)
     differ = _differences(saved, config)
     if differ:
         return "other", f"{folder} holds a run of another config ({differ}); move it away to rerun"
-    summary = folder / "summary.json"
-    if summary.exists() and _summary_step(summary) >= config.steps:
+    if state == "failed":
+        return "other", f"{folder} failed earlier ({why}); move it away to run it again"
+    if state == "finished" and _summary_step(folder / "summary.json") >= config.steps:
         return "finished", ""
-    if (folder / "checkpoints" / "latest.pt").exists():
-        return "interrupted", ""
-    return "no-checkpoint", ""
+    return "interrupted", ""
 
 
 def _differences(saved: TrainConfig, wanted: TrainConfig) -> str:
@@ -132,11 +130,6 @@ def _execute(spec: RunSpec, source: Outcome | None) -> Outcome:
         state, why = run_state(folder, config)
         if state == "other":
             return Outcome(spec.name, "failed", why, spec.log)
-        if state == "no-checkpoint":
-            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
-            aside = folder.with_name(f"{folder.name}.no-checkpoint-{stamp}")
-            folder.rename(aside)
-            _note(log, f"{folder} stopped before its first checkpoint; moved to {aside}")
         if state != "finished":
             argv = ["train", "--out", spec.folder]  # its progress lines feed the grid's bar
             if state == "interrupted":

@@ -21,8 +21,10 @@ uninterrupted run gives.
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import json
+import math
 import os
 import pickle
 import random
@@ -46,7 +48,7 @@ from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions, make_ground
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.dqn import Mask, configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
-from hdreprel.errors import CheckpointError, TrainingInterrupted
+from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.grounding import GROUNDING
 from hdreprel.prolog import load_domain
 
@@ -61,6 +63,8 @@ class EvalResult:
     mean_return: float
     success_rate: float
     mean_length: float
+    no_plan: int = 0
+    """Episodes the planner gave up on (no plan, or it timed out): failures, counted apart."""
 
     def to_json(self) -> dict[str, float]:
         return {
@@ -68,6 +72,7 @@ class EvalResult:
             "mean_return": self.mean_return,
             "success_rate": self.success_rate,
             "mean_length": self.mean_length,
+            "no_plan": self.no_plan,
         }
 
 
@@ -172,8 +177,13 @@ def evaluate(
                 elif not (truncated or controllers[i].gave_up):
                     still.append(i)
         active = sorted(still)
+    no_plan = sum(c.gave_up and not ok for c, ok in zip(controllers, successes, strict=True))
     return EvalResult(
-        len(envs), float(np.mean(returns)), float(np.mean(successes)), float(np.mean(lengths))
+        len(envs),
+        float(np.mean(returns)),
+        float(np.mean(successes)),
+        float(np.mean(lengths)),
+        no_plan,
     )
 
 
@@ -218,22 +228,95 @@ class RunFolder:
     def latest(self) -> Path:
         return self.path / "checkpoints" / "latest.pt"
 
-    def create(self, config: TrainConfig) -> None:
-        if self.config_file.exists():
-            raise CheckpointError(
-                f"{self.path} already holds a run; use --resume to continue "
-                f"it or choose another --out"
+    @property
+    def summary_file(self) -> Path:
+        return self.path / "summary.json"
+
+    def state(self) -> tuple[str, str]:
+        """What the folder holds, and a word on it: ``new`` (nothing, or no folder),
+        ``interrupted`` (a run that has not finished), ``finished``, ``failed`` (its reason),
+        or ``foreign`` (files no run wrote, named)."""
+        if not self.path.exists():
+            return "new", ""
+        if not self.path.is_dir():
+            return "foreign", f"{self.path} is a file, not a folder"
+        if not self.config_file.exists():
+            names = sorted(p.name for p in self.path.iterdir() if p.name != LOCK_FILE)
+            if not names:
+                return "new", ""
+            more = f" and {len(names) - 5} more" if len(names) > 5 else ""
+            return (
+                "foreign",
+                f"{self.path} holds files that are not a run ({', '.join(names[:5])}{more})",
             )
+        summary = self.summary()
+        if summary is None:
+            return "interrupted", ""
+        if summary.get("status") == "failed":
+            return "failed", str(summary.get("reason", ""))
+        return "finished", f"at step {summary.get('step')}"
+
+    def summary(self) -> dict[str, Any] | None:
+        """The run's summary.json, or None before it finishes."""
+        if not self.summary_file.exists():
+            return None
+        try:
+            data = json.loads(self.summary_file.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise CheckpointError(f"{self.summary_file} is unreadable: {e}") from e
+        if not isinstance(data, dict):
+            raise CheckpointError(f"{self.summary_file} is not a run summary")
+        return data
+
+    @contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the folder for this process (made if need be): a second process that asks
+        while this one trains is refused at once; the OS lets go when the process dies."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise CheckpointError(f"cannot make the run folder {self.path}: {e.strerror}") from e
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise CheckpointError(
+                    f"{self.path} is in use: another hdreprel process (pid {holder}) is training it"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)
+
+    def create(self, config: TrainConfig) -> None:
+        """Start a new run here: the config is the first file, written atomically."""
+        state, why = self.state()
+        if state != "new":
+            raise CheckpointError(refusal(self.path, state, why))
         (self.path / "checkpoints").mkdir(parents=True, exist_ok=True)
-        config.save(self.config_file)
+        self.write_atomic(
+            self.config_file, (json.dumps(config.to_json(), indent=2) + "\n").encode()
+        )
 
     def write_atomic(self, target: Path, data: bytes) -> None:
+        """Write ``target`` whole or not at all; a full disk leaves the old file and no
+        ``.tmp`` behind, and says which file it was."""
         tmp = target.with_name(target.name + ".tmp")
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise CheckpointError(f"cannot write {target}: {e.strerror or e}") from e
+
+    def finish(self, summary: dict[str, Any]) -> None:
+        self.write_atomic(self.summary_file, (json.dumps(summary, indent=2) + "\n").encode())
 
     def save_checkpoint(self, state: dict[str, Any], step: int) -> None:
         self._save(self.latest, state)
@@ -249,6 +332,8 @@ class RunFolder:
         self._save(self.checkpoint_path("best"), {**best, "eval": result.to_json()})
 
     def _save(self, target: Path, state: dict[str, Any]) -> None:
+        # the names of the networks it holds, so that a loader notices one gone missing
+        state = {**state, "network_names": sorted(state["networks"])}
         buffer = io.BytesIO()
         torch.save(state, buffer)
         self.write_atomic(target, buffer.getvalue())
@@ -275,8 +360,11 @@ class RunFolder:
             state: dict[str, Any] = torch.load(path, weights_only=False)
         except Exception as e:  # torch raises many kinds for a damaged file
             raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {e}") from e
-        if not isinstance(state, dict) or "networks" not in state:
+        if not isinstance(state, dict) or not isinstance(state.get("networks"), dict):
             raise CheckpointError(f"checkpoint {path} is not an hdreprel checkpoint")
+        missing = sorted(set(state.get("network_names", ())) - set(state["networks"]))
+        if missing:
+            raise CheckpointError(f"checkpoint {path} lacks the networks of {', '.join(missing)}")
         return state
 
     def metric_rows(self) -> list[dict[str, str]]:
@@ -291,6 +379,23 @@ class RunFolder:
         writer.writeheader()
         writer.writerows(rows)
         self.write_atomic(self.metrics_file, text.getvalue().encode())
+
+
+LOCK_FILE = ".lock"
+"""The file a training process holds a lock on (fcntl) while it trains the folder's run."""
+FIRST_CHECKPOINT = 1_000
+"""A checkpoint is also written at this step, so a run killed early loses little."""
+
+
+def refusal(path: Path, state: str, why: str) -> str:
+    """Why a new run cannot start in ``path``, and what to do instead."""
+    return {
+        "interrupted": f"{path} holds an unfinished run; continue it with --resume, or start "
+        f"it again with --restart (the old folder is moved aside)",
+        "finished": f"{path} holds a finished run ({why}); choose another --out",
+        "failed": f"{path} holds a failed run ({why}); --restart moves it aside and starts again",
+        "foreign": f"{why}; choose another --out",
+    }[state]
 
 
 def _format(value: Any) -> Any:
@@ -442,8 +547,14 @@ def train(
 
     ``transfer`` is a finished run of the same domain whose networks start this one (+T,
     fresh buffers). Returns the final evaluation. Raises TrainingInterrupted after a signal,
-    with the checkpoint saved.
+    with the checkpoint saved; TrainingDiverged when a loss is not finite (summary.json
+    says so); RunFinished when ``resume`` finds nothing more to train; CheckpointError for a
+    folder that cannot take this run, or one another process is training.
     """
+    if not resume:  # refuse before the seconds of setting up
+        state, why = RunFolder(out).state()
+        if state != "new":
+            raise CheckpointError(refusal(out, state, why))
     with _stop_on_signals() as stopped:
         return _train(config, out, resume, transfer, progress, stopped)
 
@@ -466,174 +577,175 @@ def _train(
     if agent.grounder is not None:
         columns += ("grounding_error",)  # training steps whose latent reading was wrong
 
-    if resume:
-        state = folder.load_checkpoint()
-        saved = TrainConfig.from_json(state["config"])
-        if {**saved.to_json(), "steps": 0} != {**config.to_json(), "steps": 0}:
-            raise CheckpointError(
-                f"{out} was trained with another config; only --steps may change on --resume"
+    if transfer is not None:  # checked against this config before anything is written
+        _start_from(transfer, config, agent)
+    state = None
+    with folder.locked():
+        if resume:
+            state = _resumable(folder, config)
+        if state is not None:
+            agent.load_state_dict(state["agent"])
+            env = pickle.loads(state["env"])
+            obs, info = state["obs"], state["info"]
+            rng.bit_generator.state = state["rng"]["numpy"]
+            random.setstate(state["rng"]["python"])
+            torch.set_rng_state(state["rng"]["torch"])
+            step, episodes, updates = state["step"], state["episodes"], state["updates"]
+            ep_return, ep_length = state["episode_return"], state["episode_length"]
+            recent: list[tuple[float, bool]] = state["recent"]
+            losses: dict[str, list[float]] = state["losses"]
+            rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
+            folder.write_metrics(rows, columns)
+            folder.write_atomic(
+                folder.config_file, (json.dumps(config.to_json(), indent=2) + "\n").encode()
             )
-        agent.load_state_dict(state["agent"])
-        env = pickle.loads(state["env"])
-        obs, info = state["obs"], state["info"]
-        rng.bit_generator.state = state["rng"]["numpy"]
-        random.setstate(state["rng"]["python"])
-        torch.set_rng_state(state["rng"]["torch"])
-        step, episodes, updates = state["step"], state["episodes"], state["updates"]
-        ep_return, ep_length = state["episode_return"], state["episode_length"]
-        recent: list[tuple[float, bool]] = state["recent"]
-        losses: dict[str, list[float]] = state["losses"]
-        rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
-        folder.write_metrics(rows, columns)
-        config.save(folder.config_file)
-    else:
-        # check the transfer source before anything is written, so a refused --from leaves
-        # no half-made run folder behind
-        networks = None if transfer is None else _transfer_networks(transfer, config)
-        folder.create(config)
-        if networks is not None:
-            agent.transfer_from(networks)
-        obs, info = env.reset(seed=config.seed)
-        agent.reset(obs, info)
-        step = episodes = updates = ep_length = 0
-        ep_return = 0.0
-        recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
-    # (success, return) of the best evaluation so far
-    best: tuple[float, float] | None = max(map(_score, rows), default=None)
-    window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
+        else:
+            if not resume:
+                folder.create(config)
+            obs, info = env.reset(seed=config.seed)
+            agent.reset(obs, info)
+            step = episodes = updates = ep_length = 0
+            ep_return = 0.0
+            recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
+        # (success, return) of the best evaluation so far
+        best: tuple[float, float] | None = max(map(_score, rows), default=None)
+        window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
-    board = _TensorBoard(out / "tb")
-    bar = _Progress(config.steps, progress)
-    title = f"{config.agent} on {config.domain} task {config.task}, seed {config.seed}"
-    timers = Timers()
+        board = _TensorBoard(out / "tb")
+        bar = _Progress(config.steps, progress)
+        title = f"{config.agent} on {config.domain} task {config.task}, seed {config.seed}"
+        timers = Timers()
 
-    def record_eval() -> EvalResult:
-        nonlocal best
-        with timers.time("eval"):
-            result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
-        row: dict[str, Any] = {
-            "step": step,
-            "episodes": episodes,
-            "eval_return": result.mean_return,
-            "eval_success": result.success_rate,
-            "eval_length": result.mean_length,
-            "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
-            "train_success": float(np.mean([s for _, s in recent])) if recent else "",
-            "epsilon": config.epsilon(step),
-            "updates": updates,
-            "replans": "" if agent.replans is None else agent.replans,
-        }
-        for name in agent.loss_names:
-            row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
-            losses[name] = []
-        if agent.grounder is not None:
-            error = agent.grounder.error_rate()
-            row["grounding_error"] = "" if error is None else error
-        recent.clear()
-        rows.append({k: _format(v) for k, v in row.items()})
-        folder.write_metrics(rows, columns)
-        # the best is judged on the rounded figures the metrics keep, as a resume reads them
-        if _better(_score(rows[-1]), best):
-            best = _score(rows[-1])
-            folder.save_best(agent.network_states(), config, step, result)
-        plot_learning_curve(rows, out / "learning_curve.png", title)
-        board.scalars(
-            step,
-            {
-                "eval/return": result.mean_return,
-                "eval/success": result.success_rate,
-                "eval/length": result.mean_length,
-                "train/epsilon": config.epsilon(step),
-                **{f"time/{k}": v for k, v in timers.seconds.items()},
-            },
-        )
-        return result
-
-    def checkpoint() -> None:
-        folder.save_checkpoint(
-            {
-                "config": config.to_json(),
+        def record_eval() -> EvalResult:
+            nonlocal best
+            with timers.time("eval"):
+                result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
+            row: dict[str, Any] = {
                 "step": step,
                 "episodes": episodes,
+                "eval_return": result.mean_return,
+                "eval_success": result.success_rate,
+                "eval_length": result.mean_length,
+                "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
+                "train_success": float(np.mean([s for _, s in recent])) if recent else "",
+                "epsilon": config.epsilon(step),
                 "updates": updates,
-                "episode_return": ep_return,
-                "episode_length": ep_length,
-                "recent": list(recent),
-                "losses": losses,
-                "agent": agent.state_dict(),
-                "networks": agent.network_states(),
-                "env": pickle.dumps(env),
-                "obs": obs,
-                "info": info,
-                "rng": {
-                    "numpy": rng.bit_generator.state,
-                    "python": random.getstate(),
-                    "torch": torch.get_rng_state(),
-                },
-            },
-            step,
-        )
-
-    last = EvalResult(0, float("nan"), float("nan"), float("nan"))
-    if step == 0:
-        last = record_eval()
-    bar.start(step)
-    while step < config.steps:
-        epsilon = config.epsilon(step)
-        with timers.time("act"):
-            action = agent.act(obs, epsilon, rng, action_mask(info, config.mask_noops))
-        with timers.time("env"):
-            next_obs, reward, terminated, truncated, next_info = env.step(action)
-        with timers.time("observe"):
-            agent.observe(obs, action, float(reward), next_obs, next_info, terminated, truncated)
-        obs, info = next_obs, next_info
-        step += 1
-        ep_return += float(reward)
-        ep_length += 1
-        if terminated or truncated or agent.gave_up:
-            episodes += 1
-            recent.append((ep_return, bool(terminated)))
-            window.append(recent[-1])
-            obs, info = env.reset()
-            agent.reset(obs, info)
-            ep_return, ep_length = 0.0, 0
-        if step % config.collect_steps == 0 and step >= config.learning_starts:
-            with timers.time("update"):
-                for name, values in agent.train(rng).items():
-                    losses[name].extend(values)
-                    if name != GROUNDING:
-                        updates += len(values)
-        if step % config.eval_every == 0 or step == config.steps:
-            last = record_eval()
-        if step % config.checkpoint_every == 0 or step == config.steps:
-            checkpoint()
-        bar.update(step, epsilon, window)
-        signum = stopped()
-        if signum is not None and step < config.steps:
-            checkpoint()
-            board.close()
-            raise TrainingInterrupted(signum, step, folder.latest)
-    bar.update(step, config.epsilon(step), window, force=True)
-    folder.write_atomic(
-        out / "summary.json",
-        (
-            json.dumps(
+                "replans": "" if agent.replans is None else agent.replans,
+            }
+            for name in agent.loss_names:
+                row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
+                losses[name] = []
+            if agent.grounder is not None:
+                error = agent.grounder.error_rate()
+                row["grounding_error"] = "" if error is None else error
+            recent.clear()
+            rows.append({k: _format(v) for k, v in row.items()})
+            folder.write_metrics(rows, columns)
+            # the best is judged on the rounded figures the metrics keep, as a resume reads them
+            if _better(_score(rows[-1]), best):
+                best = _score(rows[-1])
+                folder.save_best(agent.network_states(), config, step, result)
+            plot_learning_curve(rows, out / "learning_curve.png", title)
+            board.scalars(
+                step,
                 {
+                    "eval/return": result.mean_return,
+                    "eval/success": result.success_rate,
+                    "eval/length": result.mean_length,
+                    "train/epsilon": config.epsilon(step),
+                    **{f"time/{k}": v for k, v in timers.seconds.items()},
+                },
+            )
+            return result
+
+        def checkpoint() -> None:
+            folder.save_checkpoint(
+                {
+                    "config": config.to_json(),
                     "step": step,
                     "episodes": episodes,
-                    "final_eval": last.to_json(),
-                    "seconds": timers.seconds,
+                    "updates": updates,
+                    "episode_return": ep_return,
+                    "episode_length": ep_length,
+                    "recent": list(recent),
+                    "losses": losses,
+                    "agent": agent.state_dict(),
+                    "networks": agent.network_states(),
+                    "env": pickle.dumps(env),
+                    "obs": obs,
+                    "info": info,
+                    "rng": {
+                        "numpy": rng.bit_generator.state,
+                        "python": random.getstate(),
+                        "torch": torch.get_rng_state(),
+                    },
                 },
-                indent=2,
+                step,
             )
-            + "\n"
-        ).encode(),
-    )
-    board.close()
-    return last
+
+        last = EvalResult(0, float("nan"), float("nan"), float("nan"))
+        if step == 0:
+            last = record_eval()
+        bar.start(step)
+        while step < config.steps:
+            epsilon = config.epsilon(step)
+            with timers.time("act"):
+                action = agent.act(obs, epsilon, rng, action_mask(info, config.mask_noops))
+            with timers.time("env"):
+                next_obs, reward, terminated, truncated, next_info = env.step(action)
+            with timers.time("observe"):
+                agent.observe(
+                    obs, action, float(reward), next_obs, next_info, terminated, truncated
+                )
+            obs, info = next_obs, next_info
+            step += 1
+            ep_return += float(reward)
+            ep_length += 1
+            if terminated or truncated or agent.gave_up:
+                episodes += 1
+                recent.append((ep_return, bool(terminated)))
+                window.append(recent[-1])
+                obs, info = env.reset()
+                agent.reset(obs, info)
+                ep_return, ep_length = 0.0, 0
+            if step % config.collect_steps == 0 and step >= config.learning_starts:
+                with timers.time("update"):
+                    for name, values in agent.train(rng).items():
+                        if not all(map(math.isfinite, values)):
+                            error = TrainingDiverged(name, step, folder.latest)
+                            folder.finish({"status": "failed", "reason": str(error), "step": step})
+                            board.close()
+                            raise error
+                        losses[name].extend(values)
+                        if name != GROUNDING:
+                            updates += len(values)
+            if step % config.eval_every == 0 or step == config.steps:
+                last = record_eval()
+            if step % config.checkpoint_every == 0 or step in (FIRST_CHECKPOINT, config.steps):
+                checkpoint()
+            bar.update(step, epsilon, window)
+            signum = stopped()
+            if signum is not None and step < config.steps:
+                checkpoint()
+                board.close()
+                raise TrainingInterrupted(signum, step, folder.latest)
+        bar.update(step, config.epsilon(step), window, force=True)
+        folder.finish(
+            {
+                "status": "finished",
+                "step": step,
+                "episodes": episodes,
+                "final_eval": last.to_json(),
+                "seconds": timers.seconds,
+            }
+        )
+        board.close()
+        return last
 
 
-def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, Any]]:
+def _start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
+    """Give ``agent`` the networks of the finished run ``run`` (+T), refusing a run of another
+    domain, agent or input, or networks that do not fit ``config``'s shapes."""
     source = RunFolder(run)
     if not source.config_file.exists():
         raise CheckpointError(f"--from {run}: no run there (no config.json)")
@@ -643,14 +755,68 @@ def _transfer_networks(run: Path, config: TrainConfig) -> dict[str, dict[str, An
             f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
             f"start a {config.agent} run on {config.domain}"
         )
-    for name in ("ground_latents", "argument_marks"):  # both change the networks' inputs
+    for name in ("ground_latents", "argument_marks", "hidden", "channels"):  # the shapes
         if getattr(theirs, name) != getattr(config, name):
             raise CheckpointError(
                 f"--from {run}: its networks were trained with {name}="
                 f"{getattr(theirs, name)}; this run has {name}={getattr(config, name)}"
             )
-    networks: dict[str, dict[str, Any]] = source.load_checkpoint()["networks"]
-    return networks
+    try:
+        agent.transfer_from(source.load_checkpoint()["networks"])
+    except RuntimeError as e:  # load_state_dict: "size mismatch for ..."
+        first = str(e).strip().splitlines()
+        detail = next(
+            (ln.strip() for ln in first if "size mismatch" in ln), first[0] if first else ""
+        )
+        raise CheckpointError(
+            f"--from {run}: its networks do not fit this config's ({detail})"
+        ) from e
+
+
+def _resumable(folder: RunFolder, config: TrainConfig) -> dict[str, Any] | None:
+    """The checkpoint ``--resume`` continues from, or None to start again from step 0 (the
+    run stopped before its first checkpoint). Refuses a failed run, another config, fewer
+    steps than done; a finished run is left as it is unless ``config`` has more steps."""
+    state, why = folder.state()
+    if state in ("new", "foreign"):
+        raise CheckpointError(f"--resume: {folder.path} holds no run")
+    if state == "failed":
+        raise CheckpointError(refusal(folder.path, state, why))
+    if not folder.latest.exists():
+        print(
+            f"hdreprel: {folder.path} stopped before its first checkpoint: starting it again "
+            "from step 0",
+            file=sys.stderr,
+        )
+        (folder.path / "checkpoints").mkdir(exist_ok=True)
+        return None
+    checkpoint = folder.load_checkpoint()
+    missing = sorted(CHECKPOINT_KEYS - set(checkpoint))
+    if missing:
+        raise CheckpointError(f"{folder.latest} is not a whole checkpoint: it lacks {missing}")
+    saved = TrainConfig.from_json(checkpoint["config"])
+    if {**saved.to_json(), "steps": 0} != {**config.to_json(), "steps": 0}:
+        raise CheckpointError(
+            f"{folder.path} was trained with another config; only --steps may change on --resume"
+        )
+    done = int(checkpoint["step"])
+    if config.steps < done:
+        raise CheckpointError(
+            f"{folder.path} has trained {done} steps; --steps {config.steps} would be fewer"
+        )
+    if state == "finished" and config.steps <= done:
+        raise RunFinished(
+            f"{folder.path} is finished ({why}); nothing changed (--steps N with N > {done} "
+            f"extends it)"
+        )
+    return checkpoint
+
+
+CHECKPOINT_KEYS = frozenset(
+    ("config", "step", "episodes", "updates", "episode_return", "episode_length", "recent",
+     "losses", "agent", "networks", "env", "obs", "info", "rng")
+)  # fmt: skip
+"""What ``latest.pt`` holds: everything a resume needs."""
 
 
 def load_run(

@@ -164,7 +164,10 @@ def test_best_checkpoint_holds_the_best_evaluation(
 @pytest.mark.parametrize(
     ("name", "message"),
     [
-        ("step_7", "has no checkpoint 'step_7'; it has latest, best, step_600, step_1200"),
+        (
+            "step_7",
+            "has no checkpoint 'step_7'; it has latest, best, step_600, step_1000, step_1200",
+        ),
         ("final", "unknown checkpoint name 'final'"),
     ],
 )
@@ -255,7 +258,7 @@ def test_corrupt_checkpoint(
 
 def test_existing_run_is_not_overwritten(taxi_run: Path) -> None:
     before = (taxi_run / "metrics.csv").read_text()
-    with pytest.raises(CheckpointError, match="already holds a run"):
+    with pytest.raises(CheckpointError, match="holds a finished run"):
         train(tiny(), taxi_run, progress=False)
     assert (taxi_run / "metrics.csv").read_text() == before
 
