@@ -14,7 +14,7 @@ domains/taxi.pl, say); the environment that supplies the facts is the one of the
 file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with
 problems, 4 an unusable run, run folder or checkpoint, 5 training diverged (summary.json
 records it), 130/143 training stopped by SIGINT/SIGTERM (a checkpoint was saved).
-The JSON output is described in README.md ("JSON output") and kept stable.
+The JSON output is described in docs/json-output.md and kept stable.
 """
 
 from __future__ import annotations
