@@ -52,6 +52,10 @@ EXIT_BAD_INPUT = 2
 EXIT_DOMAIN = 3
 EXIT_RUN = 4
 EXIT_FAILED = 5
+TRUST_HELP = (
+    "load the domain file without the sandbox: let it run directives and any goal (only for "
+    "a file you wrote or trust)"
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -77,6 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("--time-limit", type=float, default=1.0, help="planner seconds (default 1)")
     plan.add_argument("--json", action="store_true", help="print JSON")
+    plan.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
 
     abstraction = sub.add_parser("abstraction", help="relevant literals of an option")
     abstraction.add_argument("domain", help="bundled domain name or a domain file")
@@ -84,6 +89,7 @@ def _parser() -> argparse.ArgumentParser:
         "option", help="a ground option, e.g. 'drop(p1)'; 'drop(P)' for the lifted one"
     )
     abstraction.add_argument("--json", action="store_true", help="print JSON")
+    abstraction.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
 
     train = sub.add_parser("train", help="train an agent (HDRePReL or the DQN baseline)")
     train.add_argument("--out", type=_run_folder, required=True, help="the run folder")
@@ -187,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _experiment(args)
         if args.command == "report":
             return _report(args)
-        domain = load_domain(args.domain)
+        domain = load_domain(args.domain, trusted=args.trust_domain)
         if args.command == "plan":
             return _plan(domain, args)
         return _abstraction(domain, args)

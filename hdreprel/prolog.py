@@ -385,15 +385,22 @@ def resolve_domain_file(domain: str | Path) -> Path:
     return path
 
 
-def load_domain(domain: str | Path) -> Domain:
+def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
     """Load a domain file (a bundled domain's name, or a path) and return its handle.
 
     Loading a file that declares the same module as one loaded before replaces it. Raises
     DomainLoadError, naming each file and line at fault, when the file does not load cleanly
-    or its knowledge is inconsistent.
+    or its knowledge is inconsistent. Untrusted (the default), a file with a directive, a
+    clause of another module or an expansion hook is refused before any of it loads, and a
+    clause body or ``{Goal}`` condition that library(sandbox) finds unsafe (``shell/1``,
+    ``halt``) is refused once loaded; ``trusted=True`` lifts both for a file the user vouches
+    for (prolog/domain.pl).
     """
     path = resolve_domain_file(domain)
-    reply = _get_engine().request({"op": "load", "file": str(path)})
+    request: dict[str, Any] = {"op": "load", "file": str(path)}
+    if trusted:
+        request["trusted"] = True
+    reply = _get_engine().request(request)
     problems = [Problem(**p) for p in reply["problems"]]
     if problems:
         raise DomainLoadError(str(path), problems)

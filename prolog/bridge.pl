@@ -81,7 +81,11 @@ answer(Request, Reply) :-
 request("load", Req, _{domain: D, problems: Ps}) :-
     field(Req, file, File),
     atom_string(FileAtom, File),
-    load_domain(FileAtom, D, Problems),
+    (   get_dict(trusted, Req, true)
+    ->  Options = [trusted(true)]
+    ;   Options = []
+    ),
+    load_domain(FileAtom, D, Problems, Options),
     maplist(problem_json, Problems, Ps).
 request("describe", Req, _{domain: D, file: File, tasks: Tasks, options: Options,
                            default_slots: Slots}) :-

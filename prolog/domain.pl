@@ -1,5 +1,6 @@
 :- module(domain,
           [ load_domain/3,              % +File, -Domain, -Problems
+            load_domain/4,              % +File, -Domain, -Problems, +Options
             domain_problem/2,           % +Domain, -Problem
             domain_slots/2,             % +Domain, -Slots
             domain_operator/2,          % +Domain, ?Name/Arity
@@ -16,6 +17,13 @@ A domain file is a module (`:- module(taxi, []).`) that defines
   - observation_field/2, default_slots/1, latent/1   the observation declaration (see
     observation.pl); optionally derived/2, static/1 and latent_field/1.
 
+Loading is as safe as reading data: before anything of the file is loaded, every term is
+read and checked (unsafe_term/3): no directive but the module header runs, and no clause may
+define a predicate of another module or an expansion hook. Once loaded, every clause body and
+every `{Goal}` condition must be a goal that library(sandbox)'s safe_goal/1 accepts (no
+shell/1, no halt/0, no file or database access). The option trusted(true) lifts both checks
+for a file the user vouches for.
+
 load_domain/3 never prints a tracer prompt and never leaves a half-loaded file unnoticed: the
 errors and warnings that loading prints (a syntax error, a singleton variable) are captured
 with their file and line, and then the loaded knowledge is checked (domain_problem/2) for
@@ -29,6 +37,8 @@ to an undefined predicate.
 :- use_module(library(error)).
 :- use_module(library(prolog_codewalk)).
 :- use_module(library(occurs)).
+:- use_module(library(option)).
+:- use_module(library(sandbox)).
 :- use_module(dfoci).
 :- use_module(observation).
 
@@ -58,10 +68,29 @@ message_location(_, '', 0).
 %   defined a module of that name before (so an edited copy can be tried). Problems lists
 %   `problem(Kind, File, Line, Message)` terms, Kind `error` or `warning`, for everything
 %   loading reported and everything domain_problem/2 finds; [] for a clean domain.
-load_domain(File0, Domain, Problems) :-
+load_domain(File, Domain, Problems) :-
+    load_domain(File, Domain, Problems, []).
+
+%!  load_domain(+File, -Domain:atom, -Problems:list, +Options:list) is det.
+%
+%   As load_domain/3; Options: trusted(Bool), default false. Untrusted, a file with a
+%   directive or a clause that could run code outside the sandbox is not loaded at all:
+%   Problems names each such term with its line, and nothing of the file has run.
+load_domain(File0, Domain, Problems, Options) :-
     must_be(atomic, File0),
+    must_be(list, Options),
     absolute_file_name(File0, File, [access(read), file_errors(error)]),
     file_module(File, Domain),
+    (   option(trusted(true), Options)
+    ->  Unsafe = []
+    ;   findall(P, unsafe_term(File, P), Unsafe)
+    ),
+    (   Unsafe \== []
+    ->  Problems = Unsafe
+    ;   load_checked(File, Domain, Options, Problems)
+    ).
+
+load_checked(File, Domain, Options, Problems) :-
     release_module(Domain, File),
     retractall(captured(_)),
     setup_call_cleanup(assertz(capturing),
@@ -69,10 +98,95 @@ load_domain(File0, Domain, Problems) :-
                              assertz(captured(problem(error, File, 0, E)))),
                        retractall(capturing)),
     findall(P, retract(captured(P)), LoadProblems),
-    (   LoadProblems == []
-    ->  findall(P, domain_problem(Domain, P), Problems)
-    ;   Problems = LoadProblems
+    (   LoadProblems \== []
+    ->  Problems = LoadProblems
+    ;   \+ option(trusted(true), Options),
+        findall(P, unsafe_goal(Domain, File, P), UnsafeGoals),
+        UnsafeGoals \== []
+    ->  Problems = UnsafeGoals
+    ;   findall(P, domain_problem(Domain, P), Problems)
     ).
+
+%!  unsafe_term(+File, -Problem) is nondet.
+%
+%   Problem is `problem(error, File, Line, Message)` for a term of File, after its module
+%   header, that loading would run or that would reach outside the domain's module: any
+%   directive (`:- Goal`, `?- Goal`), a clause of another module's predicate (`M:Head`), or
+%   an expansion hook (term_expansion/2,4, goal_expansion/2,4). A term that does not parse
+%   ends the scan; loading reports the syntax error itself.
+unsafe_term(File, problem(error, File, Line, Message)) :-
+    setup_call_cleanup(open(File, read, In),
+                       findall(L-T, file_term(In, L, T), Terms),
+                       close(In)),
+    Terms = [_Header|Rest],
+    member(Line-Term, Rest),
+    unsafe_term_message(Term, Message).
+
+file_term(In, Line, Term) :-
+    repeat,
+    (   catch(read_term(In, T, [term_position(Pos)]), _, fail)
+    ->  (   T == end_of_file
+        ->  !, fail
+        ;   stream_position_data(line_count, Pos, Line),
+            Term = T
+        )
+    ;   !, fail
+    ).
+
+unsafe_term_message((:- Goal), Message) :-
+    !,
+    format(string(Message), "directive ~q: a domain file holds facts and rules, and runs \c
+           nothing when it loads (--trust-domain lifts this for a file you trust)", [Goal]).
+unsafe_term_message((?- Goal), Message) :-
+    !,
+    unsafe_term_message((:- Goal), Message).
+unsafe_term_message(Term, Message) :-
+    clause_head(Term, Head),
+    (   Head = M:H
+    ->  format(string(Message), "~q defines a predicate of module ~q; a domain file \c
+               defines its own predicates only", [H, M])
+    ;   functor(Head, Name, Arity),
+        expansion_hook(Name/Arity)
+    ->  format(string(Message), "~q is an expansion hook, which would run code while \c
+               files load; a domain file may not define one", [Name/Arity])
+    ).
+
+clause_head((Head :- _), Head) :- !.
+clause_head((Head --> _), Head) :- !.
+clause_head(Head, Head).
+
+expansion_hook(term_expansion/2).
+expansion_hook(term_expansion/4).
+expansion_hook(goal_expansion/2).
+expansion_hook(goal_expansion/4).
+
+%!  unsafe_goal(+Domain, +File, -Problem) is nondet.
+%
+%   Problem is `problem(error, File, Line, Message)` for a clause body of Domain, or a
+%   `{Goal}` condition inside one of its facts, that library(sandbox) does not accept as
+%   safe: the planner and the reasoner call these, so they must do nothing but compute.
+unsafe_goal(D, File, problem(error, File, Line, Message)) :-
+    current_predicate(D:Name/Arity),
+    functor(Head, Name, Arity),
+    \+ predicate_property(D:Head, imported_from(_)),
+    clause(D:Head, Body, Ref),
+    (   Body \== true,
+        Goal = Body
+    ;   sub_term(Sub, Head),
+        compound(Sub),
+        Sub = {Goal}
+    ),
+    catch(safe_goal(D:Goal), Error, true),
+    nonvar(Error),
+    Error \= error(existence_error(procedure, _), _),  % domain_problem/2 names those
+    (   clause_property(Ref, line_count(Line))
+    ->  true
+    ;   Line = 0
+    ),
+    message_text(Error, Text),
+    split_string(Text, "\n", " \t", [Why|_]),
+    format(string(Message), "~q may not run in a domain file: ~w (--trust-domain lifts this \c
+           for a file you trust)", [Goal, Why]).
 
 % The module a file declares in its first term.
 file_module(File, Module) :-

@@ -138,3 +138,36 @@ def test_console_script_runs() -> None:
         stdin=subprocess.DEVNULL,
     )
     assert done.returncode == 0 and "in_taxi(p1)" in done.stdout
+
+
+def test_a_domain_file_cannot_run_code_unless_trusted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    flag = tmp_path / "pwned"
+    text = (
+        (domains_dir() / "taxi.pl")
+        .read_text()
+        .replace(":- module(taxi, []).", f":- module(taxi_shell, []).\n:- shell('touch {flag}').")
+    )
+    (tmp_path / "taxi_shell.pl").write_text(text)
+    status, _, err = run(capsys, "plan", str(tmp_path / "taxi_shell.pl"), "--passengers", "2")
+    assert (
+        status == EXIT_DOMAIN and f"{tmp_path / 'taxi_shell.pl'}:2: error: directive shell(" in err
+    )
+    assert not flag.exists()
+    facts = ["--facts", "at(p1,r)", "dest(p1,g)", "taxi_at(cell(3,2))"]
+    status, out, _ = run(capsys, "plan", str(tmp_path / "taxi_shell.pl"), *facts, "--trust-domain")
+    assert status == 0 and flag.exists() and "plan: pick(p1) ; drop(p1)" in out
+
+
+def test_halt_in_a_condition_is_a_load_error_not_an_exit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = (domains_dir() / "craftworld.pl").read_text()
+    text = text.replace(":- module(craftworld, []).", ":- module(craft_halt, []).")
+    text = text.replace("{T \\== axe}", "{halt}")
+    (tmp_path / "craft_halt.pl").write_text(text)
+    status, out, err = run(capsys, "plan", str(tmp_path / "craft_halt.pl"), "--json")
+    line = next(n for n, ln in enumerate(text.splitlines(), 1) if "{halt}" in ln)
+    assert status == EXIT_DOMAIN and out == ""
+    assert f"craft_halt.pl:{line}: error: halt may not run in a domain file" in err

@@ -308,3 +308,65 @@ test(pick_applicable) :-
     \+ option_applicable(taxi, [at(p1, r), dest(p1, g), in_taxi(p2)], pick(p1)).
 
 :- end_tests(applicability).
+
+:- begin_tests(safe_loading).
+
+% A domain file of module Name holding Lines after its header (line 1).
+domain_file(Name, Lines, File) :-
+    tmp_file_stream(text, File, S),
+    format(S, ":- module(~w, []).~n", [Name]),
+    forall(member(L, Lines), format(S, "~w~n", [L])),
+    close(S).
+
+contains(Text, Part) :-
+    once(sub_string(Text, _, _, _, Part)).
+
+first_problem(File, Line, Message) :-
+    domain:load_domain(File, _, [problem(error, _, Line, Message)|_]).
+
+test(shell_directive_is_refused_and_never_runs) :-
+    tmp_file(pwned, Flag),
+    format(atom(Directive), ":- shell('touch ~w').", [Flag]),
+    domain_file(safe_shell, ['task(x, "x").', Directive], File),
+    first_problem(File, 3, Message),
+    contains(Message, "directive shell("),
+    \+ exists_file(Flag).
+
+test(halt_directive) :-
+    domain_file(safe_halt, [':- halt.'], File),
+    first_problem(File, 2, Message),
+    contains(Message, "directive halt").
+
+test(endless_directive_is_not_run) :-
+    domain_file(safe_loop, [':- repeat, fail.'], File),
+    first_problem(File, 2, _).
+
+test(halt_in_a_condition) :-
+    domain_file(safe_cond, ['task(t, "t").', 'method(t, m, [{halt}], []).'], File),
+    first_problem(File, 3, Message),
+    contains(Message, "halt may not run in a domain file").
+
+test(shell_in_a_rule_body) :-
+    domain_file(safe_rule, ['task(x, "x").', 'terminates(a, []) :- shell(ls).'], File),
+    first_problem(File, 3, Message),
+    contains(Message, "shell(ls) may not run").
+
+test(clause_of_another_module) :-
+    domain_file(safe_user, ['user:portray(_) :- true.'], File),
+    first_problem(File, 2, Message),
+    contains(Message, "module user").
+
+test(expansion_hook) :-
+    domain_file(safe_hook, ['term_expansion(a, b).'], File),
+    first_problem(File, 2, Message),
+    contains(Message, "expansion hook").
+
+test(trusted_files_may_run_directives) :-
+    tmp_file(ran, Flag),
+    format(atom(Directive), ":- open('~w', write, S), close(S).", [Flag]),
+    domain_file(safe_trusted, [Directive], File),
+    domain:load_domain(File, _, _, [trusted(true)]),
+    exists_file(Flag),
+    delete_file(Flag).
+
+:- end_tests(safe_loading).
