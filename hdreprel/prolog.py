@@ -34,6 +34,10 @@ class PrologError(RuntimeError):
     """A request to the Prolog knowledge layer failed."""
 
 
+class DomainReplacedError(PrologError):
+    """A Domain handle whose module was since loaded from another file."""
+
+
 class DomainLoadError(PrologError):
     """A domain file has syntax errors, undefined predicates or inconsistent knowledge."""
 
@@ -279,6 +283,8 @@ class _Engine:
 
         self._core = core
         self._thread = threading.get_ident()
+        self.files: dict[str, Path] = {}
+        """The file each domain module was last loaded from."""
         prolog = Prolog()
         mark_t = ctypes.c_void_p
         lib = core._lib
@@ -388,7 +394,9 @@ def resolve_domain_file(domain: str | Path) -> Path:
 def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
     """Load a domain file (a bundled domain's name, or a path) and return its handle.
 
-    Loading a file that declares the same module as one loaded before replaces it. Raises
+    Loading a file that declares the same module as one loaded before replaces it, and the
+    old handle then refuses to answer (DomainReplacedError); a module name of the engine's is
+    refused. Raises
     DomainLoadError, naming each file and line at fault, when the file does not load cleanly
     or its knowledge is inconsistent. Untrusted (the default), a file with a directive, a
     clause of another module or an expansion hook is refused before any of it loads, and a
@@ -404,6 +412,8 @@ def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
     problems = [Problem(**p) for p in reply["problems"]]
     if problems:
         raise DomainLoadError(str(path), problems)
+    engine = _get_engine()
+    engine.files[reply["domain"]] = path
     return Domain(reply["domain"], path)
 
 
@@ -432,7 +442,14 @@ class Domain:
     _hindsight: dict[tuple[str, int], Hindsight | None] = field(default_factory=dict, repr=False)
 
     def _request(self, op: str, **fields: Any) -> dict[str, Any]:
-        return _get_engine().request({"op": op, "domain": self.name, **fields})
+        engine = _get_engine()
+        loaded = engine.files.get(self.name)
+        if loaded != self.file:
+            raise DomainReplacedError(
+                f"domain {self.name} of {self.file} was replaced by {loaded}, loaded after it "
+                f"under the same module name; load {self.file} again to use it"
+            )
+        return engine.request({"op": op, "domain": self.name, **fields})
 
     @cached_property
     def _description(self) -> dict[str, Any]:

@@ -65,7 +65,9 @@ message_location(_, '', 0).
 %!  load_domain(+File, -Domain:atom, -Problems:list) is det.
 %
 %   Loads the domain knowledge file File as the module Domain, replacing any file that
-%   defined a module of that name before (so an edited copy can be tried). Problems lists
+%   defined a module of that name before (so an edited copy can be tried; the bridge's
+%   handles of the replaced file then refuse to answer); a module name of the engine's is
+%   refused. Problems lists
 %   `problem(Kind, File, Line, Message)` terms, Kind `error` or `warning`, for everything
 %   loading reported and everything domain_problem/2 finds; [] for a clean domain.
 load_domain(File, Domain, Problems) :-
@@ -81,7 +83,9 @@ load_domain(File0, Domain, Problems, Options) :-
     must_be(list, Options),
     absolute_file_name(File0, File, [access(read), file_errors(error)]),
     file_module(File, Domain),
-    (   option(trusted(true), Options)
+    (   module_name_problem(Domain, Message)
+    ->  Unsafe = [problem(error, File, 1, Message)]
+    ;   option(trusted(true), Options)
     ->  Unsafe = []
     ;   findall(P, unsafe_term(File, P), Unsafe)
     ),
@@ -111,7 +115,7 @@ load_checked(File, Domain, Options, Problems) :-
 %
 %   Problem is `problem(error, File, Line, Message)` for a term of File, after its module
 %   header, that loading would run or that would reach outside the domain's module: any
-%   directive (`:- Goal`, `?- Goal`), a clause of another module's predicate (`M:Head`), or
+%   directive (`:- Goal`, `?- Goal`) but `:- discontiguous(PIs)`, a clause of another module's predicate (`M:Head`), or
 %   an expansion hook (term_expansion/2,4, goal_expansion/2,4). A term that does not parse
 %   ends the scan; loading reports the syntax error itself.
 unsafe_term(File, problem(error, File, Line, Message)) :-
@@ -133,6 +137,9 @@ file_term(In, Line, Term) :-
     ;   !, fail
     ).
 
+unsafe_term_message((:- discontiguous(_)), _) :-  % a declaration: runs nothing
+    !,
+    fail.
 unsafe_term_message((:- Goal), Message) :-
     !,
     format(string(Message), "directive ~q: a domain file holds facts and rules, and runs \c
@@ -200,12 +207,27 @@ file_module(File, Module) :-
     ;   domain_error(domain_file_starting_with_module_declaration, File)
     ).
 
+% A domain's module may not be one of the engine's or the system's.
+module_name_problem(Domain, Message) :-
+    (   module_property(Domain, class(Class)),
+        Class \== user
+    ->  format(string(Message), "module name ~q is taken by a ~w module; give the domain \c
+               another name", [Domain, Class])
+    ;   engine_module(Domain)
+    ->  format(string(Message), "module name ~q is one of the engine's (prolog/~w.pl); give \c
+               the domain another name", [Domain, Domain])
+    ).
+
 release_module(Module, File) :-
     (   module_property(Module, file(Other)),
         Other \== File
     ->  unload_file(Other)
     ;   true
     ).
+
+engine_module(Module) :-
+    memberchk(Module, [htn, dfoci, bridge, state, observation, domain, hdreprel]).
+
 
 %!  domain_slots(+Domain:atom, -Slots:integer) is det.
 %
@@ -297,6 +319,24 @@ clause_problem(D, Ref, Msg) :-
     clause(D:method(_, _, Conds, _), true, Ref),
     condition_problem(D, Conds, Msg).
 clause_problem(D, Ref, Msg) :-
+    clause(D:method(Task, Name, _, Subtasks), true, Ref),
+    (   \+ is_list(Subtasks)
+    ->  format(string(Msg), "method ~q of ~q: subtasks must be a list, not ~q", [Name, Task, Subtasks])
+    ;   member(S, Subtasks),
+        \+ primitive(D, S),
+        \+ compound_task(D, S)
+    ->  format(string(Msg), "method ~q of ~q names ~q, which is neither an option (operator/4) \c
+               nor a task with a method", [Name, Task, S])
+    ;   Subtasks = [First|_],
+        left_reaches(D, First, Task, [])
+    ->  format(string(Msg), "method ~q of ~q can expand into ~q again before any option runs: \c
+               the planner would recurse forever", [Name, Task, Task])
+    ).
+clause_problem(D, Ref, Msg) :-
+    clause(D:task(Task, _), true, Ref),
+    \+ compound_task(D, Task),
+    format(string(Msg), "task ~q has no method (method/4)", [Task]).
+clause_problem(D, Ref, Msg) :-
     clause(D:terminates(Op, Conds), true, Ref),
     (   condition_problem(D, Conds, Msg)
     ;   \+ primitive(D, Op),
@@ -318,6 +358,26 @@ latent_field_problem(D, Codec, Msg) :-
         format(string(Msg), "latent_field/1 reads ~q, which is not declared with latent/1", [T])
     ;   format(string(Msg), "latent_field(~q) is not cell(Var, Template, Scale): Var once in Template, Scale a positive integer", [Codec])
     ).
+
+% Task is a compound task of D: some method/4 decomposes it.
+compound_task(D, Task) :-
+    callable(Task),
+    functor(Task, N, A),
+    functor(G, N, A),
+    \+ \+ clause(D:method(G, _, _, _), true).
+
+% Expanding Subtask leftmost-first, with no option in front, can reach Task's name/arity.
+left_reaches(D, Subtask, Task, Seen) :-
+    compound_task(D, Subtask),
+    functor(Subtask, N, A),
+    \+ memberchk(N/A, Seen),
+    (   functor(Task, N, A)
+    ->  true
+    ;   functor(G, N, A),
+        clause(D:method(G, _, _, [Next|_]), true),
+        left_reaches(D, Next, Task, [N/A|Seen])
+    ),
+    !.
 
 primitive(D, Op) :-
     functor(Op, N, A),

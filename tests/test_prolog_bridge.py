@@ -16,6 +16,7 @@ from hdreprel.paths import domains_dir, prolog_dir
 from hdreprel.prolog import (
     Domain,
     DomainLoadError,
+    DomainReplacedError,
     MalformedFactError,
     NoPlanError,
     Option,
@@ -359,6 +360,9 @@ def test_edited_copy_replaces_the_domain(tmp_path: Path) -> None:
         edited = load_domain(str(path))
         assert edited.name == "taxi"
         assert next(str(o) for o in edited.plan(passengers(2), "deliver_all")) == "pick(p2)"
+        # the handle of the file it replaced says so, instead of answering with its knowledge
+        with pytest.raises(DomainReplacedError, match="was replaced by .*taxi.pl"):
+            original.plan(passengers(2), "deliver_all")
     finally:
         assert load_domain(original.file).plan(passengers(2), "deliver_all")[0] == Option(
             "pick", ("p1",)

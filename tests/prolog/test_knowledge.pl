@@ -369,4 +369,48 @@ test(trusted_files_may_run_directives) :-
     exists_file(Flag),
     delete_file(Flag).
 
+% A copy of the taxi domain as module Name with Line inserted after the first line that
+% starts with After, and the inserted line's number.
+taxi_with(Name, After, Line, File, Number) :-
+    source_file(user:load_test_domains, Here),
+    file_directory_name(Here, Dir),
+    atomic_list_concat([Dir, '/../../domains/taxi.pl'], Taxi),
+    read_file_to_string(Taxi, Text, []),
+    split_string(Text, "\n", "", [_Header|Rest]),
+    nth1(K, Rest, Anchor),
+    string_concat(After, _, Anchor),
+    !,
+    length(Front, K),
+    append(Front, Back, Rest),
+    tmp_file_stream(text, File, S),
+    format(S, ":- module(~w, []).~n", [Name]),
+    forall(member(L, Front), format(S, "~s~n", [L])),
+    format(S, "~w~n", [Line]),
+    atomic_list_concat(Back, '\n', Tail),
+    format(S, "~w", [Tail]),
+    close(S),
+    Number is K + 2.
+
+test(method_that_expands_into_itself) :-
+    taxi_with(safe_loop_method, "method(deliver_all,",
+              'method(deliver_all, again, [], [deliver_all]).', File, Line),
+    first_problem(File, Line, Message),
+    contains(Message, "can expand into deliver_all again before any option runs").
+
+test(task_without_a_method) :-
+    taxi_with(safe_no_method, "task(deliver_all,", 'task(shadow_task, "s").', File, Line),
+    first_problem(File, Line, Message),
+    contains(Message, "task shadow_task has no method").
+
+test(subtask_that_is_nothing) :-
+    taxi_with(safe_subtask, "method(deliver_all,", 'method(deliver_all, fly, [], [fly]).',
+              File, Line),
+    first_problem(File, Line, Message),
+    contains(Message, "names fly, which is neither an option").
+
+test(engine_module_name) :-
+    domain_file(dfoci, ['task(t, "t").'], File),
+    first_problem(File, 1, Message),
+    contains(Message, "module name dfoci is one of the engine's").
+
 :- end_tests(safe_loading).
