@@ -361,7 +361,7 @@ def test_edited_copy_replaces_the_domain(tmp_path: Path) -> None:
         assert edited.name == "taxi"
         assert next(str(o) for o in edited.plan(passengers(2), "deliver_all")) == "pick(p2)"
         # the handle of the file it replaced says so, instead of answering with its knowledge
-        with pytest.raises(DomainReplacedError, match="was replaced by .*taxi.pl"):
+        with pytest.raises(DomainReplacedError, match=r"was replaced by .*taxi\.pl"):
             original.plan(passengers(2), "deliver_all")
     finally:
         assert load_domain(original.file).plan(passengers(2), "deliver_all")[0] == Option(
