@@ -83,8 +83,9 @@ figures: setup
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi|craftworld
 # or a path to a domain file).
 repl: setup
-	@file=$(DOMAIN); case "$$file" in *.pl) ;; *) file=domains/$$file.pl ;; esac; \
-	swipl -q -g "use_module(prolog/hdreprel), repl('$$file')"
+	@file='$(subst ','\'',$(DOMAIN))'; case "$$file" in *.pl) ;; *) file=domains/$$file.pl ;; esac; \
+	swipl -q -g "use_module(prolog/hdreprel)" \
+		-g "current_prolog_flag(argv, [File|_]), repl(File)" -- "$$file"
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
