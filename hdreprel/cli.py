@@ -52,6 +52,8 @@ EXIT_BAD_INPUT = 2
 EXIT_DOMAIN = 3
 EXIT_RUN = 4
 EXIT_FAILED = 5
+VOCABULARY_SLOTS = 64
+"""Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""
 TRUST_HELP = (
     "load the domain file without the sandbox: let it run directives and any goal (only for "
     "a file you wrote or trust)"
@@ -78,6 +80,12 @@ def _parser() -> argparse.ArgumentParser:
         nargs="+",
         metavar="FACT",
         help="plan from these facts instead of an environment reset",
+    )
+    plan.add_argument(
+        "--any-facts",
+        action="store_true",
+        help="accept --facts outside the domain's vocabulary (by default each must be encoded, "
+        "latent, derived or static)",
     )
     plan.add_argument("--time-limit", type=float, default=1.0, help="planner seconds (default 1)")
     plan.add_argument("--json", action="store_true", help="print JSON")
@@ -263,6 +271,14 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
     if args.passengers < 1:
         raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
     facts = sorted(args.facts) if args.facts else _reset_facts(domain, task, args)
+    if args.facts and not args.any_facts:
+        kinds = domain.fact_kinds(facts, slots=max(domain.default_slots, VOCABULARY_SLOTS))
+        unknown = [f for f, kind in kinds.items() if kind == "unknown"]
+        if unknown:
+            raise MalformedFactError(
+                f"{', '.join(unknown)}: not in {domain.name}'s vocabulary (neither encoded by "
+                "its observation nor latent, derived or static); --any-facts accepts them"
+            )
     result = domain.solve(facts, task, time_limit=args.time_limit, explain=True)
     if args.json:
         _print_json(
@@ -287,7 +303,16 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
 
 
 def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
+    if not args.option.strip():
+        raise UnknownOptionError("the option is empty: name one, e.g. 'drop(p1)' or 'drop(P)'")
     closure = domain.closure(args.option)
+    unknown = [lit.text for lit in closure.literals if lit.kind == "unknown"]
+    if closure.ground and unknown:
+        raise UnknownOptionError(
+            f"{closure.option}: {', '.join(unknown)} {'is' if len(unknown) == 1 else 'are'} "
+            f"not in {domain.name}'s vocabulary with its {domain.default_slots} object slots; "
+            "is every argument an object of the domain?"
+        )
     statements = {s.id: s for s in domain.statements()}
     # a ground option's network input: its fields, role first, and its argument marks
     ground = closure.ground

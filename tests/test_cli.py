@@ -171,3 +171,29 @@ def test_halt_in_a_condition_is_a_load_error_not_an_exit(
     line = next(n for n, ln in enumerate(text.splitlines(), 1) if "{halt}" in ln)
     assert status == EXIT_DOMAIN and out == ""
     assert f"craft_halt.pl:{line}: error: halt may not run in a domain file" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["abstraction", "taxi", "pick(p9)"], "pick(p9): at(p9,_), in_taxi(p9) are not in taxi's"),
+        (["abstraction", "taxi", ""], "the option is empty"),
+        (["abstraction", "taxi", "  "], "the option is empty"),
+        (
+            ["plan", "taxi", "--facts", "teleport(me)", "at(p1,r)", "dest(p1,g)"],
+            "teleport(me): not in taxi's vocabulary",
+        ),
+    ],
+)
+def test_bad_queries_say_what_is_wrong(
+    capsys: pytest.CaptureFixture[str], argv: list[str], says: str
+) -> None:
+    status, out, err = run(capsys, *argv)
+    assert status == EXIT_BAD_INPUT and out == "" and says in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_facts_outside_the_vocabulary_can_be_allowed(capsys: pytest.CaptureFixture[str]) -> None:
+    facts = ["teleport(me)", "at(p7,r)", "dest(p7,g)", "taxi_at(cell(3,2))"]
+    status, out, _ = run(capsys, "plan", "taxi", "--any-facts", "--facts", *facts)
+    assert status == 0 and "plan: pick(p7) ; drop(p7)" in out
