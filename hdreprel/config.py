@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from hdreprel.dqn import UPDATE_DTYPES, native_bfloat16
+from hdreprel.dtypes import UPDATE_DTYPES, native_bfloat16
 
 DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000

@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from hdreprel.dtypes import UPDATE_DTYPES
 from hdreprel.nets import ImageShape, QNetwork
 from hdreprel.replay import Batch
 
@@ -81,16 +82,6 @@ def double_dqn_targets(
     best = next_q_online.argmax(dim=1, keepdim=True)
     next_value = next_q_target.gather(1, best).squeeze(1)
     return rewards + gamma * (1.0 - dones) * next_value
-
-
-UPDATE_DTYPES = ("float32", "bfloat16")
-
-
-def native_bfloat16() -> bool:
-    """Whether this CPU multiplies bfloat16 matrices in hardware (Intel AMX tiles), where a
-    bfloat16 update is the faster one (docs/benchmarks.md)."""
-    probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
-    return bool(probe()) if probe is not None else False
 
 
 def _f(default: Any, help: str) -> Any:

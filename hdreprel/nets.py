@@ -439,13 +439,22 @@ def _linear(x: Tensor, weight: Tensor, bias: Tensor, *, relu: bool) -> Tensor:
     return out.relu_() if relu else out
 
 
+def _onednn_bfloat16() -> bool:
+    """Whether oneDNN runs bfloat16 on this CPU (it needs AVX-512 or AMX: on an AVX2-only
+    CPU its fused linear raises "could not create a primitive descriptor")."""
+    probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return probe is not None and bool(probe())
+
+
 _FUSED_LINEAR = (
     torch.ops.mkldnn._linear_pointwise
     if torch.backends.mkldnn.is_available()  # type: ignore[no-untyped-call]
     and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+    and _onednn_bfloat16()
     else None
 )
-"""oneDNN's linear with a fused activation, where this torch build has it."""
+"""oneDNN's linear with a fused activation, where this torch build and CPU have it for
+bfloat16; elsewhere a bfloat16 layer is torch's linear and ReLU (the same values, slower)."""
 
 
 def _relu_backward(grad: Tensor, out: Tensor) -> Tensor:

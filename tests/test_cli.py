@@ -197,3 +197,16 @@ def test_facts_outside_the_vocabulary_can_be_allowed(capsys: pytest.CaptureFixtu
     facts = ["teleport(me)", "at(p7,r)", "dest(p7,g)", "taxi_at(cell(3,2))"]
     status, out, _ = run(capsys, "plan", "taxi", "--any-facts", "--facts", *facts)
     assert status == 0 and "plan: pick(p7) ; drop(p7)" in out
+
+
+def test_plan_and_abstraction_load_no_torch() -> None:
+    # a 2 ms query should not wait 2.5 s for torch to import
+    code = (
+        "import sys\n"
+        "from hdreprel.cli import main\n"
+        "assert main(['plan', 'taxi', '--passengers', '3']) == 0\n"
+        "assert main(['abstraction', 'craftworld', 'go_to(axe)']) == 0\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

@@ -595,12 +595,25 @@ def test_update_is_the_autograd_update(
         # Adam's first step hardly depends on the gradient's size: compare the gradients too.
         expected_grads = {k: p.grad for k, p in reference.online.named_parameters()}
         for key, value in dqn.online.named_parameters():
-            torch.testing.assert_close(value.grad, expected_grads[key], rtol=1e-4, atol=1e-7)
-        tolerance = {"rtol": 1e-4, "atol": 1e-6} if i == 0 else {"rtol": 1e-3, "atol": 1e-5}
+            # sums in another order: on an AVX2-only CPU one element in 1536 is 3e-4 apart
+            torch.testing.assert_close(value.grad, expected_grads[key], rtol=1e-3, atol=1e-6)
+        # after the first step, an element whose first step moved by a part of lr (below) stays
+        # that far apart: 1.7e-5 seen, within 5% of lr
+        later = {"rtol": 1e-3, "atol": 0.05 * config.lr}
+        tolerance = {"rtol": 1e-4, "atol": 1e-6} if i == 0 else later
         for name, network in (("online", dqn.online), ("target", dqn.target)):
             expected = dict(getattr(reference, name).named_parameters())
             for key, value in network.named_parameters():
-                torch.testing.assert_close(value, expected[key], **tolerance)
+                if i == 0:
+                    # Adam's first step is lr * g / (|g| + eps): where |g| is not far above
+                    # eps, the gradients' float rounding (within their tolerance above) moves
+                    # it by a part of lr (seen on a CPU without AMX: 2.7e-5 at lr 1e-3);
+                    # elsewhere it is lr * sign(g), exactly
+                    well = expected_grads[key].abs() > 1e-6
+                    torch.testing.assert_close(value[well], expected[key][well], **tolerance)
+                    assert (value - expected[key]).abs().max() <= config.lr
+                else:
+                    torch.testing.assert_close(value, expected[key], **tolerance)
 
 
 @pytest.mark.parametrize(
