@@ -55,6 +55,8 @@ class OptionExecutor:
     option_steps: int = 0
     replans: int = 0
     stuck: bool = False
+    last_replan: str | None = None
+    """Why the executor last replanned in this episode (None before the first replan)."""
 
     @property
     def current(self) -> Option | None:
@@ -64,6 +66,7 @@ class OptionExecutor:
     def reset(self, facts: Iterable[str]) -> Option | None:
         """Plan from an episode's first facts; returns the first option."""
         self.replans = 0
+        self.last_replan = None
         self._replan(list(facts), count=False)
         return self.current
 
@@ -113,12 +116,21 @@ class OptionExecutor:
         return step
 
     def _advance(self, facts: list[str], end: OptionEnd) -> None:
+        option = self.plan[self.index]
         if end is OptionEnd.SUBGOAL and self.index + 1 < len(self.plan):
             nxt = self.plan[self.index + 1]
             if self.domain.option_status(nxt, facts).applicable:
                 self.index += 1
                 self.option_steps = 0
                 return
+            reason = f"{option} reached its subgoal, but the next option {nxt} does not apply"
+        elif end is OptionEnd.SUBGOAL:
+            reason = f"{option} reached its subgoal at the plan's end, but the task is not done"
+        elif end is OptionEnd.FAILED:
+            reason = f"{option} failed: its operator no longer applies"
+        else:
+            reason = f"{option} used up its {self.option_step_limit} steps"
+        self.last_replan = reason
         self._replan(facts)
 
     def _replan(self, facts: list[str], count: bool = True) -> None:
