@@ -53,6 +53,15 @@ Image = npt.NDArray[np.float32]
 Vector = npt.NDArray[np.float32]
 
 
+def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
+    """The online network's action values ``(B, actions)`` of one learner for a batch of
+    inputs (one forward pass)."""
+    with torch.inference_mode():
+        image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
+        q: torch.Tensor = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
+    return q
+
+
 def greedy_actions(
     dqn: DoubleDQN,
     images: list[Image | None],
@@ -61,10 +70,7 @@ def greedy_actions(
 ) -> npt.NDArray[np.int64]:
     """The greedy actions of one learner for a batch of inputs (one forward pass), each
     among the actions its mask allows (see ``masked_argmax``)."""
-    with torch.inference_mode():
-        image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
-        q = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
-    return masked_argmax(q, masks)
+    return masked_argmax(q_values(dqn, images, vectors), masks)
 
 
 class Controller(Protocol):

@@ -175,12 +175,19 @@ class LatentGrounder:
         truth: npt.NDArray[np.float32] = self.encode(self.classes(facts)[None])[0]
         return truth
 
-    def read(self, images: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """The latent vectors the network reads off a batch of images ``(B, C, H, W)``."""
+    def read_classes(self, images: npt.NDArray[np.float32]) -> npt.NDArray[np.int64]:
+        """Per image of a batch ``(B, C, H, W)`` and latent field, the class the network
+        reads (the classes of ``classes``): ``(B, fields)``."""
         with torch.inference_mode():
             logits = self.network(torch.from_numpy(images))
-            classes = torch.stack([x.argmax(dim=1) for x in logits], dim=1).numpy()
-        return self.encode(classes)
+            classes: npt.NDArray[np.int64] = torch.stack(
+                [x.argmax(dim=1) for x in logits], dim=1
+            ).numpy()
+        return classes
+
+    def read(self, images: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """The latent vectors the network reads off a batch of images ``(B, C, H, W)``."""
+        return self.encode(self.read_classes(images))
 
     def read_one(
         self, image: npt.NDArray[np.float32], truth: npt.NDArray[np.float32] | None = None

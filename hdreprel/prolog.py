@@ -206,6 +206,19 @@ class Field:
     def scale(self) -> int:
         return int(self.entries[1]) if self.codec == "cell" else 1
 
+    def decode(self, block: npt.ArrayLike) -> frozenset[str]:
+        """The facts this field's entries ``block`` (``width`` values) say hold."""
+        b = np.asarray(block, dtype=np.float64)
+        if self.codec in ("flag", "one_hot"):
+            return frozenset(e for e, x in zip(self.entries, b, strict=True) if x > 0.5)
+        if self.codec == "cell":
+            if np.all(b < 0):
+                return frozenset({self.held})
+            if np.any(b > 0):
+                r, c = (round(float(x) * self.scale) - 1 for x in b)
+                return frozenset({self.entries[0].replace("'$CELL'", f"cell({r},{c})")})
+        return frozenset()
+
 
 @dataclass(frozen=True)
 class ObservationLayout:
@@ -232,15 +245,7 @@ class ObservationLayout:
             raise ValueError(f"vector of shape {v.shape} for a layout of size {self.size}")
         facts: set[str] = set()
         for f in self.fields:
-            block = v[f.offset : f.offset + f.width]
-            if f.codec in ("flag", "one_hot"):
-                facts.update(e for e, x in zip(f.entries, block, strict=True) if x > 0.5)
-            elif f.codec == "cell":
-                if np.all(block < 0):
-                    facts.add(f.held)
-                elif np.any(block > 0):
-                    r, c = (round(float(x) * f.scale) - 1 for x in block)
-                    facts.add(f.entries[0].replace("'$CELL'", f"cell({r},{c})"))
+            facts |= f.decode(v[f.offset : f.offset + f.width])
         return frozenset(facts)
 
     def encode(self, facts: Iterable[str]) -> npt.NDArray[np.float32]:
