@@ -125,6 +125,23 @@ class GridEnv(gym.Env[dict[str, Any], np.int64], ABC):
             return self._render_ansi()
         return self._render_rgb()
 
+    # -- the agent's cell, for tools that ask "what would the agent do here?" ---------------
+
+    @property
+    @abstractmethod
+    def agent_cell(self) -> Cell:
+        """The ``(row, col)`` of the agent (the taxi) in the current state."""
+
+    @abstractmethod
+    def agent_cells(self) -> list[Cell]:
+        """The cells the agent could stand on in the current state, row-major: what
+        ``place_agent`` accepts."""
+
+    @abstractmethod
+    def place_agent(self, cell: Cell) -> tuple[Observation, dict[str, Any]]:
+        """Move the agent to ``cell`` outside the dynamics (no step, no reward, the rest of
+        the state kept) and return the observation and info there, as ``step`` would."""
+
     @abstractmethod
     def _render_ansi(self) -> str: ...
 

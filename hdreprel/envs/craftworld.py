@@ -15,6 +15,7 @@ from hdreprel.envs.base import (
     DROP,
     N_ACTIONS,
     PICK,
+    Cell,
     GridEnv,
     Observation,
     action_mask,
@@ -262,12 +263,39 @@ class CraftworldEnv(GridEnv):
             raise ValueError(f"action must be in 0..5, got {action!r}")
         return self._observation(), reward, terminated, False, self._info()
 
+    # -- the agent's cell -------------------------------------------------------------------
+
+    @property
+    def agent_cell(self) -> Cell:
+        row, col = divmod(self._agent, SIZE)
+        return row, col
+
+    def agent_cells(self) -> list[Cell]:
+        """The agent's cell, the empty cells, and those whose object it may stand on with what
+        it holds (not a rock or a tree, not wheat with an axe nor wood with a hammer)."""
+        return [
+            divmod(i, SIZE)
+            for i in range(SIZE * SIZE)
+            if i == self._agent or self._cell_slot[i] == _NOBODY or self._entry_outcome(i) == _ENTER
+        ]
+
+    def place_agent(self, cell: Cell) -> tuple[Observation, dict[str, Any]]:
+        row, col = parse_cell(cell, "cell", SIZE, SIZE)
+        if (row, col) not in self.agent_cells():
+            raise ValueError(f"the agent cannot stand on {(row, col)} holding what it holds")
+        self._move_agent(row * SIZE + col)
+        return self._observation(), self._info()
+
     # -- dynamics ---------------------------------------------------------------------------
 
     def _move_outcome(self, target: int) -> int:
         """What moving into ``target`` would do (one of the ``_BLOCKED`` ... codes)."""
         if target == self._agent:  # off the grid
             return _BLOCKED
+        return self._entry_outcome(target)
+
+    def _entry_outcome(self, target: int) -> int:
+        """What entering the cell ``target`` from a neighbour would do."""
         slot = self._cell_slot[target]
         if slot == _NOBODY:
             return _ENTER

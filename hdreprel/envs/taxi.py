@@ -14,6 +14,7 @@ from hdreprel.envs.base import (
     DROP,
     N_ACTIONS,
     PICK,
+    Cell,
     GridEnv,
     Observation,
     action_mask,
@@ -286,6 +287,25 @@ class HybridTaxiEnv(GridEnv):
         else:
             raise ValueError(f"action must be in 0..5, got {action!r}")
         return self._observation(), reward, self._undelivered == 0, False, self._info()
+
+    # -- the agent's cell -------------------------------------------------------------------
+
+    @property
+    def agent_cell(self) -> Cell:
+        row, col = divmod(self._taxi, SIZE)
+        return row, col
+
+    def agent_cells(self) -> list[Cell]:
+        """Every cell but the walls (depots included)."""
+        return [divmod(i, SIZE) for i in range(SIZE * SIZE) if divmod(i, SIZE) not in WALL_CELLS]
+
+    def place_agent(self, cell: Cell) -> tuple[Observation, dict[str, Any]]:
+        row, col = parse_cell(cell, "cell", SIZE, SIZE)
+        if (row, col) in WALL_CELLS:
+            raise ValueError(f"the taxi cannot stand on the wall cell {(row, col)}")
+        self._taxi = row * SIZE + col
+        self._facts = None
+        return self._observation(), self._info()
 
     # -- state helpers ----------------------------------------------------------------------
 
