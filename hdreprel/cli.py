@@ -8,6 +8,9 @@
     hdreprel train --out DIR --resume            (continue an interrupted run)
     hdreprel train ... --from RUN                (transfer: start from RUN's networks)
     hdreprel eval RUN [--checkpoint latest|best|step_N] [--passengers N] [--episodes K] [--json]
+    hdreprel explain RUN [--checkpoint ...] [--seed S] [--passengers N] [--steps K] [--json]
+                         [--gif FILE]        (watch one greedy episode, step by step)
+    hdreprel explain RUN --probe [--maps M] [--json]   (latent readings, subgoal paths)
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
@@ -158,6 +161,40 @@ def _parser() -> argparse.ArgumentParser:
         help=f"first evaluation seed (default {EVAL_SEED_BASE})",
     )
     evaluate.add_argument("--json", action="store_true", help="print JSON")
+
+    explain = sub.add_parser(
+        "explain",
+        help="trace one greedy episode of a run: plan, option, abstract input, latent reading, "
+        "Q-values, replans (or --probe its networks on fresh maps)",
+    )
+    explain.add_argument("run", type=Path, help="a run folder")
+    explain.add_argument(
+        "--checkpoint", default="latest", help="whose networks: latest (default), best, step_<N>"
+    )
+    explain.add_argument(
+        "--seed",
+        type=int,
+        default=EVAL_SEED_BASE,
+        help=f"the episode's reset seed; with --probe the first map's (default {EVAL_SEED_BASE}, "
+        "the first evaluation episode)",
+    )
+    explain.add_argument("--passengers", type=int, help="taxi: this many passengers")
+    explain.add_argument("--steps", type=int, help="trace at most this many steps")
+    explain.add_argument(
+        "--json",
+        action="store_true",
+        help="JSON lines: a header, one object per step, a footer (with --probe: one object)",
+    )
+    explain.add_argument(
+        "--gif", type=Path, metavar="FILE", help="also write the episode as an animated GIF"
+    )
+    explain.add_argument(
+        "--probe",
+        action="store_true",
+        help="instead of an episode: the grounding network's accuracy per latent field and "
+        "each option's shortest-path agreement, over fresh maps and every cell",
+    )
+    explain.add_argument("--maps", type=int, default=20, help="--probe: fresh maps (default 20)")
     return parser
 
 
@@ -169,6 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train(args)
         if args.command == "eval":
             return _eval(args)
+        if args.command == "explain":
+            return _explain(args)
         if args.command == "experiment":
             return _experiment(args)
         if args.command == "report":
@@ -370,6 +409,57 @@ def _eval(args: argparse.Namespace) -> int:
             f"{args.checkpoint} networks (step {step}): "
             f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
             f"length {result.mean_length:.1f} over {result.episodes} episodes"
+        )
+    return 0
+
+
+def _explain(args: argparse.Namespace) -> int:
+    from hdreprel import explain
+
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, not {args.steps}")
+    if args.maps < 1:
+        raise ValueError(f"--maps must be at least 1, not {args.maps}")
+    if args.gif is not None:
+        if args.probe:
+            raise ValueError("--gif draws an episode; --probe runs none")
+        explain.check_writable(args.gif)
+    watched = explain.open_run(args.run, args.checkpoint, args.passengers)
+    if args.probe:
+        return _probe(watched, args)
+    trace = explain.trace_episode(watched, args.seed, args.steps)
+    if args.json:
+        for line in trace.to_json_lines():
+            print(line)
+    else:
+        sys.stdout.write(explain.format_trace(trace))
+    if args.gif is not None:
+        frames = explain.episode_frames(watched, trace)
+        explain.write_gif(args.gif, frames, explain.frame_captions(trace))
+        print(f"hdreprel: wrote {args.gif} ({len(frames)} frames)", file=sys.stderr)
+    return 0
+
+
+def _probe(watched: Any, args: argparse.Namespace) -> int:
+    from hdreprel.probe import probe
+
+    result = probe(watched.agent, watched.env, args.maps, args.seed, watched.config.mask_noops)
+    if args.json:
+        _print_json({"run": str(args.run), "checkpoint": args.checkpoint, **result.to_json()})
+        return 0
+    print(
+        f"{watched.config.agent} on {watched.config.domain} task {watched.config.task}, "
+        f"{args.checkpoint} networks (step {watched.checkpoint_step}), {result.maps} fresh "
+        f"maps from seed {result.seed}, the agent put on every cell it can stand on"
+    )
+    if not result.grounding:
+        print("grounding network: none (the run trained without one)")
+    for g in result.grounding:
+        print(f"  grounding {g.field:<20} accuracy {g.accuracy:.3f} ({g.correct}/{g.pairs})")
+    for o in result.options:
+        print(
+            f"  option {o.option:<12} greedy action on a shortest path to beta: "
+            f"{o.agreement:.3f} ({o.agree}/{o.pairs})"
         )
     return 0
 
