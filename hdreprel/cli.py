@@ -456,6 +456,8 @@ def _probe(watched: Any, args: argparse.Namespace) -> int:
         print("grounding network: none (the run trained without one)")
     for g in result.grounding:
         print(f"  grounding {g.field:<20} accuracy {g.accuracy:.3f} ({g.correct}/{g.pairs})")
+    if not result.options:
+        print("options: none (the baseline has no plan)")
     for o in result.options:
         print(
             f"  option {o.option:<12} greedy action on a shortest path to beta: "
