@@ -11,8 +11,8 @@ RUN ?= runs/$(DOMAIN)-$(TASK)-$(AGENT)-s$(SEED)
 ARGS ?=
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
-.PHONY: setup demo test test-prolog test-python lint bench repl train resume eval transfer \
-	reproduce figures clean
+.PHONY: setup demo test test-prolog test-python lint bench repl train resume eval explain \
+	transfer reproduce figures clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -64,6 +64,12 @@ resume: setup
 eval: setup
 	$(VENV)/bin/hdreprel eval $(RUN) $(if $(PASSENGERS),--passengers $(PASSENGERS)) \
 		$(if $(EPISODES),--episodes $(EPISODES)) $(if $(CHECKPOINT),--checkpoint $(CHECKPOINT))
+
+# Watch one greedy episode of a run, step by step: make explain RUN=folder [PASSENGERS=3]
+# [CHECKPOINT=best] [ARGS="--seed 7 --gif episode.gif"] (ARGS="--probe": its networks on fresh maps)
+explain: setup
+	$(VENV)/bin/hdreprel explain $(RUN) $(if $(PASSENGERS),--passengers $(PASSENGERS)) \
+		$(if $(CHECKPOINT),--checkpoint $(CHECKPOINT)) $(ARGS)
 
 # Transfer (+T): make transfer FROM=runs/taxi-1-hdreprel-s0 TASK=2 [AGENT=hdreprel SEED=0]
 transfer: setup
