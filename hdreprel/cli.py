@@ -459,10 +459,8 @@ def _probe(watched: Any, args: argparse.Namespace) -> int:
     if not result.options:
         print("options: none (the baseline has no plan)")
     for o in result.options:
-        print(
-            f"  option {o.option:<12} greedy action on a shortest path to beta: "
-            f"{o.agreement:.3f} ({o.agree}/{o.pairs})"
-        )
+        share = f"{o.agreement:.3f} ({o.agree}/{o.pairs})" if o.pairs else "never in a plan here"
+        print(f"  option {o.option:<12} greedy action on a shortest path to beta: {share}")
     return 0
 
 
