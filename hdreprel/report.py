@@ -216,7 +216,8 @@ def curve(runs: list[Run], metric: Callable[[Run], np.ndarray]) -> tuple[np.ndar
 
 
 def _k(step: float) -> str:
-    return f"{step / 1000:g}K"
+    """Steps in thousands, to the nearest half thousand: 29K, 23.5K."""
+    return f"{round(step / 500) / 2:g}K"
 
 
 def _ci(
@@ -282,7 +283,10 @@ def _agent(agent: str) -> str:
     return AGENT_NAMES.get(agent, agent)
 
 
-def _verdict(p: tuple[float, float, float]) -> str:
+def _verdict(p: tuple[float, float, float], seeds: int) -> str:
+    """What P(HDRePReL > DQN) and its CI say, over at least two seeds of the fewer agent."""
+    if seeds < 2:
+        return "too few seeds to tell"
     if p[1] > 0.5:
         return "HDRePReL ahead"
     if p[2] < 0.5:
@@ -303,7 +307,8 @@ def _comparison(results: Results) -> tuple[list[str], dict[str, tuple[float, flo
         p = improvement([r.auc() for r in ours], [r.auc() for r in theirs])
         found[task["name"]] = p
         lines.append(
-            f"| {task['name']} | {_ci(p)} | {len(ours)} vs {len(theirs)} | {_verdict(p)} |"
+            f"| {task['name']} | {_ci(p)} | {len(ours)} vs {len(theirs)} "
+            f"| {_verdict(p, min(len(ours), len(theirs)))} |"
         )
     return lines, found
 
@@ -351,7 +356,8 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
         ours = TaskRow(name, "hdreprel", results.of(name, "hdreprel"))
         theirs = TaskRow(name, "dqn", results.of(name, "dqn"))
         lines.append(
-            f"- {name}: {_verdict(found[name])} (P = {_ci(found[name])}); area "
+            f"- {name}: {_verdict(found[name], min(len(ours.runs), len(theirs.runs)))} "
+            f"(P = {_ci(found[name])}); area "
             f"{_ci(ours.auc())} against {_ci(theirs.auc())}, final success {_ci(ours.final())} "
             f"against {_ci(theirs.final())}; ≥ 95% first at {_first(ours)} against "
             f"{_first(theirs)}."
@@ -440,7 +446,14 @@ def results_markdown(results: Results) -> str:
     lines += _answers(results, found)
     if results.excluded:
         lines += ["", "Runs not counted:", ""]
-        lines += [f"- `{name}`: {why}" for name, why in results.excluded]
+        waiting: dict[str, list[str]] = {}
+        for name, why in results.excluded:
+            if why == "not run yet":
+                task, run = name.split("/", 1)
+                waiting.setdefault(task, []).append(run)
+            else:
+                lines.append(f"- `{name}`: {why}")
+        lines += [f"- not run yet: {t} {', '.join(runs)}" for t, runs in waiting.items()]
     return "\n".join(lines) + "\n"
 
 

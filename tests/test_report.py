@@ -97,7 +97,7 @@ def test_the_table_holds_each_task_and_agent(text: str) -> None:
     assert first[1] <= 1500 <= first[2]
     ours = rows[("t1", "HDRePReL")]
     assert "| 3 | 1K, 1.5K, never |" in ours
-    assert f"≥ 1.5K [{first[1] / 1000:g}K, {first[2] / 1000:g}K]" in ours
+    assert f"≥ 1.5K [{round(first[1] / 500) / 2:g}K, {round(first[2] / 500) / 2:g}K]" in ours
     assert f"| {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}] |" in ours
     assert f"| {area[0]:.2f} [{area[1]:.2f}, {area[2]:.2f}] |" in ours
     assert "| t1 | DQN | 2 | never, never | ≥ 2K | 0.00 | 0.00 |" in text  # seed 2 left out
@@ -109,7 +109,7 @@ def test_the_table_holds_each_task_and_agent(text: str) -> None:
 
 def test_runs_of_another_config_or_unfinished_are_listed_not_counted(text: str) -> None:
     assert "- `t1/dqn-s2`: another config: lr 0.002 (the grid: 0.001)" in text
-    assert "- `t2/dqn-s0`: not run yet" in text
+    assert "- not run yet: t2 dqn-s0, dqn-s1, dqn-s2" in text
     assert "8 of 12 runs are finished and counted" in text
 
 
@@ -137,3 +137,12 @@ def test_report_of_a_folder_without_a_grid(
 ) -> None:
     assert main(["report", str(tmp_path)]) == 2
     assert "holds no grid.json" in capsys.readouterr().err
+
+
+def test_one_seed_of_either_agent_gives_no_verdict() -> None:
+    from hdreprel.report import _verdict
+
+    assert _verdict((1.0, 1.0, 1.0), seeds=1) == "too few seeds to tell"
+    assert _verdict((0.9, 0.6, 1.0), seeds=5) == "HDRePReL ahead"
+    assert _verdict((0.5, 0.2, 0.8), seeds=5) == "no clear difference"
+    assert _verdict((0.1, 0.0, 0.3), seeds=5) == "the baseline ahead"
