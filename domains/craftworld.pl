@@ -97,6 +97,22 @@ latent(agent_at(_)).
 %   ((row+1)/10, (col+1)/10).
 latent_field(cell(L, agent_at(L), 10)).
 
+%!  drawn(?Fact) is nondet.
+%
+%   What the image draws besides the agent: an obstacle, on its own cell (1.0 there, one
+%   pixel per cell). Tools and targets are not drawn.
+drawn(at(rock, _)).
+drawn(at(tree, _)).
+
+%!  passable(?Fact, ?Conditions) is nondet.
+%
+%   Where every fact of Conditions holds, the obstacle that Fact places steers nothing: an
+%   agent holding a hammer walks into a rock as into an empty cell (and breaks it). Hindsight
+%   may then replay go_to(rock) with the rock moved, its pixel with it
+%   (observation:option_hindsight/8). Not the tree: a hammer chops it into wood unless three
+%   woods exist already, and then it blocks, a condition that no fact here states.
+passable(at(rock, _), [holding(hammer)]).
+
 %!  static(?Literal) is nondet.
 %
 %   Knowledge about types that no observation carries; the facts are below.

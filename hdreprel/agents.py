@@ -43,7 +43,7 @@ from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig, Mask, masked_argmax
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
 from hdreprel.grounding import GROUNDING, LatentGrounder
-from hdreprel.hindsight import HindsightRule, HindsightSegment, SegmentStep
+from hdreprel.hindsight import Drawn, HindsightRule, HindsightSegment, SegmentStep
 from hdreprel.merge import AbstractionInputs
 from hdreprel.prolog import Domain, Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
@@ -433,7 +433,9 @@ class HDRePReLAgent:
                             reward,
                             cells(self._facts)[rule.cell],
                             cells(info["facts"])[rule.cell],
-                            self._hindsight_targets(option, others, rule, obs, next_obs),
+                            self._hindsight_targets(
+                                option, others, rule, obs, next_obs, info["facts"]
+                            ),
                         )
                     )
                 if ends:
@@ -496,11 +498,22 @@ class HDRePReLAgent:
             rule = None
             if found is not None:
                 cell = self.domain.latent_layout().fields[found.latent]
-                target = self.domain.layout(self.inputs.slots).fields[found.fields[0]]
+                layout = self.domain.layout(self.inputs.slots)
+                target = layout.fields[found.fields[0]]
+                drawn = None
+                if found.drawn:  # every object instance's cell, to keep obstacles alone
+                    occupants = [
+                        (f.offset, f.offset + 1)
+                        for f in layout.fields
+                        if f.codec == "cell" and f.scale == target.scale
+                    ]
+                    drawn = Drawn(target.scale, np.asarray(occupants, dtype=np.int64))
                 rule = HindsightRule(
                     slice(cell.offset, cell.offset + cell.width),
                     slice(target.offset, target.offset + target.width),
                     found.unless,
+                    found.only,
+                    drawn,
                 )
             self._rules[option] = rule
         return self._rules[option]
@@ -512,17 +525,21 @@ class HDRePReLAgent:
         rule: HindsightRule,
         obs: Observation,
         next_obs: Observation,
-    ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice, float | None], ...]:
+        next_facts: frozenset[str],
+    ) -> tuple[tuple[tuple[str, tuple[str, ...]], slice, float | None, Drawn | None], ...]:
         """The groundings (``option`` and ``others``) that a step may be replayed for: each
-        has a hindsight rule that reads the agent's cell where ``rule`` does, its argument
-        did not change in the step, and where one of its side-effect conditions holds, the
-        reward of reaching its subgoal under it has been seen (``_reach_rewards``)."""
+        has a hindsight rule that reads the agent's cell where ``rule`` does and admits the
+        states before and after the step (where its argument would steer the agent, the facts
+        that stop it hold: the step is one of a run the option could go on with), its
+        argument did not change in the step, and where one of its side-effect conditions
+        holds, the reward of reaching its subgoal under it has been seen (``_reach_rewards``)."""
         targets = []
         for grounding in (option, *others):
             r = self.hindsight_rule(grounding)
             if (
                 r is None
                 or r.cell != rule.cell
+                or not (r.admits(self._facts) and r.admits(next_facts))
                 or not np.array_equal(obs["objects"][r.target], next_obs["objects"][r.target])
             ):
                 continue
@@ -533,7 +550,7 @@ class HDRePReLAgent:
                 if len(seen) != 1 or seen[0] is None:
                     continue
                 reach = seen[0]
-            targets.append(((grounding.name, grounding.args), r.target, reach))
+            targets.append(((grounding.name, grounding.args), r.target, reach, r.drawn))
         return tuple(targets)
 
     def _store_hindsight(self, option: Option) -> None:
@@ -544,9 +561,9 @@ class HDRePReLAgent:
             step, grounding = r.step, Option(*r.grounding)
             vector = self.inputs.select(grounding, r.objects, step.latent)
             next_vector = self.inputs.select(grounding, r.next_objects, step.next_latent)
-            buffer.add(
-                step.image, vector, step.action, r.reward, step.next_image, next_vector, r.done
-            )
+            image = step.image if r.image is None else r.image
+            next_image = step.next_image if r.next_image is None else r.next_image
+            buffer.add(image, vector, step.action, r.reward, next_image, next_vector, r.done)
 
     # --- learning ----------------------------------------------------------------------------
 

@@ -54,10 +54,31 @@ class HindsightRule:
     cell: slice
     target: slice
     unless: tuple[frozenset[str], ...] = ()
+    only: frozenset[str] = frozenset()
+    """facts that must all hold for a state to be relabelled (the argument steers the agent
+    elsewhere: Craftworld's rock, unless a hammer is in hand)"""
+    drawn: Drawn | None = None
+    """where the image draws the argument: a relabelled observation moves its pixel"""
 
     def conditions(self, facts: frozenset[str]) -> list[frozenset[str]]:
         """The sets of ``unless`` that hold in a state with ``facts``."""
         return [condition for condition in self.unless if condition <= facts]
+
+    def admits(self, facts: frozenset[str]) -> bool:
+        """Whether a state with ``facts`` may be relabelled at all (``only`` holds)."""
+        return self.only <= facts
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """How to move an argument that the image draws on its cell, one pixel per cell: the
+    scale of the cell codec (a code ``(r + 1) / scale`` is pixel row ``r``), and the vector
+    entries of every object instance's cell (``occupants``, pairs of entries), so that a
+    goal cell holding another object is refused (an obstacle never shares its cell)."""
+
+    scale: int
+    occupants: npt.NDArray[np.int64]
+    """shape (k, 2): the two entries of each cell field of the object vector"""
 
 
 class SegmentStep(NamedTuple):
@@ -76,10 +97,11 @@ class SegmentStep(NamedTuple):
     cell: Vector
     """the agent's cell before the step, in the target's codec"""
     next_cell: Vector
-    targets: tuple[tuple[Any, slice, float | None], ...]
+    targets: tuple[tuple[Any, slice, float | None, Drawn | None], ...]
     """the groundings this step may be replayed for (the running option's and its siblings'),
-    each with where its argument's first instance is in the object vector and the
-    environment's reward for reaching it (None: this step's own)"""
+    each with where its argument's first instance is in the object vector, the
+    environment's reward for reaching it (None: this step's own), and how the image draws
+    the argument (None: it does not)"""
 
 
 class Relabelled(NamedTuple):
@@ -91,6 +113,9 @@ class Relabelled(NamedTuple):
     step: SegmentStep
     reward: float
     done: bool
+    image: Vector | None = None
+    """the relabelled images, where the image draws the argument (None: the step's own)"""
+    next_image: Vector | None = None
 
 
 @dataclass
@@ -124,7 +149,14 @@ class HindsightSegment:
                 if np.array_equal(goal, step.cell):
                     continue
                 reached = bool(np.array_equal(goal, step.next_cell))
-                grounding, target, reach_reward = step.targets[(t + k) % len(step.targets)]
+                grounding, target, reach_reward, *rest = step.targets[(t + k) % len(step.targets)]
+                drawn: Drawn | None = rest[0] if rest else None
+                images: tuple[Vector | None, Vector | None] = (None, None)
+                if drawn is not None:
+                    moved = _moved_pixel(step, target, goal, reached, drawn)
+                    if moved is None:
+                        continue
+                    images = moved
                 reward = step.reward
                 if reached:
                     reward = (
@@ -137,6 +169,7 @@ class HindsightSegment:
                     step,
                     reward,
                     reached,
+                    *images,
                 )
 
     def state_dict(self) -> dict[str, Any]:
@@ -150,3 +183,40 @@ def _moved(objects: Vector, target: slice, cell: Vector) -> Vector:
     moved: Vector = objects.copy()
     moved[target] = cell
     return moved
+
+
+def _moved_pixel(
+    step: SegmentStep, target: slice, goal: Vector, reached: bool, drawn: Drawn
+) -> tuple[Vector, Vector] | None:
+    """The step's images with the argument drawn on ``goal`` instead of its own cell, or None
+    where that would show no state the environment could produce: the argument is not on the
+    map, or another object lies on ``goal`` before or after the step.
+
+    The argument's cell shows it alone (nothing shares an obstacle's cell, and the agent
+    never stands on one: the step did not change the argument), and ``goal`` holds neither
+    object nor agent before the step (the agent is elsewhere then), so its pixel there is
+    the empty one. Before the step, and after it where it misses ``goal``, the two pixels
+    swap; a step that reaches ``goal`` walks into the argument, which is gone then (the rock
+    breaks): the argument's old cell shows empty, ``goal`` the agent, as the step's own next
+    image does."""
+    if step.image is None or step.next_image is None:
+        return None
+    here = step.objects[target]
+    if np.any(here <= 0) or np.array_equal(here, goal):
+        return None
+    for objects in (step.objects, step.next_objects):
+        cells = objects[drawn.occupants]  # (k, 2)
+        if np.any(np.all(cells == goal, axis=1)):
+            return None  # another object lies there (the argument itself is not there)
+    r0, c0 = (round(float(x) * drawn.scale) - 1 for x in here)  # the argument's pixel
+    r1, c1 = (round(float(x) * drawn.scale) - 1 for x in goal)
+    image, next_image = step.image.copy(), step.next_image.copy()  # (channels, rows, cols)
+    empty = step.image[:, r1, c1].copy()
+    image[:, r1, c1] = step.image[:, r0, c0]
+    image[:, r0, c0] = empty
+    if reached:
+        next_image[:, r0, c0] = empty
+    else:
+        next_image[:, r1, c1] = step.next_image[:, r0, c0]
+        next_image[:, r0, c0] = step.next_image[:, r1, c1]
+    return image, next_image

@@ -172,6 +172,12 @@ class Hindsight(NamedTuple):
     unless: tuple[frozenset[str], ...]
     """sets of facts under which reaching the argument's cell has another effect too (a
     state where one holds is not relabelled)"""
+    only: frozenset[str] = frozenset()
+    """facts that must all hold in a state for it to be relabelled: where they do, the
+    argument steers nothing (Craftworld's rock, with a hammer in hand); empty for an argument
+    that never steers"""
+    drawn: bool = False
+    """the image draws the argument on its cell: a relabelled observation moves its pixel"""
 
 
 class OptionStatus(NamedTuple):
@@ -562,7 +568,7 @@ class Domain:
     def hindsight(self, option: Option | str, slots: int | None = None) -> Hindsight | None:
         """How ``option``'s subgoal can be relabelled in hindsight (go_to(axe): the agent's
         latent field, the axe's instance slots); None where the domain file does not allow
-        it (observation:option_hindsight/6)."""
+        it (observation:option_hindsight/8)."""
         n = self.default_slots if slots is None else slots
         key = (_option_text(option), n)
         if key not in self._hindsight:
@@ -575,6 +581,8 @@ class Domain:
                     latent,
                     tuple(reply["fields"]),
                     tuple(frozenset(c) for c in reply["unless"]),
+                    frozenset(reply["only"]),
+                    bool(reply["drawn"]),
                 )
             )
         return self._hindsight[key]

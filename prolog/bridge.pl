@@ -31,9 +31,11 @@ Requests (`op` and its fields) and their replies:
                                       marks: [0 | 1] (option_argument_marks/4)}
   - latent_layout {domain}        -> {size, fields: [field]}
   - hindsight {domain, slots, option} -> {latent: index | null, fields: [index], unless:
-                                      [[fact]]} (its subgoal relabelled from a latent cell,
-                                      except in states where one list of facts holds; null:
-                                      it cannot be)
+                                      [[fact]], only: [fact], drawn: bool} (its subgoal
+                                      relabelled from a latent cell, except in states where
+                                      one list of unless holds, and only in states where all
+                                      of only hold; drawn: the image shows the argument;
+                                      null: it cannot be)
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
                                       unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
@@ -166,13 +168,15 @@ request("latent_layout", Req, _{size: Size, fields: Fs}) :-
     domain_of(Req, D),
     latent_layout(D, Fields),
     layout_json(Fields, Size, Fs).
-request("hindsight", Req, _{latent: Latent, fields: Fields, unless: Unless}) :-
+request("hindsight", Req, _{latent: Latent, fields: Fields, unless: Unless, only: Only,
+                            drawn: Drawn}) :-
     domain_of(Req, D),
     slots_of(Req, Slots),
     option_of(Req, D, Option),
-    (   option_hindsight(D, Slots, Option, Latent, Fields, Conditions)
-    ->  maplist(maplist(template_text), Conditions, Unless)
-    ;   Latent = null, Fields = [], Unless = []
+    (   option_hindsight(D, Slots, Option, Latent, Fields, Conditions, Only0, Drawn)
+    ->  maplist(maplist(template_text), Conditions, Unless),
+        maplist(template_text, Only0, Only)
+    ;   Latent = null, Fields = [], Unless = [], Only = [], Drawn = false
     ).
 request("fact_kinds", Req, _{kinds: Kinds}) :-
     domain_of(Req, D),

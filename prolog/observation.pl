@@ -7,6 +7,7 @@
             latent_layout/2,            % +Domain, -Fields
             option_latent_fields/3,     % +Domain, +Option, -Fields
             option_hindsight/6,         % +Domain, +Slots, +Option, -Latent, -Fields, -Unless
+            option_hindsight/8,         % ... -Unless, -Only, -Drawn
             known_fact/3                % +Domain, +Slots, +Fact
           ]).
 
@@ -227,6 +228,23 @@ option_latent_fields(D, Option, Fields) :-
 %   (hdreprel.hindsight). It fails where such a condition is not ground or empty (no state
 %   could be relabelled safely).
 option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
+    option_hindsight(D, Slots, Option, Latent, Fields, Unless, [], _).
+
+%!  option_hindsight(+Domain:atom, +Slots:integer, +Option, -Latent:integer,
+%!                   -Fields:list(integer), -Unless:list(list), -Only:list,
+%!                   -Drawn:boolean) is semidet.
+%
+%   As option_hindsight/6, and also for an argument that steers the agent where the domain
+%   file says when it does not: `passable(Fact, Conditions)`, Craftworld's
+%   `passable(at(rock, _), [holding(hammer)])` (an agent holding a hammer walks into a rock as
+%   into an empty cell). Only is that list of ground facts, [] for an argument that steers
+%   nothing: a step is relabelled only from a state where every fact of Only holds (the
+%   moved argument then changes nothing of the step's dynamics). Drawn is `true` where the
+%   domain file declares that the image draws the argument, `drawn(Fact)` (the image of an
+%   obstacle shows it on its cell, one pixel per cell): a relabelled step then moves its
+%   pixel too (hdreprel.hindsight), else `false`. An argument that steers the agent must be
+%   both passable and drawn.
+option_hindsight(D, Slots, Option, Latent, Fields, Unless, Only, Drawn) :-
     must_be(callable, Option),
     once(( D:terminates(Option, Conds),
            Conds = [_, _],
@@ -245,7 +263,14 @@ option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
     Fields \== [],
     forall(( member(I, Fields), memberchk(field(I, _, _, Codec), Layout) ),
            Codec = cell(_, _, _, Scale)),
-    \+ steers(D, Option, Fact),
+    (   steers(D, Option, Fact)
+    ->  declared(D, passable(Fact, _)),
+        once(D:passable(Fact, Only)),
+        is_list(Only), Only \== [], ground(Only),
+        declared(D, drawn(Fact))
+    ;   Only = []
+    ),
+    (   declared(D, drawn(Fact)) -> Drawn = true ; Drawn = false ),
     findall(C, side_effect_condition(D, Option, Fact, C), Unless),
     forall(member(C, Unless), ( C \== [], ground(C) )),
     !.

@@ -275,21 +275,97 @@ def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling
 
 
 def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:
-    """Taxi's options end on facts about passengers alone; Craftworld's go_to(rock) target
-    steers the agent (a rock blocks it), so moving it would change the dynamics."""
+    """Taxi's options end on facts about passengers alone; Craftworld's go_to(tree) target
+    steers the agent (a tree blocks it, and a hammer does not always get through: three woods
+    block it), so moving it would change the dynamics; pick's beta has no latent cell."""
     for config, options in (
         (TrainConfig(), [Option("pick", ("p1",)), Option("drop", ("p1",))]),
         (
             TrainConfig(domain="craftworld", task="break_rock"),
-            [Option("go_to", ("rock",)), Option("pick", ("hammer",))],
+            [Option("go_to", ("tree",)), Option("pick", ("hammer",))],
         ),
     ):
         agent = build_agent(config, make_env(config))
         assert isinstance(agent, HDRePReLAgent)
         assert [agent.hindsight_rule(o) for o in options] == [None, None]
+    rock = TrainConfig(domain="craftworld", task="break_rock")
+    breaker = build_agent(rock, make_env(rock))
+    assert isinstance(breaker, HDRePReLAgent)
+    rule = breaker.hindsight_rule(Option("go_to", ("rock",)))
+    assert rule is not None  # a rock steers nobody who holds a hammer; the image draws it
+    assert rule.only == frozenset({"holding(hammer)"})
+    assert rule.drawn is not None and rule.drawn.scale == 10
     bread = TrainConfig(domain="craftworld", task="make_bread")
     craft = build_agent(bread, make_env(bread))
     assert isinstance(craft, HDRePReLAgent)
     rule = craft.hindsight_rule(Option("go_to", ("wheat",)))
     assert rule is not None
     assert (rule.cell, rule.target) == (slice(0, 2), slice(42, 44))  # wheat's first slot
+
+
+TYPES = ("rock", "hammer", "tree", "axe", "bread", "wood", "house", "wheat")
+
+
+def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> None:
+    """Random walks with a hammer in hand, as break_rock's go_to(rock): once the rock has
+    really been broken, steps are replayed with the rock (and its pixel) moved where the
+    agent went. Every one-step go_to(rock) transition stored, real or replayed, is then
+    checked against the environment: set up the state it says (agent, objects, held tool),
+    compare the image and the vector, take its action, compare reward (t_R more on the
+    subgoal), end and the next observation (a broken rock is gone)."""
+    config = TrainConfig(domain="craftworld", task="break_rock")
+    agent, env = hdreprel_agent(config)
+    rng = np.random.default_rng(1)
+    layout = {
+        "agent": (4, 4),
+        "objects": {"rock": [(4, 6)], "tree": [(2, 2)], "wood": [(6, 4)]},
+        "holding": "hammer",
+    }
+    broken = 0
+    for episode in range(20):
+        obs, info = env.reset(seed=episode, options=layout)
+        agent.reset(obs, info)
+        for _ in range(60):
+            action = agent.act(obs, 1.0, rng)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+            obs = next_obs
+            broken += terminated
+            if terminated or truncated or agent.gave_up:
+                break
+    assert broken > 0
+    b = agent.learners["go_to/1"].buffer
+    marks = agent.inputs.marks(Option("go_to", ("rock",)))
+    n = len(marks)
+    checked = replayed = reached = 0
+    for i in range(len(b)):
+        v = b._vectors[i]
+        if not np.array_equal(v[-n:], marks) or b._steps[i] != 1:
+            continue
+        agent_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
+        objects_vector = v[26 : 26 + 48]  # after the latent one-hots and the rock's 3 slots
+        objects: dict[str, list[tuple[int, int]]] = {}
+        holding = None
+        for slot in range(24):
+            x = objects_vector[2 * slot : 2 * slot + 2]
+            if np.all(x < 0):
+                holding = TYPES[slot // 3]
+            elif np.all(x > 0):
+                cell = tuple(round(float(y) * 10) - 1 for y in x)
+                objects.setdefault(TYPES[slot // 3], []).append(cell)  # type: ignore[arg-type]
+        replayed += objects["rock"] != [(4, 6)]
+        options: dict[str, Any] = {"agent": agent_cell, "objects": objects}
+        if holding is not None:
+            options["holding"] = holding
+        o, _ = env.reset(seed=0, options=options)  # refuses objects sharing a cell
+        np.testing.assert_array_equal(o["image"], b._images[i] / 2)
+        np.testing.assert_array_equal(o["objects"], objects_vector)
+        o2, reward, terminated, _, info2 = env.step(int(b._actions[i]))
+        assert b._rewards[i] == pytest.approx(reward + (30.0 if terminated else 0.0))
+        assert bool(b._dones[i]) == (terminated or "holding(hammer)" not in info2["facts"])
+        np.testing.assert_array_equal(o2["image"], b._next_images[i] / 2)
+        if not terminated:
+            np.testing.assert_array_equal(o2["objects"], b._next_vectors[i][26 : 26 + 48])
+        checked += 1
+        reached += terminated
+    assert replayed > 0 and reached > broken  # replayed ones reach the moved rock too

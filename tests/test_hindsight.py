@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdreprel.hindsight import HindsightSegment, SegmentStep
+from hdreprel.hindsight import Drawn, HindsightSegment, SegmentStep
 
 
 def cell(r: int, c: int) -> np.ndarray:
@@ -72,3 +72,54 @@ def test_a_reach_reward_replaces_the_steps_own_where_given() -> None:
     segment.add(step(a, b)._replace(targets=(("b", slice(2, 4), 29.0),)))
     (out,) = segment.relabel(30.0)
     assert (out.reward, out.done) == (59.0, True)
+
+
+def drawn_step(before: np.ndarray, after: np.ndarray) -> SegmentStep:
+    """A step on a 1x10x10 image with an obstacle "a" (drawn 1.0) at (5, 5) and an object
+    "b" (not drawn) at (0, 2); the agent (0.5) goes from ``before`` to ``after``."""
+    objects = np.array([*cell(5, 5), *cell(0, 2)], dtype=np.float32)
+    images = []
+    for agent in (before, after):
+        image = np.zeros((1, 10, 10), dtype=np.float32)
+        image[0, 5, 5] = 1.0
+        r, c = (round(float(x) * 10) - 1 for x in agent)
+        image[0, r, c] = 0.5
+        images.append(image)
+    drawn = Drawn(10, np.array([[0, 1], [2, 3]]))
+    return SegmentStep(
+        objects,
+        objects,
+        images[0],
+        images[1],
+        None,
+        None,
+        3,
+        -1.0,
+        before,
+        after,
+        (("a", slice(0, 2), 29.0, drawn),),
+    )
+
+
+def test_a_drawn_argument_moves_its_pixel_and_never_onto_another_object() -> None:
+    """(0, 0) -> (0, 1) -> (0, 2) -> (0, 3): the obstacle's pixel moves with it, and a step
+    that walks into it finds it gone (a broken rock); the goal (0, 2), where "b" lies, is
+    never used."""
+    cells = [cell(0, c) for c in range(4)]
+    segment = HindsightSegment(per_step=3)
+    for c in range(3):
+        segment.add(drawn_step(cells[c], cells[c + 1]))
+    out = list(segment.relabel(30.0))
+    goals = [(round(float(r.objects[1]) * 10) - 1, r.done, r.reward) for r in out]
+    assert goals == [(1, True, 59.0), (3, False, -1.0), (3, False, -1.0), (3, True, 59.0)]
+    first, second = out[0], out[1]
+    assert first.image is not None and first.next_image is not None
+    assert (first.image[0, 5, 5], first.image[0, 0, 1], first.image[0, 0, 0]) == (0, 1.0, 0.5)
+    assert (first.next_image[0, 5, 5], first.next_image[0, 0, 1]) == (0, 0.5)  # broken
+    assert first.next_image.sum() == 0.5
+    assert second.image is not None and second.next_image is not None
+    assert (second.image[0, 0, 3], second.next_image[0, 0, 3], second.next_image[0, 5, 5]) == (
+        1.0,
+        1.0,
+        0.0,
+    )

@@ -275,6 +275,15 @@ test(hindsight_where_beta_pairs_the_agent_cell_with_the_argument_cell) :-
     \+ option_hindsight(craftworld, 3, pick(axe), _, _, _),      % beta has no latent cell
     \+ option_hindsight(taxi, 1, drop(p1), _, _, _).
 
+test(hindsight_of_a_passable_obstacle_holds_only_where_it_steers_nothing) :-
+    % a rock steers the agent unless it holds a hammer; the image draws it
+    option_hindsight(craftworld, 3, go_to(rock), 0, [0, 1, 2], [[holding(hammer)]],
+                     [holding(hammer)], true),
+    option_hindsight(craftworld, 3, go_to(axe), 0, [9, 10, 11], [], [], false),
+    % a tree is not passable: with three woods a hammer does not get through
+    \+ option_hindsight(craftworld, 3, go_to(tree), _, _, _, _, _),
+    \+ option_hindsight(taxi, 1, drop(p1), _, _, _, _, _).
+
 test(literal_kinds) :-
     literal_kind(taxi, 3, at(p1, _), structured([0])),
     literal_kind(taxi, 3, at_dest(p1), derived),
