@@ -29,7 +29,7 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
@@ -460,8 +460,3 @@ def _progress_bar(grid: Grid, todo: list[GridRun], out: Path, enabled: bool) -> 
         yield bar
     finally:
         bar.bar.close()
-
-
-def outcome_json(outcome: Outcome) -> dict[str, Any]:
-    """An outcome without its files, for ``--json`` and logs."""
-    return {k: v for k, v in asdict(outcome).items() if k != "files"}
