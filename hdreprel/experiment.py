@@ -38,8 +38,11 @@ from hdreprel.config import TrainConfig, config_arguments
 from hdreprel.grid import Grid, GridRun
 from hdreprel.train import RunFolder
 
-RESULT_FILES = ("config.json", "metrics.csv", "summary.json", "zero_shot.json")
-"""The small files of a finished run that go into the results folder (never checkpoints)."""
+RESULT_FILES = (
+    "config.json", "metrics.csv", "summary.json", "zero_shot.json", "episode.txt", "episode.gif",
+)  # fmt: skip
+"""The small files of a finished run that go into the results folder (never checkpoints):
+episode.* is the greedy episode (``hdreprel explain``) of each task's first seed."""
 INTERRUPTED = (128 + signal.SIGINT, 128 + signal.SIGTERM)
 """Exit statuses of ``hdreprel train`` stopped by a signal, after its checkpoint."""
 
@@ -55,6 +58,8 @@ class RunSpec:
     source_folder: str | None = None
     zero_shot_passengers: tuple[int, ...] = ()
     zero_shot_episodes: int = 0
+    episode: bool = False
+    """Also record the final networks' greedy episode (trace and GIF)."""
 
 
 @dataclass(frozen=True)
@@ -65,7 +70,7 @@ class Outcome:
     status: str
     message: str = ""
     log: str = ""
-    files: dict[str, str] = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict)
 
 
 # --- one run, inside its Ray task --------------------------------------------------------
@@ -146,7 +151,9 @@ def _execute(spec: RunSpec, source: Outcome | None) -> Outcome:
                 return Outcome(spec.name, "failed", why, spec.log)
         if spec.zero_shot_passengers and not (folder / "zero_shot.json").exists():
             _zero_shot(spec, log)
-    files = {n: (folder / n).read_text() for n in RESULT_FILES if (folder / n).exists()}
+        if spec.episode and not (folder / "episode.gif").exists():
+            _episode(spec, log)
+    files = {n: (folder / n).read_bytes() for n in RESULT_FILES if (folder / n).exists()}
     return Outcome(spec.name, "finished", _result_line(files), spec.log, files)
 
 
@@ -194,6 +201,22 @@ def _zero_shot(spec: RunSpec, log: TextIO) -> None:
     tmp.replace(target)
 
 
+def _episode(spec: RunSpec, log: TextIO) -> None:
+    """The final networks' greedy episode on the first evaluation seed: its trace as text and
+    its GIF, for the report (a failure to draw it is logged, and costs the run nothing)."""
+    folder = Path(spec.folder)
+    argv = ["explain", spec.folder, "--gif", str(folder / "episode.gif")]
+    command = [sys.executable, "-m", "hdreprel.cli", *argv]
+    _note(log, " ".join(command))
+    with open(folder / "episode.txt", "w") as trace:
+        done = subprocess.run(
+            command, stdout=trace, stderr=log, stdin=subprocess.DEVNULL, check=False
+        )
+    if done.returncode != 0:
+        (folder / "episode.txt").unlink(missing_ok=True)
+        (folder / "episode.gif").unlink(missing_ok=True)
+
+
 def _note(log: TextIO, line: str) -> None:
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
     log.write(f"=== {stamp} {line}\n")
@@ -208,7 +231,7 @@ def _last_line(path: Path) -> str:
     return lines[-1].strip() if lines else ""
 
 
-def _result_line(files: dict[str, str]) -> str:
+def _result_line(files: dict[str, bytes]) -> str:
     try:
         summary = json.loads(files["summary.json"])
         final = summary["final_eval"]
@@ -320,7 +343,13 @@ def _runs_to_do(grid: Grid, out: Path, results: Path | None, result: GridResult)
 def _finished(run: GridRun, folder: Path) -> bool:
     state, _ = run_state(folder, run.config)
     zero_shot = run.task.zero_shot is None or (folder / "zero_shot.json").exists()
-    return state == "finished" and zero_shot
+    # a finished run whose checkpoints are gone cannot draw its episode any more: done
+    episode = (
+        not run.episode
+        or (folder / "episode.gif").exists()
+        or not (folder / "checkpoints" / "latest.pt").exists()
+    )
+    return state == "finished" and zero_shot and episode
 
 
 def _spec(run: GridRun, out: Path) -> RunSpec:
@@ -333,6 +362,7 @@ def _spec(run: GridRun, out: Path) -> RunSpec:
         source_folder=None if run.source is None else str(out / run.source),
         zero_shot_passengers=() if zero_shot is None else zero_shot.passengers,
         zero_shot_episodes=0 if zero_shot is None else zero_shot.episodes,
+        episode=run.episode,
     )
 
 
@@ -385,8 +415,8 @@ def _report(outcome: Outcome, results: Path | None, bar: _Bar) -> None:
         if folder.exists():
             shutil.rmtree(folder)  # an older copy of the same run, replaced whole
         folder.mkdir(parents=True)
-        for name, text in outcome.files.items():
-            (folder / name).write_text(text)
+        for name, data in outcome.files.items():
+            (folder / name).write_bytes(data)
     where = f"; log: {outcome.log}" if outcome.log and outcome.status == "failed" else ""
     bar.write(f"{outcome.status:>11} {outcome.name}: {outcome.message}{where}")
 

@@ -96,6 +96,8 @@ class GridRun:
     agent: str
     seed: int
     config: TrainConfig
+    episode: bool = False
+    """Whether its greedy episode goes into the report (the grid's first seed)."""
 
     @property
     def name(self) -> str:
@@ -208,7 +210,7 @@ def load_grid(path: Path) -> Grid:
         for agent in agents:
             for seed in seeds:
                 config = _config(path, t, agent, int(seed))
-                run = GridRun(t, agent, int(seed), config)
+                run = GridRun(t, agent, int(seed), config, episode=seed == seeds[0])
                 if run.source is not None:
                     run = dataclasses.replace(
                         run, config=transfer_config(config, configs[run.source], t.train)

@@ -508,6 +508,35 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
+    """Copy each task's recorded greedy episodes (trace and GIF of its first seed's counted
+    run, per agent) to ``out/episodes/`` and return the markdown that shows them."""
+    lines: list[str] = []
+    counted = {r.name for runs in results.runs.values() for r in runs}
+    for name, spec in results.grid["runs"].items():
+        folder = root / name
+        if name not in counted or not (folder / "episode.gif").exists():
+            continue
+        stem = f"{spec['task']}-{spec['agent']}-s{spec['seed']}"
+        (out / "episodes").mkdir(parents=True, exist_ok=True)
+        for suffix in ("gif", "txt"):
+            if (folder / f"episode.{suffix}").exists():
+                (out / "episodes" / f"{stem}.{suffix}").write_bytes(
+                    (folder / f"episode.{suffix}").read_bytes()
+                )
+        lines += [
+            f"- {spec['task']}, {_agent(spec['agent'])}, seed {spec['seed']} "
+            f"([trace](episodes/{stem}.txt)):",
+            "",
+            f"  ![{stem}](episodes/{stem}.gif)",
+            "",
+        ]
+    if lines:
+        lines = ["", "Greedy episodes of the final networks (`hdreprel explain`), the first "
+                 "evaluation seed:", "", *lines]  # fmt: skip
+    return lines
+
+
 def write_report(root: Path, out: Path) -> list[Path]:
     """Write results.md and the figures of the grid under ``root`` into ``out``."""
     results = read_results(root)
@@ -518,6 +547,7 @@ def write_report(root: Path, out: Path) -> list[Path]:
         plot_figure(results, figure, path)
         written.append(path)
     target = out / "results.md"
-    target.write_text(results_markdown(results))
+    episodes = copy_episodes(root, results, out)
+    target.write_text(results_markdown(results) + "".join(f"{line}\n" for line in episodes))
     written.append(target)
     return written

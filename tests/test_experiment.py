@@ -219,8 +219,16 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
         assert TrainConfig.load(folder / "config.json") == run.config
         kept = sorted(p.name for p in (results / run.name).iterdir())
         expected = ["config.json", "metrics.csv", "summary.json"]
-        assert kept == sorted(expected + (["zero_shot.json"] if run.task.zero_shot else []))
+        expected += ["zero_shot.json"] if run.task.zero_shot else []
+        expected += ["episode.gif", "episode.txt"] if run.seed == 0 else []
+        assert kept == sorted(expected)
+        assert run.episode == (run.seed == 0)
     assert "--resume" in (out / "taxi-1" / "hdreprel-s0.log").read_text()
+    trace = (results / "taxi-1" / "hdreprel-s0" / "episode.txt").read_text()
+    assert (
+        "plan: " in trace
+        and (results / "taxi-1" / "hdreprel-s0" / "episode.gif").read_bytes()[:6] == b"GIF89a"
+    )
     zero_shot = json.loads((results / "taxi-1" / "dqn-s1" / "zero_shot.json").read_text())
     assert [r["passengers"] for r in zero_shot["results"]] == [2, 3]
     assert all(r["episodes"] == 5 for r in zero_shot["results"])

@@ -71,6 +71,9 @@ def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
         rows += [f"{500 * i},{i},{10 * s - 5},{s}" for i, s in enumerate(SUCCESS[run.name])]
         (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
         (folder / "summary.json").write_text(json.dumps({"step": 2000}))
+        if run.name == "t1/hdreprel-s0":  # the greedy episode the grid records
+            (folder / "episode.gif").write_bytes(b"GIF89a...")
+            (folder / "episode.txt").write_text("step 1 ...\n")
         if run.task.name == "t1":
             results = [{"passengers": 2, "success_rate": 1.0 if run.agent == "hdreprel" else 0.0}]
             results.append(
@@ -128,8 +131,12 @@ def test_report_writes_the_figures_and_results(
     assert main(["report", str(grid_folder), "--out", str(docs)]) == 0
     figure = docs / "figures" / "taxi.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 10_000
-    # the same runs, the same report, to the byte (the bootstrap is seeded)
-    assert (docs / "results.md").read_text() == text
+    # the same runs, the same report, to the byte (the bootstrap is seeded), and the episode
+    written = (docs / "results.md").read_text()
+    assert written.startswith(text)
+    assert written[len(text) :].count("![t1-hdreprel-s0](episodes/t1-hdreprel-s0.gif)") == 1
+    assert (docs / "episodes" / "t1-hdreprel-s0.gif").read_bytes() == b"GIF89a..."
+    assert (docs / "episodes" / "t1-hdreprel-s0.txt").read_text() == "step 1 ...\n"
 
 
 def test_report_of_a_folder_without_a_grid(
