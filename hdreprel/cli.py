@@ -146,6 +146,12 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument(
         "--num-cpus", type=int, help="CPUs of the local cluster (default: all; one run each)"
     )
+    experiment.add_argument(
+        "--tasks",
+        type=lambda text: [t for t in text.split(",") if t],
+        metavar="TASK[,TASK]",
+        help="run only these tasks of the grid, and the tasks their +T runs start from",
+    )
     experiment.add_argument("--check", action="store_true", help="check the grid file and stop")
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -551,11 +557,12 @@ def _experiment(args: argparse.Namespace) -> int:
     from hdreprel.grid import load_grid
 
     grid = load_grid(args.grid)
+    runs = grid.runs if args.tasks is None else grid.select(args.tasks)
     if args.num_cpus is not None and args.num_cpus < 1:
         raise ValueError(f"--num-cpus must be at least 1, not {args.num_cpus}")
     print(
-        f"{grid.file}: {len(grid.runs)} runs ({len(grid.tasks)} tasks), "
-        f"{sum(r.config.steps for r in grid.runs):,} environment steps in all",
+        f"{grid.file}: {len(runs)} runs ({len({r.task.name for r in runs})} tasks), "
+        f"{sum(r.config.steps for r in runs):,} environment steps in all",
         file=sys.stderr,
     )
     if args.check:
@@ -564,12 +571,14 @@ def _experiment(args: argparse.Namespace) -> int:
 
     out = args.out or Path("runs") / grid.name
     results = args.results or Path("results") / grid.name
-    result = run_grid(grid, out, results, args.address, args.num_cpus, not args.quiet)
+    result = run_grid(
+        grid, out, results, args.address, args.num_cpus, not args.quiet, args.tasks
+    )
     counts = {s: result.count(s) for s in ("finished", "failed", "skipped", "interrupted")}
     print(
         "hdreprel: grid "
         + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
-        + f" of {len(grid.runs)} runs ({out}; results in {results})",
+        + f" of {len(runs)} runs ({out}; results in {results})",
         file=sys.stderr,
     )
     if result.interrupted:

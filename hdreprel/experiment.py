@@ -27,7 +27,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -281,10 +281,11 @@ def run_grid(
     address: str | None = None,
     num_cpus: int | None = None,
     progress: bool = True,
+    tasks: Sequence[str] | None = None,
 ) -> GridResult:
-    """Run every run of ``grid`` that is not finished, with run folders under ``out`` and the
-    finished runs' small files copied under ``results``. Ctrl-C stops the grid with every
-    running run checkpointed."""
+    """Run every run of ``grid`` (or of its ``tasks`` and their +T sources) that is not
+    finished, with run folders under ``out`` and the finished runs' small files copied under
+    ``results``. Ctrl-C stops the grid with every running run checkpointed."""
     import ray
 
     address = address or os.environ.get("RAY_ADDRESS") or None
@@ -297,7 +298,8 @@ def run_grid(
     if results is not None:
         grid.save(results / "grid.json")
     result = GridResult()
-    todo = _runs_to_do(grid, out, results, result)
+    runs = grid.runs if tasks is None else grid.select(tasks)
+    todo = _runs_to_do(runs, out, results, result)
     if not todo:
         return result
     ray.init(
@@ -310,7 +312,7 @@ def run_grid(
     # SIGTERM stops the grid as Ctrl-C does (ray.init installed a handler that only logs)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        with _progress_bar(grid, todo, out, progress) as bar:
+        with _progress_bar(len(runs), todo, out, progress) as bar:
             _schedule(ray, todo, out, results, result, bar)
     finally:
         signal.signal(signal.SIGTERM, previous)
@@ -322,22 +324,27 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def _runs_to_do(grid: Grid, out: Path, results: Path | None, result: GridResult) -> list[GridRun]:
+def _runs_to_do(
+    runs: Sequence[GridRun], out: Path, results: Path | None, result: GridResult
+) -> list[GridRun]:
     """The runs to submit; the others are recorded as finished. A finished run whose folder
-    is gone (only its results are here) runs again if a +T run still needs its networks."""
+    is gone (only its results are here) runs again if a +T run still needs its networks.
+    +T runs whose source is finished come first: they are ready, and the next +T run of
+    their chain waits on them."""
     done: set[str] = set()
-    for run in grid.runs:
+    for run in runs:
         if _finished(run, out / run.name) or (
             results is not None and _finished(run, results / run.name)
         ):
             done.add(run.name)
-    needed = {r.source for r in grid.runs if r.name not in done and r.source is not None}
+    needed = {r.source for r in runs if r.name not in done and r.source is not None}
     for name in needed:
         if name in done and not (out / name / "checkpoints" / "latest.pt").exists():
             done.discard(name)
     for name in done:
         result.outcomes[name] = Outcome(name, "finished", "finished earlier")
-    return [r for r in grid.runs if r.name not in done]
+    todo = [r for r in runs if r.name not in done]
+    return sorted(todo, key=lambda r: r.source is None or r.source not in done)
 
 
 def _finished(run: GridRun, folder: Path) -> bool:
@@ -429,19 +436,21 @@ _STEP = re.compile(rb"step +(\d+)/\d+")
 class _Bar:
     """Runs done / running / left and the time left, as a tqdm bar over environment steps."""
 
-    def __init__(self, grid: Grid, todo: list[GridRun], out: Path, enabled: bool) -> None:
+    def __init__(self, total_runs: int, todo: list[GridRun], out: Path, enabled: bool) -> None:
         from tqdm import tqdm
 
         self.out = out
         self.todo = {r.name: r for r in todo}
         self.started = time.time()
-        self.total_runs = len(grid.runs)
-        self.done_before = len(grid.runs) - len(todo)
+        self.total_runs = total_runs
+        self.done_before = total_runs - len(todo)
         total = sum(r.config.steps for r in todo)
         self.initial = sum(self._steps(r) for r in todo)
         self.bar = tqdm(
             total=total, initial=self.initial, unit="step", unit_scale=True, desc="grid",
-            disable=not enabled, mininterval=1.0, dynamic_ncols=True,
+            disable=not enabled, dynamic_ncols=True,
+            # a log file gets a line a minute, a terminal one a second
+            mininterval=1.0 if sys.stderr.isatty() else 60.0,
         )  # fmt: skip
 
     def _steps(self, run: GridRun) -> int:
@@ -484,8 +493,8 @@ class _Bar:
 
 
 @contextmanager
-def _progress_bar(grid: Grid, todo: list[GridRun], out: Path, enabled: bool) -> Iterator[_Bar]:
-    bar = _Bar(grid, todo, out, enabled)
+def _progress_bar(total_runs: int, todo: list[GridRun], out: Path, enabled: bool) -> Iterator[_Bar]:
+    bar = _Bar(total_runs, todo, out, enabled)
     try:
         yield bar
     finally:

@@ -36,7 +36,7 @@ import dataclasses
 import json
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -123,6 +123,21 @@ class Grid:
 
     def run(self, name: str) -> GridRun:
         return next(r for r in self.runs if r.name == name)
+
+    def select(self, names: Sequence[str]) -> tuple[GridRun, ...]:
+        """The runs of the tasks ``names`` and of the tasks they start from (+T), in grid
+        order; a name that is no task of the grid is a GridError."""
+        by_name = {t.name: t for t in self.tasks}
+        chosen: set[str] = set()
+        for name in names:
+            if name not in by_name:
+                known = ", ".join(by_name)
+                raise GridError(self.file, "", f"--tasks: no task {name!r} (the tasks: {known})")
+            task: GridTask | None = by_name[name]
+            while task is not None and task.name not in chosen:
+                chosen.add(task.name)
+                task = by_name[task.source] if task.source is not None else None
+        return tuple(r for r in self.runs if r.task.name in chosen)
 
     def to_json(self) -> dict[str, Any]:
         """What the report needs: the tasks, and each run's expected config."""

@@ -68,6 +68,34 @@ def test_a_grid_file_gives_one_run_per_task_agent_and_seed(tmp_path: Path) -> No
     assert grid.tasks[0].zero_shot is not None and grid.tasks[0].zero_shot.passengers == (2, 3)
 
 
+def test_a_task_subset_brings_its_sources_and_an_unknown_name_is_refused(tmp_path: Path) -> None:
+    grid = load_grid(write(tmp_path, GOOD))
+    assert [r.name for r in grid.select(["t2"])] == [r.name for r in grid.runs]
+    assert {r.task.name for r in grid.select(["t1"])} == {"t1"}
+    with pytest.raises(GridError, match=r"grid.toml: --tasks: no task 't3' \(the tasks: t1, t2\)"):
+        grid.select(["t3"])
+
+
+def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path: Path) -> None:
+    from hdreprel.experiment import GridResult, _runs_to_do
+
+    grid = load_grid(write(tmp_path, GOOD))
+    results = tmp_path / "results"
+    source = grid.run("t1/dqn-s0")
+    folder = results / source.name
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps(source.config.to_json()))
+    (folder / "summary.json").write_text(json.dumps({"step": 2000, "status": "finished"}))
+    (folder / "zero_shot.json").write_text("{}")
+    out = tmp_path / "runs"
+    (out / source.name / "checkpoints").mkdir(parents=True)
+    (out / source.name / "checkpoints" / "latest.pt").write_bytes(b"")
+    todo = [r.name for r in _runs_to_do(grid.runs, out, results, GridResult())]
+    assert todo[0] == "t2/dqn-s0" and "t1/dqn-s0" not in todo
+    # a +T run whose source still runs comes after it
+    assert todo.index("t2/hdreprel-s0") > todo.index("t1/hdreprel-s0")
+
+
 def test_a_task_named_before_its_source_runs_after_it(tmp_path: Path) -> None:
     text = GOOD.replace(
         "[tasks.t1]",
