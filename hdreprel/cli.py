@@ -571,9 +571,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
     out = args.out or Path("runs") / grid.name
     results = args.results or Path("results") / grid.name
-    result = run_grid(
-        grid, out, results, args.address, args.num_cpus, not args.quiet, args.tasks
-    )
+    result = run_grid(grid, out, results, args.address, args.num_cpus, not args.quiet, args.tasks)
     counts = {s: result.count(s) for s in ("finished", "failed", "skipped", "interrupted")}
     print(
         "hdreprel: grid "
