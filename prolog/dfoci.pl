@@ -28,12 +28,28 @@ every applicable statement whose resultant unifies with a collected literal, unt
 new appears. Each use of a statement renames its variables apart; the option's arguments stay
 bound, so drop(p1) never pulls in p2. Literals are templates: an unbound argument stands for
 any value, and two templates that are variants count once.
+
+Static facts narrow a statement (typed closures). An influent that the domain declares
+static with static/1 (`holdable(Y)`: knowledge about types, the same in every state) is
+evaluated against the domain's facts when the statement is used, and each solution gives
+one narrowed grounding of the statement; the closure is the union of the narrowed
+groundings. So Craftworld's
+
+    influence(any : [holdable(Y), holding(Y), at(Y, _L)] +1> holding(Y)).
+
+contributes holding(axe), at(axe, _), holding(hammer), ... for each holdable type, never
+at(_, _), which would select every object. A statement whose static influent has no
+solution contributes nothing. A static influent that holds an option argument of a lifted
+closure (a role marker, see lifted_option_closure/4) is not evaluated: the argument is
+unknown until the option is grounded, so the template is kept as written.
 */
 
 :- use_module(library(lists)).
 :- use_module(library(apply)).
 :- use_module(library(error)).
 :- use_module(library(pairs)).
+:- use_module(library(occurs)).
+:- use_module(state, [domain_static/2]).
 
 %!  dfoci_statement(+Domain:atom, ?Id:integer, ?Option, ?Influents:list,
 %!                  ?Resultants:list, ?Timing:atom) is nondet.
@@ -87,7 +103,7 @@ option_relevant_literals(D, Option, Literals) :-
 option_closure(D, Option, Literals, Fired) :-
     must_be(callable, Option),
     findall(stmt(Id, O, I, R), dfoci_statement(D, Id, O, I, R, _), Statements),
-    closure_([reward], Statements, Option, [reward], Seen, [], Fired0),
+    closure_([reward], D-Statements, Option, [reward], Seen, [], Fired0),
     exclude(==(reward), Seen, Literals0),
     canonical_order(Literals0, Literals),
     sort(Fired0, Fired).
@@ -124,14 +140,29 @@ closure_([L|Queue0], Statements, Option, Seen0, Seen, Fired0, Fired) :-
     foldl(collect, Found, Seen0-Queue0-Fired0, Seen1-Queue1-Fired1),
     closure_(Queue1, Statements, Option, Seen1, Seen, Fired1, Fired).
 
-% influencing(+L, +Statements, +Option, -Id, -Influents): a statement applicable to Option,
-% renamed apart, has a resultant that unifies with (a copy of) the template L.
-influencing(L, Statements, Option, Id, Influents) :-
+% influencing(+L, +D-Statements, +Option, -Id, -Influents): a statement applicable to Option,
+% renamed apart, has a resultant that unifies with (a copy of) the template L; one solution
+% per narrowed grounding (narrowed/2).
+influencing(L, D-Statements, Option, Id, Influents) :-
     member(stmt(Id, O0, I0, R0), Statements),
     copy_term(O0-I0-R0, O-Influents-Resultants),
     statement_applies(O, Option),
     copy_term(L, L1),
-    member(L1, Resultants).
+    member(L1, Resultants),
+    narrowed(D, Influents).
+
+% narrowed(+Domain, ?Influents) is nondet: every static influent that holds no role marker
+% is true in Domain, its solutions binding the statement's variables.
+narrowed(D, Influents) :-
+    include(evaluated_static(D), Influents, Statics),
+    maplist(static_fact(D), Statics).
+
+evaluated_static(D, L) :-
+    domain_static(D, L),
+    \+ ( sub_term(M, L), nonvar(M), role_marker(M) ).
+
+static_fact(D, L) :-
+    call(D:L).
 
 %!  statement_applies(?StatementOption, +Option) is semidet.
 %

@@ -1,7 +1,8 @@
 :- module(state,
           [ state_from_facts/2,         % +Facts, -State
             holds/3,                    % +Domain, +State, ?Conditions
-            state_apply/4               % +State0, +Deletes, +Adds, -State
+            state_apply/4,              % +State0, +Deletes, +Adds, -State
+            domain_static/2             % +Domain, +Literal
           ]).
 
 /** <module> States of ground facts and the condition language over them
@@ -71,6 +72,10 @@ domain_derived(D, L) :-
     current_predicate(D:derived/2),
     \+ \+ D:derived(L, _).
 
+%!  domain_static(+Domain:atom, +Literal) is semidet.
+%
+%   Literal is of a kind that Domain declares static with static/1: knowledge about types,
+%   true or false in every state, that no observation carries (`holdable(axe)`).
 domain_static(D, L) :-
     current_predicate(D:static/1),
     \+ \+ D:static(L).

@@ -318,7 +318,8 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
     rng = np.random.default_rng(1)
     layout = {
         "agent": (4, 4),
-        "objects": {"rock": [(4, 6)], "tree": [(2, 2)], "wood": [(6, 4)]},
+        # nothing here can turn into an object that go_to's input leaves out (a house, bread)
+        "objects": {"rock": [(4, 6)], "axe": [(2, 2)]},
         "holding": "hammer",
     }
     broken = 0
@@ -335,15 +336,20 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
                 break
     assert broken > 0
     b = agent.learners["go_to/1"].buffer
-    marks = agent.inputs.marks(Option("go_to", ("rock",)))
+    go_to_rock = Option("go_to", ("rock",))
+    marks = agent.inputs.marks(go_to_rock)
     n = len(marks)
+    # the input holds the rock's slots, then those of the holdable types and the obstacles;
+    # the layout has nothing else, so every other entry of the object vector is 0 (absent)
+    entries = agent.inputs.entries(go_to_rock)[6:]
     checked = replayed = reached = 0
     for i in range(len(b)):
         v = b._vectors[i]
         if not np.array_equal(v[-n:], marks) or b._steps[i] != 1:
             continue
         agent_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
-        objects_vector = v[26 : 26 + 48]  # after the latent one-hots and the rock's 3 slots
+        objects_vector = np.zeros(48, dtype=np.float32)
+        objects_vector[entries] = v[26 : 26 + len(entries)]  # after the one-hots and the rock
         objects: dict[str, list[tuple[int, int]]] = {}
         holding = None
         for slot in range(24):
@@ -365,7 +371,9 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
         assert bool(b._dones[i]) == (terminated or "holding(hammer)" not in info2["facts"])
         np.testing.assert_array_equal(o2["image"], b._next_images[i] / 2)
         if not terminated:
-            np.testing.assert_array_equal(o2["objects"], b._next_vectors[i][26 : 26 + 48])
+            np.testing.assert_array_equal(
+                o2["objects"][entries], b._next_vectors[i][26 : 26 + len(entries)]
+            )
         checked += 1
         reached += terminated
     assert replayed > 0 and reached > broken  # replayed ones reach the moved rock too

@@ -71,14 +71,14 @@ def test_abstraction_craftworld_text(capsys: pytest.CaptureFixture[str]) -> None
     assert status == 0
     assert "img:agent_at(_)" in out and "latent" in out and "statements used:" in out
     assert "structured input, role first: fields [9, 10, 11, 0, 1, 2," in out
-    assert "then 24 argument marks, 1 for fields [9, 10, 11]" in out
+    assert "then 15 argument marks, 1 for fields [9, 10, 11]" in out
 
 
 def test_abstraction_json_gives_the_input(capsys: pytest.CaptureFixture[str]) -> None:
     _, out, _ = run(capsys, "abstraction", "craftworld", "go_to(wheat)", "--json")
     given = json.loads(out)["input"]
-    assert given["fields"][:3] == [21, 22, 23] and len(given["fields"]) == 27
-    assert [i for i, m in enumerate(given["argument_marks"]) if m] == [21, 22, 23]
+    assert given["fields"][:3] == [21, 22, 23] and len(given["fields"]) == 18
+    assert given["argument_marks"] == [0] * 15  # wheat is none of the other fields
     _, out, _ = run(capsys, "abstraction", "taxi", "drop(p2)", "--json")
     assert json.loads(out)["input"] == {"fields": [3, 5, 4], "argument_marks": []}
 

@@ -119,7 +119,8 @@ def test_craftworld_pick_needs_no_image() -> None:
     assert inputs.spec(Option("pick", ("axe",))) == inputs.spec(Option("pick", ("hammer",)))
     assert not inputs.spec(Option("pick", ("axe",))).uses_image
     go_to = inputs.spec(Option("go_to", ("wheat",)))
-    assert go_to.uses_image and go_to.vector_dim == 6 + 48
+    # the wheat's three slots, then the holdable types' and the obstacles' (typed closure)
+    assert go_to.uses_image and go_to.vector_dim == 6 + 30
 
 
 def test_argument_marks_say_which_object_go_to_heads_for() -> None:
@@ -128,14 +129,16 @@ def test_argument_marks_say_which_object_go_to_heads_for() -> None:
     plain = AbstractionInputs(craft, slots=3)
     axe, wheat = Option("go_to", ("axe",)), Option("go_to", ("wheat",))
     assert marked.spec(axe) == marked.spec(wheat)
-    assert marked.spec(axe).vector_dim == plain.spec(axe).vector_dim + 24
+    # one mark per field after the role's: rock, hammer, tree, axe and wood, 3 slots each
+    assert marked.spec(axe).vector_dim == plain.spec(axe).vector_dim + 15
     objects = np.linspace(0.1, 0.9, 48, dtype=np.float32)
-    for option, first in ((axe, 9), (wheat, 21)):
+    for option, first in ((axe, 9), (wheat, None)):
         x = marked.select(option, objects)
-        np.testing.assert_array_equal(x[:-24], plain.select(option, objects))
-        expected = np.zeros(24, dtype=np.float32)
-        expected[first : first + 3] = 1.0  # the three instance slots of the argument's type
-        np.testing.assert_array_equal(x[-24:], expected)
+        np.testing.assert_array_equal(x[:-15], plain.select(option, objects))
+        expected = np.zeros(15, dtype=np.float32)
+        if first is not None:
+            expected[first : first + 3] = 1.0  # the three instance slots of the argument's type
+        np.testing.assert_array_equal(x[-15:], expected)
 
 
 def test_taxi_inputs_have_no_argument_marks(taxi: Domain) -> None:

@@ -204,25 +204,25 @@ def test_taxi_closures_are_the_papers(taxi: Domain) -> None:
     assert drop.fired == (1, 4, 5, 6)
 
 
-def test_craftworld_closures_follow_eq3(craft: Domain) -> None:
-    go_to = craft.closure("go_to(axe)").texts
-    assert go_to == {
+def test_craftworld_closures_follow_eq3_narrowed_by_types(craft: Domain) -> None:
+    go_to = craft.closure("go_to(axe)")
+    # holdable/1 is static: Y of statements 1 and 2 is each holdable type, never any object
+    assert go_to.texts == {
         "action",
-        "at(_,_)",
         "at(axe,_)",
         "at(hammer,_)",
         "at(rock,_)",
         "at(tree,_)",
-        "at(wheat,_)",
         "at(wood,_)",
-        "holdable(_)",
         "holdable(axe)",
         "holdable(hammer)",
-        "holding(_)",
+        "holdable(wood)",
         "holding(axe)",
         "holding(hammer)",
+        "holding(wood)",
         "img:agent_at(_)",
     }
+    assert go_to.fired == (1, 2, 3, 4, 6, 7, 9)
     assert craft.closure("pick(axe)").texts == {"at(axe,_)", "holdable(axe)", "holding(axe)"}
 
 

@@ -181,12 +181,31 @@ test(option_arguments_stay_bound) :-
 test(fired_statements, [true(Fired == [1, 4, 5, 6])]) :-
     option_closure(taxi, drop(p1), _, Fired).
 
+% Typed closure: holdable(Y) is static, so statements 1 and 2 narrow Y to axe, hammer and
+% wood; no at(_,_) or holding(_) pulls in wheat, bread or house.
 test(craftworld_go_to_closure, [true(Ts == Expected)]) :-
     closure_texts(craftworld, go_to(axe), Ts),
-    sorted_texts(["action", "at(_,_)", "at(axe,_)", "at(hammer,_)", "at(rock,_)", "at(tree,_)",
-                  "at(wheat,_)", "at(wood,_)", "holdable(_)", "holdable(axe)",
-                  "holdable(hammer)", "holding(_)", "holding(axe)", "holding(hammer)",
-                  "img:agent_at(_)"], Expected).
+    sorted_texts(["action", "at(axe,_)", "at(hammer,_)", "at(rock,_)", "at(tree,_)",
+                  "at(wood,_)", "holdable(axe)", "holdable(hammer)", "holdable(wood)",
+                  "holding(axe)", "holding(hammer)", "holding(wood)", "img:agent_at(_)"],
+                 Expected).
+
+% The same statements where holdable/1 is not declared static: Y stays free, and the
+% closure is as wide as Craftworld's was before static facts narrowed it.
+test(an_undeclared_type_does_not_narrow, [true(Ts == Expected)]) :-
+    closure_texts(untyped_craft, go_to(axe), Ts),
+    sorted_texts(["at(axe,_)", "holdable(_)", "holding(_)", "img:agent_at(_)"], Expected).
+
+% A static influent without a solution: the statement contributes nothing.
+test(a_false_static_fact_drops_the_statement, [true(Ts == ["at(axe,_)"])]) :-
+    closure_texts(typed_craft, go_to(axe), Ts).
+
+% A static influent on a lifted option's argument is kept, not evaluated.
+test(a_role_in_a_static_influent_is_kept, [true(Ts == Expected)]) :-
+    lifted_option_closure(typed_craft, pick/1, _, Ls),
+    maplist(text_of, Ls, Ts0),
+    sort(Ts0, Ts),
+    sorted_texts(["holdable('$role'(1))", "holding('$role'(1))"], Expected).
 
 % eq. 3 relates holding(P) only to where P lies: pick's abstraction has no image part.
 test(craftworld_pick_closure, [true(Ts == ["at(axe,_)", "holdable(axe)", "holding(axe)"])]) :-
@@ -209,6 +228,16 @@ test(malformed_statement, [throws(error(domain_error(dfoci_statement, _), _))]) 
 
 :- dynamic bad_statements:influence/1.
 bad_statements:influence(pick(_) -> reward).
+
+untyped_craft:influence(go_to(P) : [at(P, L), img:agent_at(L)] -> reward).
+untyped_craft:influence(any : [holdable(Y), holding(Y)] +1> img:agent_at(_)).
+untyped_craft:holdable(hammer).
+
+typed_craft:static(holdable(_)).
+typed_craft:holdable(hammer).
+typed_craft:influence(go_to(P) : [at(P, _)] -> reward).
+typed_craft:influence(any : [holdable(Y), holding(Y)] +1> at(Y, _)).
+typed_craft:influence(pick(P) : [holdable(P), holding(P)] -> reward).
 
 :- end_tests(dfoci).
 
@@ -237,20 +266,28 @@ test(no_other_passenger_fields) :-
     option_input_fields(taxi, 3, pick(p2), Fs, _),
     forall(member(F, Fs), between(3, 5, F)).
 
-test(go_to_role_first, [true(Role == [9, 10, 11])]) :-
+% the role's three slots, then those of the holdable types and the obstacles
+test(go_to_role_first, [true(Role-Rest == [9, 10, 11]-[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11,
+                                                        15, 16, 17])]) :-
     option_input_fields(craftworld, 3, go_to(axe), Fs, _),
-    length(Fs, 27),
     length(Role, 3),
-    append(Role, _, Fs).
+    append(Role, Rest, Fs).
 
+test(go_to_groundings_share_one_input_size) :-
+    forall(member(T, [axe, wheat, rock, house]),
+           (   option_input_fields(craftworld, 3, go_to(T), Fs, _),
+               length(Fs, 18)
+           )).
+
+% one mark per field after the role's: 1 where the field is the argument's, so go_to(axe)
+% knows which of the holdable slots it is after; wheat is none of them
 test(argument_marks_tell_go_to_groundings_apart) :-
     option_argument_marks(craftworld, 3, go_to(axe), Axe),
     option_argument_marks(craftworld, 3, go_to(wheat), Wheat),
-    length(Axe, 24),
-    nth0(9, Axe, 1), nth0(10, Axe, 1), nth0(11, Axe, 1),
-    sum_list(Axe, 3),
-    nth0(21, Wheat, 1), nth0(22, Wheat, 1), nth0(23, Wheat, 1),
-    sum_list(Wheat, 3).
+    length(Axe, 15),
+    Axe == [0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0, 0],
+    length(Wheat, 15),
+    sum_list(Wheat, 0).
 
 test(taxi_has_no_argument_marks) :-
     option_argument_marks(taxi, 3, drop(p2), []),
