@@ -475,7 +475,9 @@ class _Bar:
         )  # fmt: skip
         self.bar.update(max(0, steps - self.bar.n))
         running = sum(self._log_touched(n) for n in pending)
-        finished = self.done_before + result.count("finished")
+        finished = self.done_before + sum(
+            result.outcomes[n].status == "finished" for n in self.todo if n in result.outcomes
+        )
         self.bar.set_postfix_str(
             f"runs done {finished}/{self.total_runs}, running {running}, "
             f"left {len(pending) - running}, failed {result.count('failed')}",

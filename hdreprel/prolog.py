@@ -68,10 +68,15 @@ class MalformedFactError(PrologError, ValueError):
     """A fact, option or task that is not well-formed ground Prolog text."""
 
 
+class QueryTimeoutError(PrologError):
+    """A request (loading included) that ran past the engine's query time limit."""
+
+
 _ERROR_TYPES: dict[str, type[PrologError]] = {
     "unknown_option": UnknownOptionError,
     "unknown_task": UnknownTaskError,
     "malformed_fact": MalformedFactError,
+    "time_limit": QueryTimeoutError,
 }
 
 # --- values --------------------------------------------------------------------------------
@@ -296,6 +301,8 @@ class _Engine:
         self._thread = threading.get_ident()
         self.files: dict[str, Path] = {}
         """The file each domain module was last loaded from."""
+        self.query_limit = DEFAULT_QUERY_LIMIT
+        """Seconds any one request may take (set_query_time_limit)."""
         prolog = Prolog()
         mark_t = ctypes.c_void_p
         lib = core._lib
@@ -333,7 +340,7 @@ class _Engine:
                 "(pyswip is not thread-safe); use a process per worker instead"
             )
         c = self._core
-        data = json.dumps(payload).encode()
+        data = json.dumps({**payload, "query_limit": self.query_limit}).encode()
         mark = self._mark_t()
         self._mark(ctypes.byref(mark))
         fid = c.PL_open_foreign_frame()
@@ -369,6 +376,19 @@ def _quote_atom(text: str) -> str:
 
 
 _engine: _Engine | None = None
+
+DEFAULT_QUERY_LIMIT = 30.0
+
+
+def set_query_time_limit(seconds: float) -> None:
+    """Bound every later request to the engine (loading a domain, a closure, a termination
+    check) to ``seconds``; past it the request raises QueryTimeoutError. A plan request gets
+    its planner time limit on top. The default is DEFAULT_QUERY_LIMIT."""
+    if not (isinstance(seconds, (int, float)) and 0 < seconds < float("inf")):
+        raise ValueError(
+            f"the query time limit must be a positive number of seconds, not {seconds!r}"
+        )
+    _get_engine().query_limit = float(seconds)
 
 
 def _get_engine() -> _Engine:

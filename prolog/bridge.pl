@@ -50,6 +50,7 @@ action, latent, structured, derived, static, unknown.
 :- use_module(library(http/json)).
 :- use_module(library(terms)).
 :- use_module(library(occurs)).
+:- use_module(library(time)).
 :- use_module(state).
 :- use_module(htn).
 :- use_module(dfoci).
@@ -75,10 +76,39 @@ answer(Request, Reply) :-
     catch(atom_json_dict(Request, Req, [value_string_as(string)]), _,
           bridge_error(bad_request, "request is not JSON: ~w", [Request])),
     field(Req, op, Op),
+    query_limit(Op, Req, Limit),
+    catch(call_with_time_limit(Limit, known_request(Op, Req, Reply)),
+          time_limit_exceeded,
+          query_timeout(Op, Req, Limit)).
+
+known_request(Op, Req, Reply) :-
     (   request(Op, Req, Reply)
     ->  true
     ;   bridge_error(bad_request, "unknown request ~w", [Op])
     ).
+
+%   Every request, loading included, is time-bounded: a rule of a domain file that never
+%   ends (a static or derived fact defined by a loop) is an error, not a hung process.
+%   The bound is the request's query_limit (seconds; hdreprel.prolog sends one) or 30 s; a
+%   plan request gets its own planner time limit on top.
+query_limit(Op, Req, Limit) :-
+    (   get_dict(query_limit, Req, L0), number(L0), L0 > 0
+    ->  L1 = L0
+    ;   L1 = 30
+    ),
+    (   Op == "plan", get_dict(time_limit, Req, T), number(T), T > 0
+    ->  Limit is L1 + T
+    ;   Limit = L1
+    ).
+
+query_timeout(Op, Req, Limit) :-
+    (   get_dict(domain, Req, D) -> true
+    ;   get_dict(file, Req, D) -> true
+    ;   D = "?"
+    ),
+    bridge_error(time_limit, "~w request on ~w ran past its ~w s limit: a rule of the domain \c
+                 file may never end (a static or derived fact defined by a loop?)",
+                 [Op, D, Limit]).
 
 request("load", Req, _{domain: D, problems: Ps}) :-
     field(Req, file, File),

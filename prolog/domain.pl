@@ -258,8 +258,10 @@ domain_problem(D, Problem) :-
     ;   Undefined \== []
     ->  member(Problem, Undefined)
     ;   catch(clause_problem_at(D, Problem), E,
-              ( message_text(E, Msg),
-                Problem = problem(error, File, 0, Msg)
+              ( E == time_limit_exceeded  % the bridge's bound on the whole request
+              ->  throw(E)
+              ;   message_text(E, Msg),
+                  Problem = problem(error, File, 0, Msg)
               ))
     ).
 
@@ -346,6 +348,14 @@ clause_problem(D, Ref, Msg) :-
     current_predicate(D:latent_field/1),
     clause(D:latent_field(Codec), true, Ref),
     latent_field_problem(D, Codec, Msg).
+clause_problem(D, Ref, Msg) :-
+    once(clause(D:observation_field(_, _), _, Ref)),
+    domain_slots(D, Slots),
+    domain_operator(D, Name/Arity),
+    unequal_groundings(D, Slots, Name/Arity, G1-N1, G2-N2),
+    format(string(Msg), "observation_field/2 gives ~q ~d input entries and ~q ~d (with ~d \c
+           slots): one network serves every grounding of ~q, so each needs as many",
+           [G1, N1, G2, N2, Slots, Name/Arity]).
 clause_problem(D, Ref, Msg) :-
     current_predicate(D:derived/2),
     clause(D:derived(_, Body), true, Ref),

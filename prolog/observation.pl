@@ -8,7 +8,8 @@
             option_latent_fields/3,     % +Domain, +Option, -Fields
             option_hindsight/6,         % +Domain, +Slots, +Option, -Latent, -Fields, -Unless
             option_hindsight/8,         % ... -Unless, -Only, -Drawn
-            known_fact/3                % +Domain, +Slots, +Fact
+            known_fact/3,               % +Domain, +Slots, +Fact
+            unequal_groundings/5        % +Domain, +Slots, +Name/Arity, -G1-N1, -G2-N2
           ]).
 
 /** <module> How a domain's object vector encodes its structured literals
@@ -153,6 +154,60 @@ option_input_fields(D, Slots, Option, Fields, Templates) :-
 option_argument_marks(D, Slots, Option, Marks) :-
     input_parts(D, Slots, Option, RoleFields, FreeFields, _),
     maplist(argument_mark(RoleFields), FreeFields, Marks).
+
+%!  unequal_groundings(+Domain:atom, +Slots:integer, +Name/Arity, -G1-N1, -G2-N2) is semidet.
+%
+%   Two groundings G1 and G2 of the lifted option Name/Arity read N1 and N2 entries of the
+%   object vector through the templates of its lifted closure that mention an argument, and
+%   N1 \== N2: one network serves every grounding, so the observation declaration must give
+%   each object the argument can name as many entries (Craftworld: three slots of two
+%   entries per type). The groundings tried are those the layout can tell: each argument
+%   ranges over the values its templates find in the fields (at(P, _) finds p1, p2, ...).
+%   Fails where every grounding reads as many.
+unequal_groundings(D, Slots, Name/Arity, G1-N1, G2-N2) :-
+    observation_layout(D, Slots, Layout),
+    lifted_option_closure(D, Name/Arity, Lifted, Literals),
+    Lifted =.. [_|Markers],
+    include(mentions_role, Literals, RoleLiterals),
+    RoleLiterals \== [],
+    maplist(argument_values(Layout, Markers, RoleLiterals), Markers, Values),
+    findall(G-N,
+            ( limit(1000, maplist(member, Args, Values)),
+              G =.. [Name|Args],
+              role_entries(Layout, Markers, Args, RoleLiterals, N)
+            ),
+            Counted),
+    member(G1-N1, Counted),
+    member(G2-N2, Counted),
+    N1 \== N2,
+    !.
+
+% The values a field gives the argument Marker in some role template (the others left free).
+argument_values(Layout, Markers, RoleLiterals, Marker, Values) :-
+    findall(V,
+            ( member(T0, RoleLiterals),
+              maplist(free_unless(Marker, V), Markers, Frees),
+              ground_roles(Markers, Frees, T0, T),
+              member(field(_, _, _, Codec), Layout),
+              field_literals(Codec, FLs),
+              member(FL, FLs),
+              T = FL,
+              ground(V)
+            ),
+            Values0),
+    sort(Values0, Values).
+
+free_unless(Marker, V, M, Free) :-
+    (   M == Marker -> Free = V ; true ).
+
+role_entries(Layout, Markers, Args, RoleLiterals, N) :-
+    maplist(ground_roles(Markers, Args), RoleLiterals, Templates),
+    foldl(role_fields(Layout), Templates, []-[], Fields-_),
+    foldl(field_width(Layout), Fields, 0, N).
+
+field_width(Layout, I, N0, N) :-
+    memberchk(field(I, _, W, _), Layout),
+    N is N0 + W.
 
 argument_mark(RoleFields, F, M) :-
     (   memberchk(F, RoleFields) -> M = 1 ; M = 0 ).

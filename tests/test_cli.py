@@ -173,6 +173,24 @@ def test_halt_in_a_condition_is_a_load_error_not_an_exit(
     assert f"craft_halt.pl:{line}: error: halt may not run in a domain file" in err
 
 
+def test_unequal_slots_are_a_load_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = (domains_dir() / "craftworld.pl").read_text()
+    text = text.replace(":- module(craftworld, []).", ":- module(craft_slots, []).")
+    text = text.replace(
+        "    between(1, Slots, _).",
+        "    (Type == wheat -> between(1, 2, _) ; between(1, Slots, _)).",
+    )
+    (tmp_path / "craft_slots.pl").write_text(text)
+    status, out, err = run(capsys, "plan", str(tmp_path / "craft_slots.pl"), "--task", "make_bread")
+    lines = enumerate(text.splitlines(), 1)
+    line = next(n for n, ln in lines if ln.startswith("observation_field"))
+    assert status == EXIT_DOMAIN and out == ""
+    assert (
+        f"craft_slots.pl:{line}: error: observation_field/2 gives go_to(axe) 6 input entries and "
+        "go_to(wheat) 4 (with 3 slots): one network serves every grounding of go_to/1" in err
+    )
+
+
 @pytest.mark.parametrize(
     ("argv", "says"),
     [

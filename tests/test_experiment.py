@@ -96,6 +96,19 @@ def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path
     assert todo.index("t2/hdreprel-s0") > todo.index("t1/hdreprel-s0")
 
 
+def test_the_progress_bar_counts_a_run_finished_earlier_once(tmp_path: Path) -> None:
+    from hdreprel.experiment import GridResult, Outcome, _Bar
+
+    grid = load_grid(write(tmp_path, GOOD))
+    earlier, todo = grid.runs[0], list(grid.runs[1:3])
+    result = GridResult()
+    result.outcomes[earlier.name] = Outcome(earlier.name, "finished", "finished earlier")
+    result.outcomes[todo[0].name] = Outcome(todo[0].name, "finished", "done")
+    bar = _Bar(3, todo, tmp_path, enabled=False)
+    bar.refresh(result, {todo[1].name})
+    assert "runs done 2/3" in bar.bar.postfix
+
+
 def test_a_task_named_before_its_source_runs_after_it(tmp_path: Path) -> None:
     text = GOOD.replace(
         "[tasks.t1]",

@@ -14,6 +14,7 @@ import pytest
 
 from hdreprel.paths import domains_dir, prolog_dir
 from hdreprel.prolog import (
+    DEFAULT_QUERY_LIMIT,
     Domain,
     DomainLoadError,
     DomainReplacedError,
@@ -22,9 +23,11 @@ from hdreprel.prolog import (
     Option,
     PlanTimeoutError,
     PrologError,
+    QueryTimeoutError,
     UnknownOptionError,
     UnknownTaskError,
     load_domain,
+    set_query_time_limit,
 )
 
 _module_ids = count()
@@ -417,6 +420,24 @@ def test_errors_leave_the_engine_usable(taxi: Domain) -> None:
         with pytest.raises(MalformedFactError):
             taxi.plan(["at(p1,"], "deliver_all")
     assert taxi.plan(passengers(1), "deliver_all")
+
+
+def test_a_rule_that_never_ends_is_a_timeout_not_a_hang(tmp_path: Path, taxi: Domain) -> None:
+    text = (domains_dir() / "craftworld.pl").read_text()
+    text = text.replace(":- module(craftworld, []).", ":- module(craft_loop, []).")
+    text = text.replace("holdable(wood).", "holdable(wood) :- repeat, fail.")
+    (tmp_path / "craft_loop.pl").write_text(text)
+    set_query_time_limit(1)
+    try:
+        # loading checks every lifted option's input, whose closure asks holdable/1
+        says = r"load request on .*craft_loop.pl ran past its 1.0 s"
+        with pytest.raises(QueryTimeoutError, match=says):
+            load_domain(tmp_path / "craft_loop.pl")
+        with pytest.raises(ValueError, match="positive number of seconds, not 0"):
+            set_query_time_limit(0)
+    finally:
+        set_query_time_limit(DEFAULT_QUERY_LIMIT)
+    assert taxi.plan(passengers(1), "deliver_all")  # the engine still works
 
 
 # --- the Prolog files themselves ----------------------------------------------------------------

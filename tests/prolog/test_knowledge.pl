@@ -459,4 +459,18 @@ test(engine_module_name) :-
     first_problem(File, 1, Message),
     contains(Message, "module name dfoci is one of the engine's").
 
+test(unequal_slots_for_a_lifted_option) :-
+    domain_file(safe_slots,
+                [ 'task(t, "t").', 'method(t, m, [], [go_to(a)]).',
+                  'operator(go_to(X), [at(X, _)], [], []).',
+                  'terminates(go_to(X), [at(X, _)]).',
+                  'influence(go_to(P) : [at(P, _)] -> reward).',
+                  'latent(none).', 'default_slots(2).',
+                  'observation_field(_, flag(at(a, here))).',
+                  'observation_field(_, flag(at(a, there))).',
+                  'observation_field(_, flag(at(b, here))).'
+                ], File),
+    first_problem(File, 9, Message),
+    contains(Message, "gives go_to(a) 2 input entries and go_to(b) 1").
+
 :- end_tests(safe_loading).
