@@ -389,13 +389,6 @@ unbind_role(M, _) :-
     nonvar(M),
     role_marker(M).
 
-% Term (an option, a literal) has a role marker in it: it is a lifted template.
-mentions_role(Term) :-
-    sub_term(M, Term),
-    nonvar(M),
-    role_marker(M),
-    !.
-
 % The size of a layout and its fields as JSON.
 layout_json(Fields, Size, Fs) :-
     maplist(field_json, Fields, Fs),

@@ -4,7 +4,9 @@
             option_relevant_literals/3, % +Domain, +Option, -Literals
             lifted_option_closure/4,    % +Domain, +Name/Arity, -Option, -Literals
             statement_applies/2,        % ?StatementOption, +Option
-            role_marker/1               % ?Marker
+            statement_parts/5,          % +Statement, -Option, -Influents, -Resultants, -Timing
+            role_marker/1,              % ?Marker
+            mentions_role/1             % +Term
           ]).
 
 /** <module> D-FOCI statements and the relevant-literal closure of an option
@@ -57,15 +59,29 @@ unknown until the option is grounded, so the template is kept as written.
 %   The Id-th influence statement of Domain (1-based, in file order) says that, during
 %   Option (`any` for every option), Influents influence each of Resultants at the same step
 %   (Timing `same`) or at the next step (Timing `next`). Raises a domain error naming a
-%   statement that fits neither form.
+%   statement that fits neither form or has an unbound resultant (which would match every
+%   literal); loading reports both with their line (domain:domain_problem/2).
 dfoci_statement(D, Id, Option, Influents, Resultants, Timing) :-
     findall(S, D:influence(S), Statements),
     nth1(Id, Statements, S),
-    (   statement_parts(S, Option, Influents, Resultants, Timing)
+    (   statement_parts(S, Option, Influents, Resultants, Timing),
+        maplist(nonvar, Resultants)
     ->  true
     ;   domain_error(dfoci_statement, S)
     ).
 
+%!  statement_parts(+Statement, -Option, -Influents:list, -Resultants:list,
+%!                  -Timing:atom) is semidet.
+%
+%   Statement is `Option : Influents +1> Resultant` (Timing `next`) or `Option : Influents ->
+%   Resultant` (Timing `same`), Influents a list; Resultants is its resultant as a list (a
+%   conjunction or a list of several; an unbound resultant gives [_], for the caller to
+%   reject). Fails on anything else. The one parser of statements: the closure and the load
+%   checks both use it.
+statement_parts(S, _, _, _, _) :-
+    var(S),
+    !,
+    fail.
 statement_parts((Option : (Influents + 1)) > Resultant, Option, Influents, Rs, next) :-
     !,
     is_list(Influents),
@@ -74,10 +90,9 @@ statement_parts((Option : Influents) -> Resultant, Option, Influents, Rs, same) 
     is_list(Influents),
     resultant_list(Resultant, Rs).
 
-resultant_list(R, _) :-
+resultant_list(R, [R]) :-
     var(R),
-    !,
-    fail.
+    !.
 resultant_list(Rs, Rs) :-
     is_list(Rs),
     !.
@@ -129,6 +144,15 @@ role_marker('$role'(I)) :-
 
 role_marker_(I, '$role'(I)).
 
+%!  mentions_role(+Term) is semidet.
+%
+%   Term (an option, a literal template) holds a role marker: it is lifted.
+mentions_role(Term) :-
+    sub_term(M, Term),
+    nonvar(M),
+    role_marker(M),
+    !.
+
 numlist_(0, []) :- !.
 numlist_(N, L) :- numlist(1, N, L).
 
@@ -159,7 +183,7 @@ narrowed(D, Influents) :-
 
 evaluated_static(D, L) :-
     domain_static(D, L),
-    \+ ( sub_term(M, L), nonvar(M), role_marker(M) ).
+    \+ mentions_role(L).
 
 static_fact(D, L) :-
     call(D:L).

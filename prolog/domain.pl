@@ -410,15 +410,7 @@ statement_problem(D, S, Msg) :-
 
 parts(S, O, I, R) :-
     copy_term(S, S1),
-    catch(dfoci_parts(S1, O, I, R), _, fail).
-
-dfoci_parts((O : (I + 1)) > R0, O, I, R) :- !, is_list(I), resultants(R0, R).
-dfoci_parts((O : I) -> R0, O, I, R) :- is_list(I), resultants(R0, R).
-
-resultants(R, [R]) :- var(R), !.
-resultants(Rs, Rs) :- is_list(Rs), !.
-resultants((A, B), [A|Rs]) :- !, resultants(B, Rs).
-resultants(R, [R]).
+    statement_parts(S1, O, I, R, _).
 
 literal_problem(D, L, Msg) :-
     (   var(L)

@@ -355,12 +355,6 @@ option_statement(D, Option, Influents, Resultants, Timing) :-
 
 is_img_literal(img:_).
 
-mentions_role(T) :-
-    sub_term(S, T),
-    nonvar(S),
-    role_marker(S),
-    !.
-
 ground_roles(Markers, Args, T0, T) :-
     mapsubterms(swap_role(Markers, Args), T0, T).
 

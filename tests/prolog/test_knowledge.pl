@@ -459,6 +459,20 @@ test(engine_module_name) :-
     first_problem(File, 1, Message),
     contains(Message, "module name dfoci is one of the engine's").
 
+test(unbound_resultant_is_a_load_error_and_never_fires) :-
+    domain_file(safe_unbound,
+                [ 'task(t, "t").', 'method(t, m, [], [go_to(a)]).',
+                  'operator(go_to(X), [at(X, _)], [], []).',
+                  'terminates(go_to(X), [at(X, _)]).',
+                  'influence(any : [at(a, _)] -> _R).',
+                  'latent(none).', 'default_slots(1).',
+                  'observation_field(_, flag(at(a, here))).'
+                ], File),
+    domain:load_domain(File, D, Problems),
+    memberchk(problem(error, _, 6, Message), Problems),
+    contains(Message, "a variable stands where a literal should be"),
+    catch(dfoci_statement(D, 1, _, _, _, _), error(domain_error(dfoci_statement, _), _), true).
+
 test(unequal_slots_for_a_lifted_option) :-
     domain_file(safe_slots,
                 [ 'task(t, "t").', 'method(t, m, [], [go_to(a)]).',
