@@ -10,7 +10,7 @@ import statistics
 import time
 from collections.abc import Callable
 
-from hdreprel.prolog import Domain, load_domain
+from hdreprel.knowledge import Domain, load_domain
 
 
 def median_us(fn: Callable[[], object], calls: int) -> float:

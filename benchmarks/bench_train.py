@@ -16,10 +16,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hdreprel import prolog
 from hdreprel import train as training
 from hdreprel.config import TrainConfig
 from hdreprel.grounding import LatentGrounder
+from hdreprel.knowledge.engine import Engine
 from hdreprel.train import RunFolder, train
 
 STEPS = 6_000
@@ -53,7 +53,7 @@ def main() -> None:
         if v is not None
     }
     prolog_seconds, read_seconds, ground_seconds = [0.0], [0.0], [0.0]
-    _timed(prolog._Engine, "request", prolog_seconds)
+    _timed(Engine, "request", prolog_seconds)
     _timed(LatentGrounder, "read_one", read_seconds)
     _timed(LatentGrounder, "update", ground_seconds)
     evaluate = training.evaluate

@@ -44,8 +44,8 @@ from hdreprel.dqn import DoubleDQN, DQNConfig, Mask, masked_argmax
 from hdreprel.executor import OptionEnd, OptionExecutor, OptionStep
 from hdreprel.grounding import GROUNDING, LatentGrounder
 from hdreprel.hindsight import Drawn, HindsightRule, HindsightSegment, SegmentStep
+from hdreprel.knowledge import Domain, Option, OptionStatus
 from hdreprel.merge import AbstractionInputs
-from hdreprel.prolog import Domain, Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
 
 Observation = dict[str, npt.NDArray[np.float32]]

@@ -39,7 +39,7 @@ from hdreprel.config import (
     transfer_config,
 )
 from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
-from hdreprel.prolog import (
+from hdreprel.knowledge import (
     Domain,
     DomainLoadError,
     MalformedFactError,

@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from hdreprel.prolog import Domain, NoPlanError, Option, OptionStatus
+from hdreprel.knowledge import Domain, NoPlanError, Option, OptionStatus
 
 
 class OptionEnd(str, Enum):

@@ -33,7 +33,7 @@ from hdreprel.dqn import masked_argmax
 from hdreprel.envs import task_preset
 from hdreprel.envs.base import ACTION_NAMES
 from hdreprel.errors import CheckpointError
-from hdreprel.prolog import Field, ObservationLayout, Option
+from hdreprel.knowledge import Field, ObservationLayout, Option
 from hdreprel.train import Agent, RunFolder, action_mask, load_run, make_env
 
 # --- the trace -------------------------------------------------------------------------------
@@ -397,25 +397,7 @@ def field_literals(
     holding = sorted(f.decode(block))
     if holding:
         return [InputLiteral(f.index, lit, True, role, mark) for lit in holding]
-    return [InputLiteral(f.index, _template(f), False, role, mark)]
-
-
-def _template(f: Field) -> str:
-    """The literal a field's entries instantiate, unbound: ``at(p1,_)``, ``in_taxi(p1)``."""
-    if f.codec == "cell":
-        return f.entries[0].replace("'$CELL'", "_")
-    if f.codec == "flag" or len(f.entries) == 1:
-        return f.entries[0]
-    prefix = _common_prefix(f.entries)
-    suffix = _common_prefix([e[len(prefix) :][::-1] for e in f.entries])[::-1]
-    return f"{prefix}_{suffix}"
-
-
-def _common_prefix(texts: Sequence[str]) -> str:
-    n = 0
-    while all(len(t) > n and t[n] == texts[0][n] for t in texts):
-        n += 1
-    return texts[0][:n]
+    return [InputLiteral(f.index, f.template, False, role, mark)]
 
 
 def latent_readings(
@@ -442,11 +424,11 @@ def latent_readings(
             )
             offset += 2 * scale
             read = (
-                f.entries[0].replace("'$CELL'", f"cell({int(rows.argmax())},{int(cols.argmax())})")
+                f.cell_fact(int(rows.argmax()), int(cols.argmax()))
                 if rows.max() > 0.5
                 else "nowhere"
             )
-        literal = "img:" + _template(f)
+        literal = "img:" + f.template
         readings.append(LatentReading(literal, read, min(true) if true else "nowhere"))
     return tuple(readings)
 

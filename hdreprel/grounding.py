@@ -27,8 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from hdreprel.knowledge import ObservationLayout
 from hdreprel.nets import ImageShape, index_grids
-from hdreprel.prolog import ObservationLayout
 from hdreprel.replay import image_codes, image_values
 
 GROUNDING = "grounding"

@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hdreprel.grounding import LatentGrounder
-from hdreprel.prolog import Domain, Option
+from hdreprel.knowledge import Domain, Option
 
 FloatArray = npt.NDArray[np.float32]
 

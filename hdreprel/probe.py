@@ -32,7 +32,7 @@ import numpy as np
 
 from hdreprel.agents import HDRePReLAgent, greedy_actions
 from hdreprel.envs.base import Cell, GridEnv
-from hdreprel.prolog import Domain, Option, OptionStatus
+from hdreprel.knowledge import Domain, Option, OptionStatus
 from hdreprel.train import Agent, action_mask
 
 Facts = frozenset[str]
@@ -217,7 +217,7 @@ def probe(
     grounding: tuple[FieldAccuracy, ...] = ()
     if grounder is not None:
         grounding = tuple(
-            FieldAccuracy(f.entries[0].replace("'$CELL'", "_"), int(n), int(k))
+            FieldAccuracy(f.template, int(n), int(k))
             for f, (n, k) in zip(grounder.layout.fields, read, strict=True)
         )
     options = tuple(OptionAgreement(k, v[0], v[1]) for k, v in counts.items())

@@ -50,7 +50,7 @@ from hdreprel.dqn import Mask, configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
 from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.grounding import GROUNDING
-from hdreprel.prolog import load_domain
+from hdreprel.knowledge import load_domain
 
 Agent = HDRePReLAgent | DQNAgent
 

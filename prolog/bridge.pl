@@ -397,21 +397,35 @@ layout_json(Fields, Size, Fs) :-
     ;   Size = 0
     ).
 
-field_json(field(I, Off, W, Codec), _{index: I, offset: Off, width: W, codec: Name,
-                                       entries: Entries, held: Held}) :-
-    codec_json(Codec, Name, Entries, Held).
+field_json(field(I, Off, W, Codec), Json) :-
+    codec_json(Codec, Json0),
+    Json = Json0.put(_{index: I, offset: Off, width: W}).
 
-codec_json(flag(L), flag, [T], "") :-
+% A codec as structured JSON: the facts of a flag or one-hot field in entry order; for a
+% cell field, its fact's text before and after the cell(R,C) value, the held fact ("" for
+% none) and the scale.
+codec_json(flag(L), _{codec: flag, entries: [T], cell: [], held: "", scale: 1}) :-
     template_text(L, T).
-codec_json(one_hot(V, Values, Template), one_hot, Entries, "") :-
+codec_json(one_hot(V, Values, Template),
+           _{codec: one_hot, entries: Entries, cell: [], held: "", scale: 1}) :-
     findall(T, (member(V, Values), template_text(Template, T)), Entries).
-codec_json(cell(V, Template, Held, Scale), cell, [T, Scale], HeldText) :-
-    V = '$CELL',
-    template_text(Template, T),
+codec_json(cell(V, Template, Held, Scale),
+           _{codec: cell, entries: [], cell: [Before, After], held: HeldText, scale: Scale}) :-
+    cell_text(V, Template, Before, After),
     template_text(Held, HeldText).
-codec_json(cell(V, Template, Scale), cell, [T, Scale], "") :-
-    V = '$CELL',
-    template_text(Template, T).
+codec_json(cell(V, Template, Scale),
+           _{codec: cell, entries: [], cell: [Before, After], held: "", scale: Scale}) :-
+    cell_text(V, Template, Before, After).
+
+% The text of Template around its cell variable V: at(rock, V) gives "at(rock," and ")".
+cell_text(V, Template, Before, After) :-
+    copy_term(V-Template, Hole-T),
+    Hole = '$hole',
+    template_text(T, Text),
+    sub_string(Text, B, _, A, "'$hole'"),
+    !,
+    sub_string(Text, 0, B, _, Before),
+    sub_string(Text, _, A, 0, After).
 
 problem_json(problem(Kind, File, Line, Msg0), _{kind: Kind, file: File, line: Line, message: Msg}) :-
     (   string(Msg0)

@@ -11,7 +11,7 @@ import pytest
 from hdreprel.agents import HDRePReLAgent, _Learner
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
-from hdreprel.prolog import Option
+from hdreprel.knowledge import Option
 from hdreprel.replay import ReplayBuffer
 from hdreprel.train import build_agent, make_env
 

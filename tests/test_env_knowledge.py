@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hdreprel.envs import TASKS, make_task
-from hdreprel.prolog import load_domain
+from hdreprel.knowledge import load_domain
 
 CASES = [(p.domain, p.task, {}) for p in TASKS.values()] + [("taxi", "3", {"passengers": 5})]
 

@@ -8,8 +8,8 @@ import pytest
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DOWN, LEFT, PICK, RIGHT, UP
 from hdreprel.executor import OptionEnd, OptionExecutor
+from hdreprel.knowledge import Domain, Option, load_domain
 from hdreprel.merge import AbstractionInputs
-from hdreprel.prolog import Domain, Option, load_domain
 
 
 @pytest.fixture

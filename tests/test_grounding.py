@@ -16,16 +16,18 @@ from hdreprel.agents import DQNAgent, HDRePReLAgent
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.grounding import GroundingNetwork, LatentGrounder
-from hdreprel.prolog import Option, load_domain
+from hdreprel.knowledge import Option, load_domain
 from hdreprel.train import build_agent, make_env, train
 
 
 def test_latent_layout_and_truth() -> None:
     taxi = load_domain("taxi")
     layout = taxi.latent_layout()
-    assert [(f.codec, f.entries, f.width) for f in layout.fields] == [
-        ("cell", ("taxi_at('$CELL')", "8"), 2)
+    assert [(f.codec, f.cell, f.scale, f.width) for f in layout.fields] == [
+        ("cell", ("taxi_at(", ")"), 8, 2)
     ]
+    assert layout.fields[0].template == "taxi_at(_)"
+    assert layout.fields[0].cell_fact(7, 0) == "taxi_at(cell(7,0))"
     grounder = LatentGrounder(layout, (1, 8, 8), batch_size=4, capacity=10)
     facts = ["taxi_at(cell(7,0))", "at(p1,r)"]
     np.testing.assert_array_equal(grounder.classes(facts), [56])  # row 7 * 8 + column 0

@@ -12,8 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdreprel.paths import domains_dir, prolog_dir
-from hdreprel.prolog import (
+from hdreprel.knowledge import (
     DEFAULT_QUERY_LIMIT,
     Domain,
     DomainLoadError,
@@ -29,6 +28,7 @@ from hdreprel.prolog import (
     load_domain,
     set_query_time_limit,
 )
+from hdreprel.paths import domains_dir, prolog_dir
 
 _module_ids = count()
 
@@ -277,6 +277,23 @@ def test_craftworld_layout_roundtrip(craft: Domain) -> None:
     np.testing.assert_allclose(v[0:4], [0.1, 1.0, 0.3, 0.3])
     np.testing.assert_allclose(v[6:8], [-1, -1])
     assert layout.decode(v) == facts
+
+
+def test_fields_come_as_structure_not_as_text_to_slice(taxi: Domain, craft: Domain) -> None:
+    rock = craft.layout().fields[0]
+    assert (rock.codec, rock.cell, rock.held, rock.scale) == (
+        "cell",
+        ("at(rock,", ")"),
+        "holding(rock)",
+        10,
+    )
+    assert rock.template == "at(rock,_)" and rock.cell_fact(2, 3) == "at(rock,cell(2,3))"
+    assert rock.cell_of("at(rock,cell(2,3))") == (2, 3)
+    assert rock.cell_of("at(rocks,cell(2,3))") is None and rock.cell_of("at(rock,here)") is None
+    at_p1 = taxi.layout().fields[0]
+    assert at_p1.codec == "one_hot" and at_p1.entries[0] == "at(p1,r)"
+    assert at_p1.template == "at(p1,_)"
+    assert taxi.layout().fields[1].template == "in_taxi(p1)"
 
 
 def test_drop_inputs_align_across_passengers(taxi: Domain) -> None:

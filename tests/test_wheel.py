@@ -48,7 +48,7 @@ def test_installed_wheel_plans(wheel: Path, tmp_path: Path) -> None:
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = (
-        "import hdreprel.paths as p, hdreprel.prolog as hp;"
+        "import hdreprel.paths as p, hdreprel.knowledge as hp;"
         f"assert str(p.prolog_dir()).startswith({str(site)!r}), p.prolog_dir();"
         "d = hp.load_domain('taxi');"
         "print(d.file, [str(o) for o in d.plan(['at(p1,r)', 'dest(p1,g)'], 'deliver_all')])"

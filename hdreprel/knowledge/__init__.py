@@ -1,0 +1,65 @@
+"""The knowledge layer: everything that talks to the Prolog planner and D-FOCI reasoner.
+
+- ``engine``: the one embedded SWI-Prolog engine (the only module that imports pyswip);
+- ``domain``: load a domain file and ask it for plans, closures, terminations, layouts;
+- ``values``: the small frozen values the answers come as (Option, Closure, ...);
+- ``layout``: the observation layout, which decodes and encodes vectors with no Prolog call;
+- ``errors``: the errors a request raises, each naming what is at fault.
+
+    >>> taxi = load_domain("taxi")
+    >>> taxi.plan(["at(p1,r)", "dest(p1,g)"], "deliver_all")
+    (Option(name='pick', args=('p1',)), Option(name='drop', args=('p1',)))
+"""
+
+from hdreprel.knowledge.domain import Domain, bundled_domains, load_domain, resolve_domain_file
+from hdreprel.knowledge.engine import DEFAULT_QUERY_LIMIT, set_query_time_limit
+from hdreprel.knowledge.errors import (
+    DomainLoadError,
+    DomainReplacedError,
+    MalformedFactError,
+    NoPlanError,
+    PlanTimeoutError,
+    PrologError,
+    QueryTimeoutError,
+    UnknownOptionError,
+    UnknownTaskError,
+)
+from hdreprel.knowledge.layout import Field, ObservationLayout
+from hdreprel.knowledge.values import (
+    Closure,
+    Hindsight,
+    Literal,
+    Option,
+    OptionStatus,
+    PlanResult,
+    Problem,
+    Statement,
+)
+
+__all__ = [
+    "DEFAULT_QUERY_LIMIT",
+    "Closure",
+    "Domain",
+    "DomainLoadError",
+    "DomainReplacedError",
+    "Field",
+    "Hindsight",
+    "Literal",
+    "MalformedFactError",
+    "NoPlanError",
+    "ObservationLayout",
+    "Option",
+    "OptionStatus",
+    "PlanResult",
+    "PlanTimeoutError",
+    "Problem",
+    "PrologError",
+    "QueryTimeoutError",
+    "Statement",
+    "UnknownOptionError",
+    "UnknownTaskError",
+    "bundled_domains",
+    "load_domain",
+    "resolve_domain_file",
+    "set_query_time_limit",
+]

@@ -1,0 +1,286 @@
+"""A loaded domain file: plans, closures, option terminations and the observation layout.
+
+>>> taxi = load_domain("taxi")
+>>> taxi.plan(["at(p1,r)", "dest(p1,g)"], "deliver_all")
+(Option(name='pick', args=('p1',)), Option(name='drop', args=('p1',)))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from hdreprel.knowledge.engine import get_engine
+from hdreprel.knowledge.errors import (
+    DomainLoadError,
+    DomainReplacedError,
+    NoPlanError,
+    PlanTimeoutError,
+)
+from hdreprel.knowledge.layout import ObservationLayout, layout_from_json
+from hdreprel.knowledge.values import (
+    Closure,
+    Hindsight,
+    Literal,
+    Option,
+    OptionStatus,
+    PlanResult,
+    Problem,
+    Statement,
+)
+from hdreprel.paths import domains_dir
+
+
+def bundled_domains() -> tuple[str, ...]:
+    """The names of the domain files that ship with hdreprel."""
+    return tuple(sorted(p.stem for p in domains_dir().glob("*.pl")))
+
+
+def resolve_domain_file(domain: str | Path) -> Path:
+    """The domain file for a bundled domain's name or a path to a domain file."""
+    text = str(domain)
+    if "/" in text or text.endswith(".pl"):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(f"domain file {text} does not exist")
+        return path.resolve()
+    path = domains_dir() / f"{text}.pl"
+    if not path.is_file():
+        known = ", ".join(bundled_domains())
+        raise ValueError(f"unknown domain {text!r}: bundled domains are {known}, or give a path")
+    return path
+
+
+def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
+    """Load a domain file (a bundled domain's name, or a path) and return its handle.
+
+    Loading a file that declares the same module as one loaded before replaces it, and the
+    old handle then refuses to answer (DomainReplacedError); a module name of the engine's is
+    refused. Raises
+    DomainLoadError, naming each file and line at fault, when the file does not load cleanly
+    or its knowledge is inconsistent. Untrusted (the default), a file with a directive, a
+    clause of another module or an expansion hook is refused before any of it loads, and a
+    clause body or ``{Goal}`` condition that library(sandbox) finds unsafe (``shell/1``,
+    ``halt``) is refused once loaded; ``trusted=True`` lifts both for a file the user vouches
+    for (prolog/domain.pl).
+    """
+    path = resolve_domain_file(domain)
+    request: dict[str, Any] = {"op": "load", "file": str(path)}
+    if trusted:
+        request["trusted"] = True
+    reply = get_engine().request(request)
+    problems = [Problem(**p) for p in reply["problems"]]
+    if problems:
+        raise DomainLoadError(str(path), problems)
+    engine = get_engine()
+    engine.files[reply["domain"]] = path
+    return Domain(reply["domain"], path)
+
+
+_InputReply = tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]
+"""An option's input fields, latent fields and argument marks."""
+
+
+def _option_text(option: Option | str) -> str:
+    return str(option)
+
+
+@dataclass(eq=False)
+class Domain:
+    """A loaded domain: plans, closures, option terminations and the observation layout.
+
+    Closures and layouts are cached here, so asking again costs no Prolog call; planning
+    and termination checks always ask Prolog, with the facts of the moment.
+    """
+
+    name: str
+    file: Path
+    _closures: dict[str, Closure] = field(default_factory=dict, repr=False)
+    _layouts: dict[int, ObservationLayout] = field(default_factory=dict, repr=False)
+    _inputs: dict[tuple[str, int], _InputReply] = field(default_factory=dict, repr=False)
+    _latent_layout: ObservationLayout | None = field(default=None, repr=False)
+    _hindsight: dict[tuple[str, int], Hindsight | None] = field(default_factory=dict, repr=False)
+
+    def _request(self, op: str, **fields: Any) -> dict[str, Any]:
+        engine = get_engine()
+        loaded = engine.files.get(self.name)
+        if loaded != self.file:
+            raise DomainReplacedError(
+                f"domain {self.name} of {self.file} was replaced by {loaded}, loaded after it "
+                f"under the same module name; load {self.file} again to use it"
+            )
+        return engine.request({"op": op, "domain": self.name, **fields})
+
+    @cached_property
+    def _description(self) -> dict[str, Any]:
+        return self._request("describe")
+
+    @property
+    def tasks(self) -> dict[str, str]:
+        """The top-level tasks, name to description."""
+        return {t["name"]: t["description"] for t in self._description["tasks"]}
+
+    @property
+    def options(self) -> tuple[str, ...]:
+        """The lifted options, as ``name/arity``."""
+        return tuple(f"{o['name']}/{o['arity']}" for o in self._description["options"])
+
+    @property
+    def default_slots(self) -> int:
+        """Object slots of the domain's default observation vector."""
+        return int(self._description["default_slots"])
+
+    def solve(
+        self, facts: Iterable[str], task: str, time_limit: float = 1.0, explain: bool = False
+    ) -> PlanResult:
+        """Plan ``task`` from ``facts``: raises NoPlanError (none exists) or PlanTimeoutError."""
+        if not time_limit > 0:
+            raise ValueError(f"time_limit must be positive, not {time_limit!r}")
+        reply = self._request(
+            "plan", facts=list(facts), task=task, time_limit=time_limit, explain=explain
+        )
+        if reply["status"] == "no_plan":
+            raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
+        if reply["status"] == "time_limit_exceeded":
+            raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
+        plan = tuple(Option(o["name"], tuple(o["args"])) for o in reply["plan"])
+        return PlanResult(plan, tuple(reply["expansion"]), float(reply["seconds"]))
+
+    def plan(self, facts: Iterable[str], task: str, time_limit: float = 1.0) -> tuple[Option, ...]:
+        """The plan, a tuple of ground options, for ``task`` from ``facts`` (replanning is the
+        same call with the facts of the moment)."""
+        return self.solve(facts, task, time_limit).plan
+
+    def terminated(self, option: Option | str, facts: Iterable[str]) -> bool:
+        """Whether beta(option) holds over ``facts``."""
+        reply = self._request("terminated", option=_option_text(option), facts=list(facts))
+        return bool(reply["terminated"])
+
+    def option_status(self, option: Option | str, facts: Iterable[str]) -> OptionStatus:
+        """Whether beta(option) holds over ``facts``, and whether its operator still applies
+        (one Prolog call, made once per environment step by the executor)."""
+        reply = self._request("option_status", option=_option_text(option), facts=list(facts))
+        return OptionStatus(bool(reply["terminated"]), bool(reply["applicable"]))
+
+    def groundings(
+        self, facts: Iterable[str], known: Iterable[Option | str] = ()
+    ) -> dict[Option, OptionStatus]:
+        """The status over ``facts`` of every ground option whose operator applies there, and
+        of each ground option in ``known`` (one Prolog call)."""
+        reply = self._request(
+            "groundings", facts=list(facts), known=[_option_text(o) for o in known]
+        )
+        return {
+            Option(name, tuple(args)): OptionStatus(bool(done), bool(fits))
+            for name, args, done, fits in reply["groundings"]
+        }
+
+    def closure(self, option: Option | str) -> Closure:
+        """The relevant literals of an option (``drop(p1)``; ``drop(P)`` for the lifted one)."""
+        key = _option_text(option)
+        if key not in self._closures:
+            reply = self._request("closure", option=key)
+            self._closures[key] = _closure(reply)
+        return self._closures[key]
+
+    def lifted_closure(self, name: str, arity: int = 1) -> Closure:
+        """The closure of a lifted option; its arguments appear as ``$1``, ``$2``, ..."""
+        key = f"{name}/{arity}"
+        if key not in self._closures:
+            reply = self._request("lifted_closure", name=name, arity=arity)
+            self._closures[key] = _closure(reply)
+        return self._closures[key]
+
+    def statements(self) -> tuple[Statement, ...]:
+        """The domain's D-FOCI statements, in file order."""
+        reply = self._request("statements")
+        return tuple(
+            Statement(
+                s["id"], s["option"], tuple(s["influents"]), tuple(s["resultants"]), s["timing"]
+            )
+            for s in reply["statements"]
+        )
+
+    def layout(self, slots: int | None = None) -> ObservationLayout:
+        """The observation layout for ``slots`` object slots (default: the domain's)."""
+        n = self.default_slots if slots is None else slots
+        if n not in self._layouts:
+            self._layouts[n] = layout_from_json(self._request("layout", slots=n))
+        return self._layouts[n]
+
+    def latent_layout(self) -> ObservationLayout:
+        """How a grounding network encodes the domain's latent facts (latent_field/1 of the
+        domain file; size 0 when it declares none). Its ``encode`` turns the facts of a
+        state into the values the network learns to read off the image."""
+        if self._latent_layout is None:
+            self._latent_layout = layout_from_json(self._request("latent_layout"))
+        return self._latent_layout
+
+    def input_fields(self, option: Option | str, slots: int | None = None) -> tuple[int, ...]:
+        """The observation fields that form ``option``'s structured input, role-first."""
+        return self._input_reply(option, slots)[0]
+
+    def latent_fields(self, option: Option | str) -> tuple[int, ...]:
+        """The fields of ``latent_layout()`` that the ``img:`` literals of ``option``'s
+        closure name (the same for every grounding of a lifted option)."""
+        return self._input_reply(option, None)[1]
+
+    def argument_marks(self, option: Option | str, slots: int | None = None) -> tuple[int, ...]:
+        """One 0/1 per field that ``option``'s input selects through a template mentioning
+        no argument: 1 where that field is also an argument's (observation:
+        option_argument_marks/4; go_to(axe) reads every object, the axe's fields among them)."""
+        return self._input_reply(option, slots)[2]
+
+    def _input_reply(self, option: Option | str, slots: int | None) -> _InputReply:
+        n = self.default_slots if slots is None else slots
+        key = (_option_text(option), n)
+        if key not in self._inputs:
+            reply = self._request("input_fields", option=key[0], slots=n)
+            self._inputs[key] = (
+                tuple(reply["fields"]),
+                tuple(reply["latent"]),
+                tuple(reply["marks"]),
+            )
+        return self._inputs[key]
+
+    def hindsight(self, option: Option | str, slots: int | None = None) -> Hindsight | None:
+        """How ``option``'s subgoal can be relabelled in hindsight (go_to(axe): the agent's
+        latent field, the axe's instance slots); None where the domain file does not allow
+        it (observation:option_hindsight/8)."""
+        n = self.default_slots if slots is None else slots
+        key = (_option_text(option), n)
+        if key not in self._hindsight:
+            reply = self._request("hindsight", option=key[0], slots=n)
+            latent = reply["latent"]
+            self._hindsight[key] = (
+                None
+                if latent is None
+                else Hindsight(
+                    latent,
+                    tuple(reply["fields"]),
+                    tuple(frozenset(c) for c in reply["unless"]),
+                    frozenset(reply["only"]),
+                    bool(reply["drawn"]),
+                )
+            )
+        return self._hindsight[key]
+
+    def fact_kinds(self, facts: Iterable[str], slots: int | None = None) -> dict[str, str]:
+        """Each fact's place in the domain's vocabulary: ``structured`` (the vector encodes
+        it), ``latent`` (only the image shows it), ``derived``, ``static`` or ``unknown``."""
+        n = self.default_slots if slots is None else slots
+        listed = list(facts)
+        kinds = self._request("fact_kinds", facts=listed, slots=n)["kinds"]
+        return dict(zip(listed, kinds, strict=True))
+
+
+def _closure(reply: dict[str, Any]) -> Closure:
+    literals = tuple(
+        Literal(lit["text"], lit["kind"], tuple(lit["fields"])) for lit in reply["literals"]
+    )
+    return Closure(
+        reply["option"]["text"], literals, tuple(reply.get("fired", ())), reply["ground"]
+    )

@@ -1,0 +1,59 @@
+"""The errors of the knowledge layer: every failed request to Prolog is one of these."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hdreprel.knowledge.values import Problem
+
+
+class PrologError(RuntimeError):
+    """A request to the Prolog knowledge layer failed."""
+
+
+class DomainReplacedError(PrologError):
+    """A Domain handle whose module was since loaded from another file."""
+
+
+class DomainLoadError(PrologError):
+    """A domain file has syntax errors, undefined predicates or inconsistent knowledge."""
+
+    def __init__(self, file: str, problems: Sequence[Problem]) -> None:
+        self.file = file
+        self.problems = tuple(problems)
+        lines = "\n".join(f"  {p}" for p in self.problems)
+        super().__init__(f"domain file {file} has {len(self.problems)} problem(s):\n{lines}")
+
+
+class NoPlanError(PrologError):
+    """The planner proved that no plan reaches the task from the given facts."""
+
+
+class PlanTimeoutError(NoPlanError):
+    """The planner found no plan within its time limit."""
+
+
+class UnknownOptionError(PrologError, ValueError):
+    """An option the domain does not define (``fly(p1)``)."""
+
+
+class UnknownTaskError(PrologError, ValueError):
+    """A task the domain does not define."""
+
+
+class MalformedFactError(PrologError, ValueError):
+    """A fact, option or task that is not well-formed ground Prolog text."""
+
+
+class QueryTimeoutError(PrologError):
+    """A request (loading included) that ran past the engine's query time limit."""
+
+
+ERROR_TYPES: dict[str, type[PrologError]] = {  # the bridge's error types
+    "unknown_option": UnknownOptionError,
+    "unknown_task": UnknownTaskError,
+    "malformed_fact": MalformedFactError,
+    "time_limit": QueryTimeoutError,
+}

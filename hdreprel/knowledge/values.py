@@ -1,0 +1,130 @@
+"""What the knowledge layer answers with: small frozen values, no Prolog in them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem a domain file has, where it is."""
+
+    kind: str
+    file: str
+    line: int
+    message: str
+
+    def __str__(self) -> str:
+        where = f"{self.file}:{self.line}" if self.line else self.file
+        return f"{where}: {self.kind}: {self.message}"
+
+
+@dataclass(frozen=True)
+class Option:
+    """A ground option of a plan, ``pick(p1)``: the name of its operator and its arguments."""
+
+    name: str
+    args: tuple[str, ...]
+
+    @property
+    def lifted(self) -> str:
+        """The lifted option this grounds, as ``name/arity``; one RL agent serves each."""
+        return f"{self.name}/{len(self.args)}"
+
+    def __str__(self) -> str:
+        return f"{self.name}({','.join(self.args)})" if self.args else self.name
+
+
+@dataclass(frozen=True)
+class Literal:
+    """A literal template of a closure, e.g. ``at(p1,_)``.
+
+    ``kind`` is ``action``, ``latent`` (an ``img:`` literal, grounded by the image embedding),
+    ``structured`` (``fields`` are the observation fields that encode it), ``derived``,
+    ``static`` or ``unknown``.
+    """
+
+    text: str
+    kind: str
+    fields: tuple[int, ...] = ()
+
+    @property
+    def latent(self) -> bool:
+        return self.kind == "latent"
+
+    def __str__(self) -> str:
+        return self.text
+
+
+@dataclass(frozen=True)
+class Closure:
+    """The relevant literals of an option, and the D-FOCI statements that produced them."""
+
+    option: str
+    literals: tuple[Literal, ...]
+    fired: tuple[int, ...] = ()
+    ground: bool = True
+    """False for a lifted option (``drop(P)``: its arguments are roles)."""
+
+    @property
+    def texts(self) -> frozenset[str]:
+        return frozenset(lit.text for lit in self.literals)
+
+    @property
+    def latent(self) -> tuple[Literal, ...]:
+        return tuple(lit for lit in self.literals if lit.latent)
+
+    @property
+    def structured(self) -> tuple[Literal, ...]:
+        return tuple(lit for lit in self.literals if lit.kind == "structured")
+
+
+@dataclass(frozen=True)
+class Statement:
+    """One D-FOCI statement of a domain file, written back as text."""
+
+    id: int
+    option: str
+    influents: tuple[str, ...]
+    resultants: tuple[str, ...]
+    timing: str
+
+    def __str__(self) -> str:
+        arrow = "+1>" if self.timing == "next" else "->"
+        return f"{self.option} : [{', '.join(self.influents)}] {arrow} {', '.join(self.resultants)}"
+
+
+class Hindsight(NamedTuple):
+    """Where an option's subgoal lives, for hindsight relabelling (hdreprel.hindsight)."""
+
+    latent: int
+    """the latent field (of ``Domain.latent_layout``) that holds the agent's cell"""
+    fields: tuple[int, ...]
+    """the vector fields of the option argument that beta compares with it"""
+    unless: tuple[frozenset[str], ...]
+    """sets of facts under which reaching the argument's cell has another effect too (a
+    state where one holds is not relabelled)"""
+    only: frozenset[str] = frozenset()
+    """facts that must all hold in a state for it to be relabelled: where they do, the
+    argument steers nothing (Craftworld's rock, with a hammer in hand); empty for an argument
+    that never steers"""
+    drawn: bool = False
+    """the image draws the argument on its cell: a relabelled observation moves its pixel"""
+
+
+class OptionStatus(NamedTuple):
+    """Where a running option stands: its termination condition holds, its operator's
+    preconditions (the plan's assumptions) still hold."""
+
+    terminated: bool
+    applicable: bool
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A plan and how the planner found it: the methods used, the search time."""
+
+    plan: tuple[Option, ...]
+    expansion: tuple[str, ...]
+    seconds: float
