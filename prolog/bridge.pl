@@ -5,7 +5,7 @@
 
 /** <module> The one door between Python and the Prolog knowledge layer
 
-Python (hdreprel/prolog.py) sends a JSON request as a string and gets a JSON reply as a
+Python (hdreprel/knowledge/engine.py) sends a JSON request as a string and gets a JSON reply as a
 string: one call shape, no atoms created per call, nothing for Python to re-parse but JSON.
 Every request is answered; a Prolog exception becomes `{"error": {"type": T, "message": M}}`
 and never reaches the debugger.
@@ -25,7 +25,8 @@ Requests (`op` and its fields) and their replies:
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
   - groundings {domain, facts, known: [option]} -> {groundings: [[name, [arg], terminated,
                                       applicable]]} (known: ground options to report too)
-  - layout {domain, slots}        -> {size, fields: [field]}
+  - layout {domain, slots}        -> {size, fields: [field]} (field: {index, offset, width,
+                                      codec, entries, cell: [before, after], held, scale})
   - input_fields {domain, slots, option} -> {fields: [index], templates: [text],
                                       latent: [index] (its fields of latent_layout),
                                       marks: [0 | 1] (option_argument_marks/4)}
