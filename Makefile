@@ -3,11 +3,13 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.bootstrapped
 DOMAIN ?= taxi
+# a bundled domain's name, or the path of a domain file (its NAME.toml beside it)
+DOMAIN_NAME = $(basename $(notdir $(DOMAIN)))
 TASK ?= 1
 AGENT ?= hdreprel
 SEED ?= 0
 STEPS ?= 100000
-RUN ?= runs/$(DOMAIN)-$(TASK)-$(AGENT)-s$(SEED)
+RUN ?= runs/$(DOMAIN_NAME)-$(TASK)-$(AGENT)-s$(SEED)
 ARGS ?=
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
@@ -52,6 +54,7 @@ bench: setup
 	$(PY) benchmarks/bench_train.py
 
 # Training: make train DOMAIN=taxi TASK=1 AGENT=hdreprel SEED=0 [STEPS=100000] [RUN=folder]
+# (DOMAIN=path/to/office.pl trains a domain outside the package: runs/office-...)
 train: setup
 	$(VENV)/bin/hdreprel train --domain $(DOMAIN) --task $(TASK) --agent $(AGENT) \
 		--seed $(SEED) --steps $(STEPS) --out $(RUN) $(ARGS)
@@ -86,7 +89,7 @@ reproduce: setup
 figures: setup
 	$(VENV)/bin/hdreprel report $(RESULTS) --out docs
 
-# A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi|craftworld
+# A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).
 repl: setup
 	@file='$(subst ','\'',$(DOMAIN))'; case "$$file" in *.pl) ;; *) file=domains/$$file.pl ;; esac; \

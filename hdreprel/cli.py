@@ -13,10 +13,13 @@
     hdreprel explain RUN --probe [--maps M] [--json]   (latent readings, subgoal paths)
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
-domains/taxi.pl, say); the environment that supplies the facts is the one of the domain the
-file declares. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file with
-problems, 4 an unusable run, run folder or checkpoint, 5 training diverged (summary.json
-records it), 130/143 training stopped by SIGINT/SIGTERM (a checkpoint was saved).
+domains/taxi.pl, say); the environment that supplies the facts is the one declared beside
+it (domains/taxi.toml: hdreprel.domains). ``--size N`` runs that environment with N objects
+of its declared size parameter; ``--passengers N`` does so where that parameter is
+passengers. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file or declaration
+with problems, 4 an unusable run, run folder or checkpoint, 5 training diverged
+(summary.json records it), 130/143 training stopped by SIGINT/SIGTERM (a checkpoint was
+saved).
 The JSON output is described in docs/json-output.md and kept stable.
 """
 
@@ -38,6 +41,7 @@ from hdreprel.config import (
     config_from_arguments,
     transfer_config,
 )
+from hdreprel.domains import DeclarationError, Resize, load_declaration
 from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.prolog import (
     Domain,
@@ -57,6 +61,8 @@ EXIT_RUN = 4
 EXIT_FAILED = 5
 VOCABULARY_SLOTS = 64
 """Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""
+SIZE_HELP = "run the environment with N objects of its declared size parameter ([env] size)"
+PASSENGERS_HELP = "--size N for a domain whose size parameter is passengers (taxi)"
 TRUST_HELP = (
     "load the domain file without the sandbox: let it run directives and any goal (only for "
     "a file you wrote or trust)"
@@ -70,13 +76,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     plan = sub.add_parser("plan", help="plan a task from an environment's reset state")
-    plan.add_argument("domain", help="bundled domain name (taxi, craftworld) or a domain file")
+    plan.add_argument("domain", help="bundled domain name (taxi, craftworld, ...) or a domain file")
     plan.add_argument(
         "--task",
         help="task to plan (default: the domain's first task); for "
         "craftworld one of make_bread, build_house, break_rock",
     )
-    plan.add_argument("--passengers", type=int, default=1, help="taxi passengers (default 1)")
+    _add_size_arguments(plan)
     plan.add_argument("--seed", type=int, default=0, help="environment reset seed (default 0)")
     plan.add_argument(
         "--facts",
@@ -163,11 +169,7 @@ def _parser() -> argparse.ArgumentParser:
 
     evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
     evaluate.add_argument("run", type=Path, help="a run folder")
-    evaluate.add_argument(
-        "--passengers",
-        type=int,
-        help="taxi: evaluate with this many passengers (zero-shot generalization)",
-    )
+    _add_size_arguments(evaluate, " (zero-shot generalization)")
     evaluate.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     evaluate.add_argument(
         "--checkpoint",
@@ -206,7 +208,7 @@ def _parser() -> argparse.ArgumentParser:
         help=f"the episode's reset seed; with --probe the first map's (default {EVAL_SEED_BASE}, "
         "the first evaluation episode)",
     )
-    explain.add_argument("--passengers", type=int, help="taxi: this many passengers")
+    _add_size_arguments(explain)
     explain.add_argument("--steps", type=int, help="trace at most this many steps")
     explain.add_argument(
         "--json",
@@ -224,6 +226,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     explain.add_argument("--maps", type=int, default=20, help="--probe: fresh maps (default 20)")
     return parser
+
+
+def _add_size_arguments(parser: argparse.ArgumentParser, why: str = "") -> None:
+    parser.add_argument("--size", type=int, metavar="N", help=SIZE_HELP + why)
+    parser.add_argument("--passengers", type=int, metavar="N", help=PASSENGERS_HELP)
+
+
+def _resize(args: argparse.Namespace) -> Resize | None:
+    """What ``--size`` or ``--passengers`` asks for (None: neither was given)."""
+    if args.size is not None and args.passengers is not None:
+        raise ValueError("--size and --passengers both set the size: give one")
+    if args.passengers is not None:
+        return Resize(args.passengers, "passengers")
+    return None if args.size is None else Resize(args.size)
 
 
 def _run_folder(text: str) -> Path:
@@ -272,7 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_RUN
-    except DomainLoadError as e:
+    except (DomainLoadError, DeclarationError) as e:
         print(f"hdreprel: {e}", file=sys.stderr)
         return EXIT_DOMAIN
     except NoPlanError as e:
@@ -293,11 +309,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _reset_facts(domain: Domain, task: str, args: argparse.Namespace) -> list[str]:
-    """The facts of the environment of ``domain`` after a reset with ``args.seed``."""
-    from hdreprel.envs import make_task, preset_for_goal
+    """The facts of the environment declared beside ``domain``'s file after a reset with
+    ``args.seed``."""
+    from hdreprel.envs import make_task
 
-    preset = preset_for_goal(domain.name, task)
-    overrides = {"passengers": args.passengers} if "passengers" in preset.kwargs else {}
+    declaration = load_declaration(args.domain)
+    preset = declaration.task_for_goal(task)
+    resize = _resize(args)
+    overrides = {} if resize is None else declaration.resized(resize)
     env = make_task(preset.domain, preset.task, **overrides)
     try:
         _, info = env.reset(seed=args.seed)
@@ -313,8 +332,6 @@ def _plan(domain: Domain, args: argparse.Namespace) -> int:
         raise UnknownTaskError(
             f"{task!r} is not a task of {domain.name} (tasks: {', '.join(tasks)})"
         )
-    if args.passengers < 1:
-        raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
     facts = sorted(args.facts) if args.facts else _reset_facts(domain, task, args)
     if args.facts and not args.any_facts:
         kinds = domain.fact_kinds(facts, slots=max(domain.default_slots, VOCABULARY_SLOTS))
@@ -459,12 +476,8 @@ def _eval(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
-    overrides: dict[str, Any] = {}
-    if args.passengers is not None:
-        if args.passengers < 1:
-            raise ValueError(f"--passengers must be at least 1, not {args.passengers}")
-        overrides["passengers"] = args.passengers
-    config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, **overrides)
+    resize = _resize(args)
+    config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, resize)
     mask_noops = config.mask_noops if args.mask_noops is None else args.mask_noops
     result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
     for lifted in sorted(getattr(agent, "untrained", ())):
@@ -478,7 +491,7 @@ def _eval(args: argparse.Namespace) -> int:
         "domain": config.domain,
         "task": config.task,
         "agent": config.agent,
-        **overrides,
+        **_size_of(config.domain, resize),
         "checkpoint": args.checkpoint,
         "checkpoint_step": step,
         "mask_noops": mask_noops,
@@ -487,7 +500,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(report)
     else:
-        extra = f", {args.passengers} passengers" if args.passengers else ""
+        extra = "".join(f", {n} {name}" for name, n in _size_of(config.domain, resize).items())
         print(
             f"{config.agent} on {config.domain} task {config.task}{extra}, "
             f"{args.checkpoint} networks (step {step}): "
@@ -513,7 +526,7 @@ def _explain(args: argparse.Namespace) -> int:
         if args.probe:
             raise ValueError("--gif draws an episode; --probe runs none")
         explain.check_writable(args.gif)
-    watched = explain.open_run(args.run, args.checkpoint, args.passengers)
+    watched = explain.open_run(args.run, args.checkpoint, _resize(args))
     if args.probe:
         return _probe(watched, args)
     trace = explain.trace_episode(watched, args.seed, args.steps)
@@ -591,6 +604,15 @@ def _report(args: argparse.Namespace) -> int:
     for path in written:
         print(path)
     return 0
+
+
+def _size_of(domain: str, resize: Resize | None) -> dict[str, int]:
+    """``{"passengers": 3}``: the size parameter an evaluation changed, and its value."""
+    if resize is None:
+        return {}
+    size = load_declaration(domain).size
+    assert size is not None  # load_run refused the flag otherwise
+    return {size: resize.count}
 
 
 def _print_json(value: dict[str, Any]) -> None:

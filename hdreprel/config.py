@@ -11,14 +11,20 @@ import argparse
 import dataclasses
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from hdreprel.domains import (
+    DeclarationError,
+    bundled_domains,
+    domain_key,
+    is_domain_path,
+    load_declaration,
+)
 from hdreprel.dtypes import UPDATE_DTYPES, native_bfloat16
 
-DOMAINS = ("taxi", "craftworld")
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
 AGENTS = ("hdreprel", "dqn")
@@ -30,11 +36,8 @@ LEGACY_DEFAULTS = {
     "update_dtype": "float32",
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
-DOMAIN_PRESETS: dict[str, dict[str, Any]] = {
-    "craftworld": {"bound_targets": True, "gamma": 0.95},
-}
-"""Each domain's departures from the defaults, for new runs (``TrainConfig.for_domain``, the
-CLI): the values its results were measured with (docs/history.md)."""
+NOT_PRESETS = ("domain", "task", "agent", "seed")
+"""Config fields that say which run it is: no domain declaration may preset them."""
 
 
 def _f(default: Any, help: str) -> Any:
@@ -45,7 +48,11 @@ def _f(default: Any, help: str) -> Any:
 class TrainConfig:
     """Hyperparameters and settings of one training run."""
 
-    domain: str = _f("taxi", "domain: taxi or craftworld")
+    domain: str = _f(
+        "taxi",
+        "domain: a bundled one (a file of domains/: taxi, craftworld, ...) or the path of a "
+        "domain file, its environment declared beside it (NAME.toml)",
+    )
     task: str = _f(
         "1",
         "task preset: taxi 1, 2, 3 (passengers); craftworld make_bread, build_house, break_rock",
@@ -150,10 +157,16 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             _check_type(f.name, getattr(self, f.name), f.default)
+        if is_domain_path(self.domain):  # recorded absolute, to be found from anywhere
+            object.__setattr__(self, "domain", domain_key(self.domain))
         if self.update_dtype == "auto":  # resolved here, so that config.json says which
             object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
         checks: list[tuple[str, bool, str]] = [
-            ("domain", self.domain in DOMAINS, f"one of {', '.join(DOMAINS)}"),
+            (
+                "domain",
+                is_domain_path(self.domain) or self.domain in bundled_domains(),
+                f"one of {', '.join(bundled_domains())} or the path of a domain file",
+            ),
             ("agent", self.agent in AGENTS, f"one of {', '.join(AGENTS)}"),
             ("steps", self.steps >= 1, "at least 1"),
             ("lr", self.lr > 0, "positive"),
@@ -203,9 +216,9 @@ class TrainConfig:
 
     @classmethod
     def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
-        """A new run's config on ``domain``: the defaults, then the domain's preset
-        (``DOMAIN_PRESETS``), then ``changes``."""
-        return cls(domain=domain, **{**DOMAIN_PRESETS.get(domain, {}), **changes})
+        """A new run's config on ``domain``: the defaults, then the domain's preset (the
+        ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``."""
+        return cls(domain=domain, **{**domain_presets(domain), **changes})
 
     def epsilon(self, step: int) -> float:
         """The exploration rate after ``step`` environment steps (linear decay)."""
@@ -272,15 +285,85 @@ def _check_type(name: str, value: Any, default: Any) -> None:
         raise ValueError(f"config {name}={value!r} has the wrong type: expected {expected}")
 
 
+class FlagError(ValueError):
+    """A key of a table of training flags (a grid file's, a domain declaration's) that is no
+    flag, or a value of the wrong type: ``key`` is the key as written."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key, self.message = key, message
+        super().__init__(f"{key}: {message}")
+
+
+def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
+    """A TOML table of ``hdreprel train`` flags as config changes: each key a field (``-`` for
+    ``_`` allowed), each value of the field's type (an int does for a float, a list of ints
+    for a tuple); a FlagError names the key at fault. Ranges are TrainConfig's to check."""
+    known = {f.name: f for f in fields(TrainConfig)}
+    flags: dict[str, Any] = {}
+    for key, value in table.items():
+        name = key.replace("-", "_")
+        if name not in known:
+            raise FlagError(key, "unknown train flag (see hdreprel train --help)")
+        flags[name] = _table_value(key, value, known[name].default)
+    return flags
+
+
+def _table_value(key: str, value: Any, default: Any) -> Any:
+    kind = type(default)
+    ok: bool
+    if kind is bool:
+        ok = isinstance(value, bool)
+    elif kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif kind is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        value = float(value) if ok else value
+    elif kind is tuple:
+        ok = isinstance(value, list) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        )
+        value = tuple(value) if ok else value
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        expected = {bool: "true or false", int: "an integer", float: "a finite number"}.get(
+            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
+        )
+        raise FlagError(key, f"expected {expected}, not {value!r}")
+    return value
+
+
+def domain_presets(domain: str) -> dict[str, Any]:
+    """The training flags that the declaration of ``domain`` presets for its new runs (its
+    ``[train]`` table), checked: a DeclarationError names the file and the key at fault."""
+    declaration = load_declaration(domain)
+    for key in declaration.train:
+        if key.replace("-", "_") in NOT_PRESETS:
+            raise DeclarationError(
+                declaration.file, f"train.{key}", "says which run it is, not how it learns"
+            )
+    try:
+        flags = table_flags(declaration.train)
+        # ranges, with the defaults around them (a dtype given: "auto" would import torch)
+        TrainConfig(**{"update_dtype": "float32", **flags})
+    except FlagError as e:
+        raise DeclarationError(declaration.file, f"train.{e.key}", e.message) from e
+    except ValueError as e:  # "config gamma=2 is out of range: ..."
+        name = str(e).split()[1].split("=")[0]
+        raise DeclarationError(declaration.file, f"train.{name}", str(e)) from e
+    return flags
+
+
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """One ``--flag`` per TrainConfig field, with its help text and default (and the domain
     presets that change it)."""
+    presets_of = {name: domain_presets(name) for name in bundled_domains()}
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         kind: Any = type(f.default)
         presets = "".join(
             f"; {domain}: {preset[f.name]}"
-            for domain, preset in DOMAIN_PRESETS.items()
+            for domain, preset in presets_of.items()
             if f.name in preset
         )
         kwargs: dict[str, Any] = {

@@ -56,7 +56,9 @@ class RunSpec:
     log: str
     config: dict[str, Any]
     source_folder: str | None = None
-    zero_shot_passengers: tuple[int, ...] = ()
+    zero_shot_parameter: str = ""
+    """The environment argument the zero-shot evaluations change (the domain's size)."""
+    zero_shot_sizes: tuple[int, ...] = ()
     zero_shot_episodes: int = 0
     episode: bool = False
     """Also record the final networks' greedy episode (trace and GIF)."""
@@ -149,7 +151,7 @@ def _execute(spec: RunSpec, source: Outcome | None) -> Outcome:
             if status != 0:
                 why = f"train exited with status {status}: {_last_line(log_path)}"
                 return Outcome(spec.name, "failed", why, spec.log)
-        if spec.zero_shot_passengers and not (folder / "zero_shot.json").exists():
+        if spec.zero_shot_sizes and not (folder / "zero_shot.json").exists():
             _zero_shot(spec, log)
         if spec.episode and not (folder / "episode.gif").exists():
             _episode(spec, log)
@@ -178,10 +180,10 @@ def _child(argv: list[str], log: TextIO) -> int:
 
 
 def _zero_shot(spec: RunSpec, log: TextIO) -> None:
-    """Greedy evaluations of the run's latest networks on other passenger counts."""
+    """Greedy evaluations of the run's latest networks on other sizes of its environment."""
     results: list[dict[str, Any]] = []
-    for n in spec.zero_shot_passengers:
-        argv = ["eval", spec.folder, "--passengers", str(n), "--episodes"]
+    for n in spec.zero_shot_sizes:
+        argv = ["eval", spec.folder, "--size", str(n), "--episodes"]
         command = [sys.executable, "-m", "hdreprel.cli", *argv, str(spec.zero_shot_episodes)]
         _note(log, " ".join(command) + " --json")
         done = subprocess.run(
@@ -191,9 +193,9 @@ def _zero_shot(spec: RunSpec, log: TextIO) -> None:
         if done.returncode == 0:
             reply = json.loads(done.stdout)
             keys = ("episodes", "success_rate", "mean_return", "mean_length", "checkpoint_step")
-            results.append({"passengers": n, **{k: reply[k] for k in keys}})
-        else:  # the baseline cannot read more passengers than its vector has slots
-            results.append({"passengers": n, "error": _last_line(Path(log.name))})
+            results.append({spec.zero_shot_parameter: n, **{k: reply[k] for k in keys}})
+        else:  # the baseline cannot read more objects than its vector has slots
+            results.append({spec.zero_shot_parameter: n, "error": _last_line(Path(log.name))})
     text = json.dumps({"checkpoint": "latest", "results": results}, indent=2) + "\n"
     target = Path(spec.folder) / "zero_shot.json"
     tmp = target.with_name(target.name + ".tmp")
@@ -367,7 +369,8 @@ def _spec(run: GridRun, out: Path) -> RunSpec:
         log=str(out / f"{run.name}.log"),
         config=run.config.to_json(),
         source_folder=None if run.source is None else str(out / run.source),
-        zero_shot_passengers=() if zero_shot is None else zero_shot.passengers,
+        zero_shot_parameter="" if zero_shot is None else zero_shot.parameter,
+        zero_shot_sizes=() if zero_shot is None else zero_shot.sizes,
         zero_shot_episodes=0 if zero_shot is None else zero_shot.episodes,
         episode=run.episode,
     )

@@ -29,8 +29,8 @@ import numpy.typing as npt
 
 from hdreprel.agents import GreedyDQN, GreedyHDRePReL, HDRePReLAgent, q_values
 from hdreprel.config import TrainConfig
+from hdreprel.domains import Resize, load_declaration
 from hdreprel.dqn import masked_argmax
-from hdreprel.envs import task_preset
 from hdreprel.envs.base import ACTION_NAMES
 from hdreprel.errors import CheckpointError
 from hdreprel.prolog import Field, ObservationLayout, Option
@@ -117,7 +117,9 @@ class TraceHeader:
     checkpoint: str
     checkpoint_step: int
     seed: int
-    passengers: int | None
+    size: dict[str, int]
+    """The size parameter the episode changed and its value (``{"passengers": 3}``); empty
+    where it ran the run's own task."""
     mask_noops: bool
     actions: tuple[str, ...]
 
@@ -211,37 +213,34 @@ class WatchedRun:
     agent: Agent
     checkpoint_step: int
     env: gymnasium.Env[Any, Any]
-    passengers: int | None
+    size: dict[str, int]
+    """The size parameter changed and its value (``{"passengers": 3}``), or empty."""
 
 
-def open_run(run: Path, checkpoint: str = "latest", passengers: int | None = None) -> WatchedRun:
-    """Load ``run``'s networks of ``checkpoint`` with an environment of ``passengers``
-    passengers (None: the run's task). Raises CheckpointError for a folder that is not a run
-    or a missing checkpoint, ValueError for passengers the agent cannot take."""
+def open_run(run: Path, checkpoint: str = "latest", resize: Resize | None = None) -> WatchedRun:
+    """Load ``run``'s networks of ``checkpoint`` with an environment of the run's task, or
+    with another number of objects (``resize``). Raises CheckpointError for a folder that is
+    not a run or a missing checkpoint, ValueError for a size the agent cannot take."""
     folder = RunFolder(run)
     if not folder.config_file.exists():
         raise CheckpointError(f"{run} is not a run folder (no config.json)")
     config = TrainConfig.load(folder.config_file)
-    overrides: dict[str, Any] = {}
-    if passengers is not None:
-        if passengers < 1:
-            raise ValueError(f"--passengers must be at least 1, not {passengers}")
-        if "passengers" not in task_preset(config.domain, config.task).kwargs:
-            raise ValueError(
-                f"--passengers: {config.domain} task {config.task} has no passengers to change"
-            )
+    size: dict[str, int] = {}
+    if resize is not None:
+        declaration = load_declaration(config.domain)
+        arguments = declaration.resized(resize)  # refuses a flag the domain has no size for
+        size = {k: v for k, v in arguments.items() if k != "max_episode_steps"}
         if config.agent == "dqn":
             trained = _vector_size(make_env(config))
-            asked = _vector_size(make_env(config, passengers=passengers))
+            asked = _vector_size(make_env(config, **size))
             if asked != trained:
                 raise ValueError(
-                    f"--passengers {passengers}: the DQN baseline of {run} reads a vector of "
-                    f"{trained} entries, and {passengers} passengers make {asked} (only "
-                    f"HDRePReL's option inputs extend to more passengers)"
+                    f"{resize.flag} {resize.count}: the DQN baseline of {run} reads a vector of "
+                    f"{trained} entries, and {resize.count} {declaration.size} make {asked} (only "
+                    "HDRePReL's option inputs extend to more objects)"
                 )
-        overrides["passengers"] = passengers
-    config, agent, envs, step = load_run(run, 1, checkpoint, render_mode="ansi", **overrides)
-    return WatchedRun(run, checkpoint, config, agent, step, envs[0], passengers)
+    config, agent, envs, step = load_run(run, 1, checkpoint, resize, render_mode="ansi")
+    return WatchedRun(run, checkpoint, config, agent, step, envs[0], size)
 
 
 def _vector_size(env: gymnasium.Env[Any, Any]) -> int:
@@ -271,7 +270,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         watched.checkpoint,
         watched.checkpoint_step,
         seed,
-        watched.passengers,
+        watched.size,
         config.mask_noops,
         ACTION_NAMES,
     )
@@ -455,7 +454,7 @@ def latent_readings(
 
 
 def format_header(header: TraceHeader) -> str:
-    extra = f", {header.passengers} passengers" if header.passengers else ""
+    extra = "".join(f", {count} {parameter}" for parameter, count in header.size.items())
     return (
         f"{header.agent} on {header.domain} task {header.task}{extra}: {header.checkpoint} "
         f"networks (step {header.checkpoint_step}), greedy episode of seed {header.seed}"

@@ -14,7 +14,7 @@
     figure = "taxi"              # the report's figure and panel the task's curves go in
     panel = "task 1"
     why = "both agents plateau at 1.00 by 40K"
-    zero_shot = { passengers = [2, 3, 5], episodes = 100 }
+    zero_shot = { passengers = [2, 3, 5], episodes = 100 }   # the domain's declared size
 
     [tasks.taxi-1to2]            # +T: each seed's run starts from the same seed's taxi-1 run
     from = "taxi-1"
@@ -26,6 +26,9 @@
     [tasks.taxi-1to2.train]      # flags for this task's runs only
     eval_every = 2500
 
+A task's ``domain`` is a bundled domain's name or the path of a domain file, relative to the
+grid file. ``zero_shot`` evaluates a task's finished runs on other sizes of its environment:
+its key is the size parameter that the domain's declaration names (taxi: ``passengers``).
 Every mistake is a GridError that names the file and the key, raised before any run starts.
 Reading a grid starts nothing: Ray is ``hdreprel.experiment``'s.
 """
@@ -34,14 +37,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config import AGENTS, TrainConfig, transfer_config
+from hdreprel.config import AGENTS, FlagError, TrainConfig, table_flags, transfer_config
+from hdreprel.domains import Declaration, is_domain_path, load_declaration
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -50,7 +53,6 @@ else:  # pragma: no cover - Python 3.10
 
 GRID_KEYS = ("grid", "train", "tasks")
 TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")
-ZERO_SHOT_KEYS = ("passengers", "episodes")
 SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
 """Config fields a grid sets from its own keys, never through a ``train`` table."""
 
@@ -67,8 +69,19 @@ class GridError(ValueError):
 class ZeroShot:
     """Greedy evaluations of a task's finished runs on other sizes of its environment."""
 
-    passengers: tuple[int, ...]
+    parameter: str
+    """The environment argument that sets the size: the domain's declared one."""
+    sizes: tuple[int, ...]
     episodes: int
+
+    def to_json(self) -> dict[str, Any]:
+        """As the grid file writes it: ``{"passengers": [2, 3], "episodes": 100}``."""
+        return {self.parameter: list(self.sizes), "episodes": self.episodes}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> ZeroShot:
+        (parameter,) = (key for key in data if key != "episodes")
+        return cls(parameter, tuple(data[parameter]), int(data["episodes"]))
 
 
 @dataclass(frozen=True)
@@ -147,6 +160,7 @@ class Grid:
             "tasks": [
                 {
                     **{k: v for k, v in dataclasses.asdict(t).items() if k != "train"},
+                    "zero_shot": None if t.zero_shot is None else t.zero_shot.to_json(),
                     "train": dict(t.train),
                 }
                 for t in self.tasks
@@ -247,13 +261,16 @@ def _task(path: Path, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
         raise GridError(path, f"{where}.domain", f"expected a string, not {domain!r}")
     if not isinstance(task, str | int) or isinstance(task, bool):
         raise GridError(path, f"{where}.task", f"expected a string, not {task!r}")
-    from hdreprel.envs.presets import task_preset  # gymnasium, not torch
-
+    if is_domain_path(domain):  # a domain file beside the grid file is found from anywhere
+        domain = str((path.parent / Path(domain).expanduser()).resolve())
     try:
-        preset = task_preset(domain, task)
+        declaration = load_declaration(domain)
+    except (ValueError, FileNotFoundError) as e:
+        raise GridError(path, f"{where}.domain", str(e)) from e
+    try:
+        preset = declaration.task(task)
     except ValueError as e:
-        key = "domain" if "domain" in str(e).split(";")[0] else "task"
-        raise GridError(path, f"{where}.{key}", str(e)) from e
+        raise GridError(path, f"{where}.task", str(e)) from e
     steps = spec["steps"]
     if not _is_int(steps) or steps < 1:
         raise GridError(path, f"{where}.steps", f"expected a step count >= 1, not {steps!r}")
@@ -261,14 +278,14 @@ def _task(path: Path, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
     if source is not None and not isinstance(source, str):
         raise GridError(path, f"{where}.from", f"expected a task name, not {source!r}")
     texts = {}
-    for key, default in (("figure", domain), ("panel", name), ("why", "")):
+    for key, default in (("figure", declaration.name), ("panel", name), ("why", "")):
         value = spec.get(key, default)
         if not isinstance(value, str):
             raise GridError(path, f"{where}.{key}", f"expected a string, not {value!r}")
         texts[key] = value
     zero_shot = None
     if "zero_shot" in spec:
-        zero_shot = _zero_shot(path, f"{where}.zero_shot", spec["zero_shot"], preset.kwargs)
+        zero_shot = _zero_shot(path, f"{where}.zero_shot", spec["zero_shot"], declaration)
     flags = {**common, **_train_flags(path, f"{where}.train", spec.get("train", {}))}
     return GridTask(
         name, domain, preset.task, int(steps), source, texts["figure"], texts["panel"],
@@ -276,24 +293,26 @@ def _task(path: Path, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
     )  # fmt: skip
 
 
-def _zero_shot(path: Path, where: str, spec: Any, env_kwargs: Mapping[str, Any]) -> ZeroShot:
+def _zero_shot(path: Path, where: str, spec: Any, declaration: Declaration) -> ZeroShot:
     spec = _table(path, where, spec)
-    _known_keys(path, where, spec, ZERO_SHOT_KEYS)
-    if "passengers" not in env_kwargs:
-        raise GridError(path, where, "only tasks whose environment takes passengers have one")
-    passengers = spec.get("passengers", [])
-    if (
-        not isinstance(passengers, list)
-        or not passengers
-        or not all(_is_int(p) and p >= 1 for p in passengers)
-    ):
+    parameter = declaration.size
+    if parameter is None:
         raise GridError(
-            path, f"{where}.passengers", f"expected a list of counts >= 1, not {passengers!r}"
+            path,
+            where,
+            f"only tasks whose environment declares a size parameter have one ([env] size in "
+            f"{declaration.file})",
+        )
+    _known_keys(path, where, spec, (parameter, "episodes"))
+    sizes = spec.get(parameter, [])
+    if not isinstance(sizes, list) or not sizes or not all(_is_int(n) and n >= 1 for n in sizes):
+        raise GridError(
+            path, f"{where}.{parameter}", f"expected a list of counts >= 1, not {sizes!r}"
         )
     episodes = spec.get("episodes", 100)
     if not _is_int(episodes) or episodes < 1:
         raise GridError(path, f"{where}.episodes", f"expected a count >= 1, not {episodes!r}")
-    return ZeroShot(tuple(int(p) for p in passengers), int(episodes))
+    return ZeroShot(parameter, tuple(int(n) for n in sizes), int(episodes))
 
 
 def _config(path: Path, task: GridTask, agent: str, seed: int) -> TrainConfig:
@@ -316,44 +335,15 @@ def _field_of(error: ValueError) -> str:
 def _train_flags(path: Path, where: str, table: Any) -> dict[str, Any]:
     """A ``train`` table checked against TrainConfig's fields: known names, right types."""
     table = _table(path, where, table)
-    known = {f.name: f for f in fields(TrainConfig)}
-    flags: dict[str, Any] = {}
-    for key, value in table.items():
-        name = key.replace("-", "_")
-        if name in SET_BY_GRID:
+    for key in table:
+        if key.replace("-", "_") in SET_BY_GRID:
             raise GridError(
                 path, f"{where}.{key}", "is set by the grid itself (tasks, grid.agents, grid.seeds)"
             )
-        if name not in known:
-            raise GridError(
-                path, f"{where}.{key}", "unknown train flag (see hdreprel train --help)"
-            )
-        flags[name] = _typed(path, f"{where}.{key}", value, known[name].default)
-    return flags
-
-
-def _typed(path: Path, key: str, value: Any, default: Any) -> Any:
-    """``value`` as the type of the field whose default is ``default``, or a GridError."""
-    kind = type(default)
-    ok: bool
-    if kind is bool:
-        ok = isinstance(value, bool)
-    elif kind is int:
-        ok = _is_int(value)
-    elif kind is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        value = float(value) if ok else value
-    elif kind is tuple:
-        ok = isinstance(value, list) and all(_is_int(v) for v in value)
-        value = tuple(value) if ok else value
-    else:
-        ok = isinstance(value, kind)
-    if not ok:
-        expected = {bool: "true or false", int: "an integer", float: "a finite number"}.get(
-            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
-        )
-        raise GridError(path, key, f"expected {expected}, not {value!r}")
-    return value
+    try:
+        return table_flags(table)
+    except FlagError as e:
+        raise GridError(path, f"{where}.{e.key}", e.message) from e
 
 
 def _sources_first(

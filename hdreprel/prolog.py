@@ -25,7 +25,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.paths import domains_dir, prolog_dir
+from hdreprel.domains import domain_file
+from hdreprel.paths import prolog_dir
 
 # --- errors --------------------------------------------------------------------------------
 
@@ -402,26 +403,6 @@ def _get_engine() -> _Engine:
 # --- domains --------------------------------------------------------------------------------------
 
 
-def bundled_domains() -> tuple[str, ...]:
-    """The names of the domain files that ship with hdreprel."""
-    return tuple(sorted(p.stem for p in domains_dir().glob("*.pl")))
-
-
-def resolve_domain_file(domain: str | Path) -> Path:
-    """The domain file for a bundled domain's name or a path to a domain file."""
-    text = str(domain)
-    if "/" in text or text.endswith(".pl"):
-        path = Path(text).expanduser()
-        if not path.is_file():
-            raise FileNotFoundError(f"domain file {text} does not exist")
-        return path.resolve()
-    path = domains_dir() / f"{text}.pl"
-    if not path.is_file():
-        known = ", ".join(bundled_domains())
-        raise ValueError(f"unknown domain {text!r}: bundled domains are {known}, or give a path")
-    return path
-
-
 def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
     """Load a domain file (a bundled domain's name, or a path) and return its handle.
 
@@ -435,7 +416,7 @@ def load_domain(domain: str | Path, trusted: bool = False) -> Domain:
     ``halt``) is refused once loaded; ``trusted=True`` lifts both for a file the user vouches
     for (prolog/domain.pl).
     """
-    path = resolve_domain_file(domain)
+    path = domain_file(domain)
     request: dict[str, Any] = {"op": "load", "file": str(path)}
     if trusted:
         request["trusted"] = True

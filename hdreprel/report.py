@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from hdreprel.config import TrainConfig
+from hdreprel.grid import ZeroShot
 
 SUCCESS = 0.95
 """The greedy success an evaluation must reach for 'steps to >= 95%'."""
@@ -86,6 +87,7 @@ def read_results(root: Path) -> Results:
         raise ValueError(f"{root} holds no grid.json: give the --out or --results folder of a grid")
     grid = json.loads(grid_file.read_text())
     results = Results(grid)
+    sized = {t["name"]: _zero_shot_of(t).parameter for t in grid["tasks"] if t.get("zero_shot")}
     for name, spec in grid["runs"].items():
         folder = root / name
         why = _not_counted(folder, TrainConfig.from_json(spec["config"]))
@@ -93,9 +95,14 @@ def read_results(root: Path) -> Results:
             results.excluded.append((name, why))
             continue
         results.runs.setdefault((spec["task"], spec["agent"]), []).append(
-            _read_run(folder, name, spec)
+            _read_run(folder, name, spec, sized.get(spec["task"]))
         )
     return results
+
+
+def _zero_shot_of(task: dict[str, Any]) -> ZeroShot:
+    """A grid.json task's zero-shot evaluations: ``{"passengers": [2, 3], "episodes": 100}``."""
+    return ZeroShot.from_json(task["zero_shot"])
 
 
 def _not_counted(folder: Path, wanted: TrainConfig) -> str:
@@ -119,12 +126,13 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _read_run(folder: Path, name: str, spec: dict[str, Any]) -> Run:
+def _read_run(folder: Path, name: str, spec: dict[str, Any], parameter: str | None) -> Run:
+    """One run's files; ``parameter`` is the size its zero-shot evaluations change."""
     rows = _rows(folder / "metrics.csv")
     zero_shot: dict[int, float | None] = {}
-    if (folder / "zero_shot.json").exists():
+    if parameter is not None and (folder / "zero_shot.json").exists():
         for r in json.loads((folder / "zero_shot.json").read_text())["results"]:
-            zero_shot[int(r["passengers"])] = r.get("success_rate")
+            zero_shot[int(r[parameter])] = r.get("success_rate")
     return Run(
         name=name,
         task=spec["task"],
@@ -318,13 +326,13 @@ def _zero_shot(results: Results) -> list[str]:
     for task in results.grid["tasks"]:
         if not task.get("zero_shot"):
             continue
-        counts = task["zero_shot"]["passengers"]
+        zero_shot = _zero_shot_of(task)
+        counts, objects = zero_shot.sizes, zero_shot.parameter
         lines += [
             f"Zero-shot greedy success of the {task['name']} runs' final networks on more "
-            f"passengers ({task['zero_shot']['episodes']} episodes each; mean over seeds "
-            "[95% CI]):",
+            f"{objects} ({zero_shot.episodes} episodes each; mean over seeds [95% CI]):",
             "",
-            "| agent | seeds | " + " | ".join(f"{n} passengers" for n in counts) + " |",
+            "| agent | seeds | " + " | ".join(f"{n} {objects}" for n in counts) + " |",
             "|---|---|" + "---|" * len(counts),
         ]
         for agent in results.agents:
@@ -396,13 +404,14 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
     for task in zero:
         for agent in results.agents:
             runs = results.of(task["name"], agent)
-            for n in task["zero_shot"]["passengers"]:
+            zero_shot = _zero_shot_of(task)
+            for n in zero_shot.sizes:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
                 if values and all(v is not None for v in values):
                     success = _ci(interval([float(v) for v in values if v is not None]))
                     lines.append(
                         f"- {_agent(agent)} trained on {task['name']}, zero-shot on "
-                        f"{n} passengers: {success}."
+                        f"{n} {zero_shot.parameter}: {success}."
                     )
     return lines
 

@@ -46,8 +46,9 @@ import torch
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions, make_grounder
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
+from hdreprel.domains import DeclarationError, Resize, load_declaration
 from hdreprel.dqn import Mask, configure_torch
-from hdreprel.envs import TASKS, make_task, task_preset
+from hdreprel.envs import make_task
 from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.grounding import GROUNDING
 from hdreprel.prolog import load_domain
@@ -113,7 +114,14 @@ def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
             grounder = make_grounder(config, load_domain(config.domain), image_shape)  # type: ignore[arg-type]
         return DQNAgent(config, image_shape, vector_dim, grounder)  # type: ignore[arg-type]
     domain = load_domain(config.domain)
-    goal = task_preset(config.domain, config.task).goal
+    declaration = load_declaration(config.domain)
+    goal = declaration.task(config.task).goal
+    if goal not in domain.tasks:
+        raise DeclarationError(
+            declaration.file,
+            f"tasks.{config.task}.goal",
+            f"{goal!r} is not a task of {domain.file} (its tasks: {', '.join(domain.tasks)})",
+        )
     slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
     return HDRePReLAgent(config, domain, goal, slots, image_shape)  # type: ignore[arg-type]
 
@@ -820,11 +828,17 @@ CHECKPOINT_KEYS = frozenset(
 
 
 def load_run(
-    run: Path, episodes: int, checkpoint: str = "latest", **env_overrides: Any
+    run: Path,
+    episodes: int,
+    checkpoint: str = "latest",
+    resize: Resize | None = None,
+    **env_overrides: Any,
 ) -> tuple[TrainConfig, Agent, list[gymnasium.Env[Any, Any]], int]:
     """A run's config, its agent with the networks of ``checkpoint`` (``latest``, ``best``,
-    ``step_<N>``), ``episodes`` evaluation environments (``env_overrides``: e.g.
-    ``passengers=5`` for zero-shot generalization), and the step the networks are from."""
+    ``step_<N>``), ``episodes`` evaluation environments (``resize``: with another number of
+    objects, for zero-shot generalization, and the time limit of the task preset with as
+    many; ``env_overrides``: other constructor arguments), and the step the networks are
+    from."""
     folder = RunFolder(run)
     if not folder.config_file.exists():
         raise CheckpointError(f"{run} is not a run folder (no config.json)")
@@ -838,22 +852,9 @@ def load_run(
             f"{run} has no checkpoint {checkpoint!r}; it has "
             f"{', '.join(folder.checkpoint_names()) or 'none'}"
         )
-    if "passengers" in env_overrides and "max_episode_steps" not in env_overrides:
-        # the episode limit of the preset with that many passengers, or of the largest one
-        limits = {
-            int(p.kwargs["passengers"]): p.max_episode_steps
-            for p in TASKS.values()
-            if p.domain == config.domain and "passengers" in p.kwargs
-        }
-        n = int(env_overrides["passengers"])
-        if limits:
-            env_overrides["max_episode_steps"] = limits.get(n, limits[max(limits)])
-    try:
-        envs = [make_env(config, **env_overrides) for _ in range(episodes)]
-    except TypeError as e:
-        raise ValueError(
-            f"{config.domain} environments take no {sorted(env_overrides)}: {e}"
-        ) from e
+    if resize is not None:
+        env_overrides = {**load_declaration(config.domain).resized(resize), **env_overrides}
+    envs = [make_env(config, **env_overrides) for _ in range(episodes)]
     agent = build_agent(config, envs[0])
     try:
         state = folder.load_checkpoint(path)

@@ -12,9 +12,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hdreprel.envs import TASKS, make_task
+from hdreprel.domains import bundled_presets
+from hdreprel.envs import make_task
 from hdreprel.prolog import load_domain
 
+TASKS = {(p.domain, p.task): p for p in bundled_presets()}
 CASES = [(p.domain, p.task, {}) for p in TASKS.values()] + [("taxi", "3", {"passengers": 5})]
 
 

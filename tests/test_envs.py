@@ -13,19 +13,15 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from hdreprel.envs import (
-    CRAFTWORLD_ID,
-    TASKS,
-    TAXI_ID,
-    CraftworldEnv,
-    HybridTaxiEnv,
-    make_task,
-    register_envs,
-    task_preset,
-)
+from hdreprel.domains import bundled_presets, load_declaration
+from hdreprel.envs import CraftworldEnv, HybridTaxiEnv, make_task, register_envs
 from hdreprel.envs.craftworld import OBJECT_TYPES
 
 UP, DOWN, LEFT, RIGHT, PICK, DROP = range(6)
+TAXI_ID = "hdreprel/HybridTaxi-v0"
+CRAFTWORLD_ID = "hdreprel/Craftworld-v0"
+"""The ids the env docstrings give, which the declarations in domains/ derive."""
+TASKS = {(p.domain, p.task): p for p in bundled_presets()}
 
 # Every registered hdreprel id (so a new id is covered without editing this file), with the
 # constructor arguments that exercise its variants.
@@ -96,10 +92,12 @@ def assert_same_trace(first: list[Any], second: list[Any]) -> None:
 # -- registry, API conformance, seeding ------------------------------------------------------
 
 
-def test_both_ids_are_registered_with_their_time_limits() -> None:
-    assert sorted([TAXI_ID, CRAFTWORLD_ID]) == OUR_IDS
+def test_every_bundled_domain_registers_its_id_with_its_time_limit() -> None:
+    declared = {load_declaration(p.domain).env_id for p in TASKS.values()}
+    assert {TAXI_ID, CRAFTWORLD_ID} <= declared and sorted(declared) == OUR_IDS
     assert gymnasium.spec(TAXI_ID).max_episode_steps == 1000
     assert gymnasium.spec(CRAFTWORLD_ID).max_episode_steps == 500
+    assert gymnasium.spec(TAXI_ID).entry_point == "hdreprel.envs.taxi:HybridTaxiEnv"
 
 
 def test_register_envs_is_idempotent() -> None:
@@ -196,6 +194,7 @@ def test_craftworld_spaces() -> None:
 
 
 def test_presets_cover_the_six_paper_tasks() -> None:
+    """The declarations in domains/ give the paper's tasks as envs/presets.py once did."""
     expected: dict[tuple[str, str], tuple[str, dict[str, Any], int]] = {
         ("taxi", "1"): (TAXI_ID, {"passengers": 1}, 500),
         ("taxi", "2"): (TAXI_ID, {"passengers": 2}, 1000),
@@ -205,7 +204,9 @@ def test_presets_cover_the_six_paper_tasks() -> None:
         ("craftworld", "break_rock"): (CRAFTWORLD_ID, {"task": "break_rock"}, 500),
     }
     assert {
-        key: (p.env_id, dict(p.kwargs), p.max_episode_steps) for key, p in TASKS.items()
+        key: (p.env_id, dict(p.kwargs), p.max_episode_steps)
+        for key, p in TASKS.items()
+        if key[0] in ("taxi", "craftworld")
     } == expected
     for (domain, task), (_, kwargs, steps) in expected.items():
         env = make_task(domain, task)
@@ -215,7 +216,7 @@ def test_presets_cover_the_six_paper_tasks() -> None:
 
 
 def test_preset_is_frozen() -> None:
-    preset = task_preset("taxi", "1")
+    preset = load_declaration("taxi").task("1")
     with pytest.raises(AttributeError):
         preset.task = "2"  # type: ignore[misc]
     with pytest.raises(TypeError):
@@ -274,7 +275,7 @@ def test_every_render_mode_renders(env_id: str, kwargs: dict[str, Any], mode: st
     for action in (UP, DOWN, LEFT, RIGHT, UP, UP, LEFT, LEFT):
         env.step(action)
         frames.append(env.render())
-    cells = 8 if env_id == TAXI_ID else 10
+    cells = env.observation_space["image"].shape[1]
     if mode == "ansi":
         assert isinstance(first, str)
         grid = [line for line in first.splitlines() if line.startswith("|")]

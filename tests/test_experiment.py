@@ -65,7 +65,7 @@ def test_a_grid_file_gives_one_run_per_task_agent_and_seed(tmp_path: Path) -> No
     # the task's own flags on top of the grid's, and exploration goes on from the source's end
     assert transfer.config.lr == 0.0005 and transfer.config.eval_every == 500
     assert transfer.config.epsilon_start == pytest.approx(first.config.epsilon(2000))
-    assert grid.tasks[0].zero_shot is not None and grid.tasks[0].zero_shot.passengers == (2, 3)
+    assert grid.tasks[0].zero_shot is not None and grid.tasks[0].zero_shot.sizes == (2, 3)
 
 
 def test_a_task_subset_brings_its_sources_and_an_unknown_name_is_refused(tmp_path: Path) -> None:

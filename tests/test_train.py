@@ -19,11 +19,11 @@ import pytest
 from hdreprel import config as config_module
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import (
-    DOMAIN_PRESETS,
     TrainConfig,
     add_config_arguments,
     config_arguments,
     config_from_arguments,
+    domain_presets,
 )
 from hdreprel.train import (
     CheckpointError,
@@ -211,7 +211,7 @@ def test_craftworld_runs_and_resumes_exactly(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--domain", "chess"], "domain='chess' is out of range"),
+        (["--domain", "chess"], "unknown domain 'chess'; known domains: craftworld, taxi"),
         (["--agent", "ppo"], "agent='ppo' is out of range"),
         (["--task", "9"], "unknown taxi task '9'"),
         (["--gamma", "1.5"], "gamma=1.5 is out of range"),
@@ -340,7 +340,8 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     def config(*argv: str, base: TrainConfig | None = None) -> TrainConfig:
         return config_from_arguments(parser.parse_args(list(argv)), base)
 
-    assert DOMAIN_PRESETS["craftworld"] == {"bound_targets": True, "gamma": 0.95}
+    assert domain_presets("craftworld") == {"bound_targets": True, "gamma": 0.95}
+    assert domain_presets("taxi") == {}
     assert config("--domain", "craftworld").gamma == 0.95
     assert config("--domain", "craftworld", "--gamma", "0.9").gamma == 0.9
     assert config("--domain", "taxi").gamma == 0.99

@@ -36,12 +36,13 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_wheel_contains_the_prolog_files(wheel: Path) -> None:
+def test_wheel_contains_the_prolog_files_and_declarations(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     for pl in (ROOT / "prolog").glob("*.pl"):
         assert f"hdreprel/_prolog/{pl.name}" in names
     for pl in (ROOT / "domains").glob("*.pl"):
         assert f"hdreprel/_domains/{pl.name}" in names
+        assert f"hdreprel/_domains/{pl.stem}.toml" in names
 
 
 def test_installed_wheel_plans(wheel: Path, tmp_path: Path) -> None:
@@ -50,6 +51,8 @@ def test_installed_wheel_plans(wheel: Path, tmp_path: Path) -> None:
     code = (
         "import hdreprel.paths as p, hdreprel.prolog as hp;"
         f"assert str(p.prolog_dir()).startswith({str(site)!r}), p.prolog_dir();"
+        "import hdreprel.domains as hd;"
+        "assert hd.load_declaration('taxi').task('2').kwargs['passengers'] == 2;"
         "d = hp.load_domain('taxi');"
         "print(d.file, [str(o) for o in d.plan(['at(p1,r)', 'dest(p1,g)'], 'deliver_all')])"
     )

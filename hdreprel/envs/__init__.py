@@ -4,25 +4,23 @@
 - ``hdreprel/Craftworld-v0`` (:class:`CraftworldEnv`): ``task="make_bread" | "build_house" |
   "break_rock"``.
 
-:func:`make_task` builds the paper's six tasks from :data:`TASKS`.
+The ids, and each domain's task presets, are declared beside its domain file
+(``domains/NAME.toml``, read by hdreprel.domains); :func:`make_task` builds a task from them.
 """
 
+from hdreprel.domains import TaskPreset
 from hdreprel.envs.craftworld import CraftworldEnv
-from hdreprel.envs.presets import TASKS, TaskPreset, make_task, preset_for_goal, task_preset
-from hdreprel.envs.registration import CRAFTWORLD_ID, TAXI_ID, register_envs
+from hdreprel.envs.presets import make_task
+from hdreprel.envs.registration import register_declaration, register_envs
 from hdreprel.envs.taxi import HybridTaxiEnv
 
 register_envs()
 
 __all__ = [
-    "CRAFTWORLD_ID",
-    "TASKS",
-    "TAXI_ID",
     "CraftworldEnv",
     "HybridTaxiEnv",
     "TaskPreset",
     "make_task",
-    "preset_for_goal",
+    "register_declaration",
     "register_envs",
-    "task_preset",
 ]

@@ -1,0 +1,336 @@
+"""What tells one domain from another: its knowledge file and, beside it, its environment's
+declaration.
+
+A domain is two files side by side: ``NAME.pl``, the knowledge that hdreprel.prolog loads
+(tasks, methods, options, D-FOCI statements, the observation's encoding), and ``NAME.toml``,
+which says what environment supplies the facts and how each task is built from it:
+
+    [env]
+    entry_point = "hdreprel.envs.taxi:HybridTaxiEnv"  # module:callable, imported to make one
+    id = "hdreprel/HybridTaxi-v0"        # optional; default <top package>/<class less Env>-v0
+    max_episode_steps = 1000             # optional: the registered id's time limit
+    size = "passengers"                  # optional: the argument that scales the object vector
+
+    [tasks.1]                            # task names as `hdreprel train --task` takes them
+    goal = "deliver_all"                 # the domain file's task/2 the planner is given
+    max_episode_steps = 500              # optional where env.max_episode_steps gives one
+    kwargs = { passengers = 1 }          # the environment's constructor arguments
+
+    [train]                              # optional: the domain's departures from the training
+    gamma = 0.95                         # defaults, for new runs (flags override them)
+
+A domain is named by a bundled name (a pair of files in domains/) or by the path of its ``.pl``
+file; a run records the name as given, or the path made absolute (:func:`domain_key`).
+Reading a declaration imports nothing it names (hdreprel.envs imports the environment when it
+makes one), no torch, and starts no Prolog; every mistake in it is a DeclarationError naming
+the file and the key.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from hdreprel.paths import domains_dir
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+DECLARATION_KEYS = ("env", "tasks", "train")
+ENV_KEYS = ("entry_point", "id", "max_episode_steps", "size")
+TASK_KEYS = ("goal", "max_episode_steps", "kwargs")
+_ENTRY_POINT = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+_ENV_ID = re.compile(r"([\w:.-]+/)?[\w:.-]+-v\d+")
+_IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
+
+
+class DeclarationError(ValueError):
+    """A domain's environment declaration that cannot be used: names the file and the key."""
+
+    def __init__(self, file: Path, key: str, message: str) -> None:
+        self.file, self.key = file, key
+        super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
+
+
+@dataclass(frozen=True)
+class TaskPreset:
+    """One task of a domain: which env, built with which arguments, for how long."""
+
+    domain: str
+    """The domain as a run records it: a bundled name, or the absolute path of its file."""
+    task: str
+    """Task name within the domain, e.g. ``"1"`` (taxi) or ``"make_bread"``."""
+    env_id: str
+    """The gymnasium id the task is made from."""
+    kwargs: Mapping[str, Any]
+    """Constructor arguments of the env (read-only)."""
+    max_episode_steps: int
+    """Truncation limit (the paper's Table I for its tasks)."""
+    goal: str
+    """The top-level task the domain file's planner is given (its task/2)."""
+
+
+@dataclass(frozen=True)
+class Resize:
+    """A request to run a domain's environment with another number of objects: what
+    ``--size N`` asks (``parameter`` None: the declared size parameter, whatever its name), or
+    ``--passengers N`` (``parameter`` ``"passengers"``: only a domain that declares that one)."""
+
+    count: int
+    parameter: str | None = None
+
+    @property
+    def flag(self) -> str:
+        """The command-line flag that asked for it."""
+        return "--size" if self.parameter is None else "--" + self.parameter.replace("_", "-")
+
+
+@dataclass(frozen=True)
+class Declaration:
+    """A domain's environment declaration, read and checked."""
+
+    file: Path
+    """The ``.toml`` file."""
+    domain: str
+    """The domain as a run records it (:func:`domain_key`)."""
+    domain_file: Path
+    """The ``.pl`` file beside it."""
+    entry_point: str
+    """``module:callable`` of the environment, the form gymnasium registers."""
+    env_id: str
+    """The gymnasium id the environment is registered under."""
+    max_episode_steps: int | None
+    """The registered id's time limit (None: none)."""
+    size: str | None
+    """The constructor argument that scales the object vector (None: the domain has none)."""
+    tasks: Mapping[str, TaskPreset]
+    """The task presets in file order (read-only)."""
+    train: Mapping[str, Any]
+    """Training flags of new runs on this domain, as written (checked by hdreprel.config)."""
+
+    @property
+    def name(self) -> str:
+        """The domain's name in messages: the file's stem (``taxi``)."""
+        return self.domain_file.stem
+
+    def task(self, name: str | int) -> TaskPreset:
+        """The preset of task ``name`` (an int for a numbered task: ``1`` means ``"1"``); a
+        ValueError lists the known names otherwise."""
+        preset = self.tasks.get(str(name))
+        if preset is None:
+            raise ValueError(
+                f"unknown {self.name} task {str(name)!r}; known tasks: {', '.join(self.tasks)}"
+            )
+        return preset
+
+    def task_for_goal(self, goal: str) -> TaskPreset:
+        """The first preset whose planner goal is ``goal``."""
+        for preset in self.tasks.values():
+            if preset.goal == goal:
+                return preset
+        goals = ", ".join(dict.fromkeys(p.goal for p in self.tasks.values()))
+        raise ValueError(
+            f"{self.file} declares no task with the goal {goal!r} (its goals: {goals}), so "
+            "there is no environment to reset for it; plan from --facts instead"
+        )
+
+    def resized(self, resize: Resize) -> dict[str, Any]:
+        """The constructor arguments that run the environment with ``resize.count`` objects,
+        and the time limit of the preset with as many (else of the largest one); a
+        ValueError, naming the flag, where the domain has no such parameter."""
+        if resize.count < 1:
+            raise ValueError(f"{resize.flag} must be at least 1, not {resize.count}")
+        asked = resize.parameter
+        if self.size is None or (asked is not None and asked != self.size):
+            has = (
+                f"its size parameter is {self.size!r} (--size)"
+                if self.size is not None
+                else "it declares no size parameter ([env] size)"
+            )
+            what = "objects" if asked is None else asked
+            raise ValueError(
+                f"{resize.flag}: the {self.name} environment has no {what} to change: "
+                f"{has} in {self.file}"
+            )
+        limits = {
+            int(p.kwargs[self.size]): p.max_episode_steps
+            for p in self.tasks.values()
+            if isinstance(p.kwargs.get(self.size), int)
+        }
+        arguments: dict[str, Any] = {self.size: resize.count}
+        if limits:
+            arguments["max_episode_steps"] = limits.get(resize.count, limits[max(limits)])
+        return arguments
+
+
+# --- naming domains ---------------------------------------------------------------------------
+
+
+def is_domain_path(domain: str | Path) -> bool:
+    """Whether ``domain`` names a file (a path) rather than a bundled domain."""
+    text = str(domain)
+    return "/" in text or text.endswith(".pl")
+
+
+def bundled_domains() -> tuple[str, ...]:
+    """The names of the domains that ship with hdreprel: the ``.pl`` files in domains/."""
+    return tuple(sorted(p.stem for p in domains_dir().glob("*.pl")))
+
+
+def domain_key(domain: str | Path) -> str:
+    """How a run records ``domain``: a bundled name as given, a path made absolute (so that
+    ``--resume``, ``eval`` and the grid find the file from any folder)."""
+    if is_domain_path(domain):
+        return str(Path(domain).expanduser().resolve())
+    return str(domain)
+
+
+def domain_file(domain: str | Path) -> Path:
+    """The knowledge file of a bundled domain's name or a path to a domain file."""
+    text = str(domain)
+    if is_domain_path(text):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(f"domain file {text} does not exist")
+        return path.resolve()
+    path = domains_dir() / f"{text}.pl"
+    if not path.is_file():
+        known = ", ".join(bundled_domains())
+        raise ValueError(f"unknown domain {text!r}; known domains: {known} (or give a path)")
+    return path
+
+
+# --- reading a declaration ------------------------------------------------------------------
+
+
+def load_declaration(domain: str | Path) -> Declaration:
+    """The declaration beside the file of ``domain`` (``NAME.pl`` -> ``NAME.toml``), checked.
+
+    Raises ValueError or FileNotFoundError for an unknown domain, DeclarationError (naming the
+    file and the key) for a missing or broken declaration.
+    """
+    knowledge = domain_file(domain)
+    file = knowledge.with_suffix(".toml")
+    try:
+        data = tomllib.loads(file.read_text())
+    except FileNotFoundError:
+        raise DeclarationError(
+            file,
+            "",
+            f"no environment declaration beside the domain file {knowledge} (copy one from "
+            f"{domains_dir()}, e.g. taxi.toml, and edit it)",
+        ) from None
+    except OSError as e:
+        raise DeclarationError(file, "", f"cannot read it: {e.strerror or e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise DeclarationError(file, "", f"not valid TOML: {e}") from e
+    return _declaration(file, domain_key(domain), knowledge, data)
+
+
+def bundled_presets() -> tuple[TaskPreset, ...]:
+    """Every task preset of every bundled domain, domains in name order."""
+    return tuple(
+        preset for name in bundled_domains() for preset in load_declaration(name).tasks.values()
+    )
+
+
+def _declaration(file: Path, domain: str, knowledge: Path, data: dict[str, Any]) -> Declaration:
+    _known_keys(file, "", data, DECLARATION_KEYS)
+    env = _table(file, "env", data.get("env"))
+    _known_keys(file, "env", env, ENV_KEYS)
+    if "entry_point" not in env:
+        raise DeclarationError(
+            file, "env.entry_point", "missing: the environment as module:callable"
+        )
+    entry_point = env["entry_point"]
+    if not isinstance(entry_point, str) or not _ENTRY_POINT.fullmatch(entry_point):
+        raise DeclarationError(
+            file,
+            "env.entry_point",
+            f"expected module:callable (hdreprel.envs.taxi:HybridTaxiEnv), not {entry_point!r}",
+        )
+    env_id = env.get("id", _derived_id(entry_point))
+    if not isinstance(env_id, str) or not _ENV_ID.fullmatch(env_id):
+        raise DeclarationError(
+            file, "env.id", f"expected a gymnasium id (namespace/Name-v0), not {env_id!r}"
+        )
+    env_limit = env.get("max_episode_steps")
+    if env_limit is not None:
+        _check_count(file, "env.max_episode_steps", env_limit)
+    size = env.get("size")
+    if size is not None and (not isinstance(size, str) or not _IDENTIFIER.fullmatch(size)):
+        raise DeclarationError(
+            file, "env.size", f"expected a constructor argument's name, not {size!r}"
+        )
+    tasks_table = _table(file, "tasks", data.get("tasks"))
+    if not tasks_table:
+        raise DeclarationError(file, "tasks", "the domain declares no task")
+    tasks = {
+        name: _task(file, domain, name, spec, env_id, env_limit)
+        for name, spec in tasks_table.items()
+    }
+    train = _table(file, "train", data.get("train", {}))
+    return Declaration(
+        file, domain, knowledge, entry_point, env_id, env_limit, size,
+        MappingProxyType(tasks), MappingProxyType(dict(train)),
+    )  # fmt: skip
+
+
+def _task(
+    file: Path, domain: str, name: str, spec: Any, env_id: str, env_limit: int | None
+) -> TaskPreset:
+    where = f"tasks.{name}"
+    spec = _table(file, where, spec)
+    _known_keys(file, where, spec, TASK_KEYS)
+    goal = spec.get("goal")
+    if goal is None:
+        raise DeclarationError(file, f"{where}.goal", "missing: the domain file's task/2 to plan")
+    if not isinstance(goal, str) or not _IDENTIFIER.fullmatch(goal):
+        raise DeclarationError(file, f"{where}.goal", f"expected a task's name, not {goal!r}")
+    limit = spec.get("max_episode_steps", env_limit)
+    if limit is None:
+        raise DeclarationError(
+            file, f"{where}.max_episode_steps", "missing, and env.max_episode_steps gives none"
+        )
+    _check_count(file, f"{where}.max_episode_steps", limit)
+    kwargs = _table(file, f"{where}.kwargs", spec.get("kwargs", {}))
+    for key in kwargs:
+        if not _IDENTIFIER.fullmatch(key):
+            raise DeclarationError(
+                file, f"{where}.kwargs.{key}", "not a constructor argument's name"
+            )
+    return TaskPreset(domain, name, env_id, MappingProxyType(dict(kwargs)), int(limit), goal)
+
+
+def _derived_id(entry_point: str) -> str:
+    """``hdreprel.envs.taxi:HybridTaxiEnv`` -> ``hdreprel/HybridTaxi-v0``."""
+    module, attribute = entry_point.split(":")
+    name = attribute.rsplit(".", 1)[-1]
+    return f"{module.split('.')[0]}/{name.removesuffix('Env') or name}-v0"
+
+
+def _check_count(file: Path, key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise DeclarationError(file, key, f"expected a step count >= 1, not {value!r}")
+
+
+def _known_keys(file: Path, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
+    for key in table:
+        if key not in known:
+            full = f"{where}.{key}" if where else key
+            raise DeclarationError(file, full, f"unknown key; expected one of {', '.join(known)}")
+
+
+def _table(file: Path, key: str, value: Any) -> dict[str, Any]:
+    if value is None:
+        raise DeclarationError(file, key, "missing")
+    if not isinstance(value, dict):
+        raise DeclarationError(file, key, f"expected a table, not {value!r}")
+    return value
