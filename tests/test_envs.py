@@ -33,6 +33,7 @@ VARIANTS: dict[str, list[dict[str, Any]]] = {
         {"task": "build_house"},
         {"task": "break_rock", "objects": {"rock": 3, "tree": 3, "wood": 0}},
     ],
+    "hdreprel/Office-v0": [{"task": "deliver_coffee"}, {"task": "deliver_both"}],
 }
 ENV_CASES = [
     pytest.param(env_id, kwargs, id=f"{env_id}-{i}")
@@ -248,7 +249,7 @@ def test_truncation_at_the_preset_limit() -> None:
 @pytest.mark.parametrize(
     ("domain", "task", "message"),
     [
-        ("chess", "1", "unknown domain 'chess'; known domains: craftworld, taxi"),
+        ("chess", "1", "unknown domain 'chess'; known domains: craftworld, office, taxi"),
         ("taxi", "4", "unknown taxi task '4'; known tasks: 1, 2, 3"),
         (
             "craftworld",

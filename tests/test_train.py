@@ -211,7 +211,7 @@ def test_craftworld_runs_and_resumes_exactly(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--domain", "chess"], "unknown domain 'chess'; known domains: craftworld, taxi"),
+        (["--domain", "chess"], "unknown domain 'chess'; known domains: craftworld, office, taxi"),
         (["--agent", "ppo"], "agent='ppo' is out of range"),
         (["--task", "9"], "unknown taxi task '9'"),
         (["--gamma", "1.5"], "gamma=1.5 is out of range"),

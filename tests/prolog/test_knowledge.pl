@@ -1,5 +1,5 @@
 /*  plunit tests of the knowledge layer: planner, D-FOCI reasoner, observation declarations
-    and both domain files. Run by `make test`:
+    and the domain files. Run by `make test`:
 
         swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 */
@@ -14,7 +14,7 @@
 load_test_domains :-
     source_file(load_test_domains, Here),
     file_directory_name(Here, Dir),
-    forall(member(D, [taxi, craftworld]),
+    forall(member(D, [taxi, craftworld, office]),
            ( atomic_list_concat([Dir, '/../../domains/', D, '.pl'], File),
              domain:load_domain(File, D, Problems),
              (   Problems == []
@@ -338,14 +338,65 @@ test(known_facts) :-
 :- begin_tests(domain_files).
 
 test(clean) :-
-    forall(member(D, [taxi, craftworld]),
+    forall(member(D, [taxi, craftworld, office]),
            \+ domain_problem(D, _)).
 
 test(every_operator_terminates) :-
-    forall(( member(D, [taxi, craftworld]), domain_operator(D, N/A) ),
+    forall(( member(D, [taxi, craftworld, office]), domain_operator(D, N/A) ),
            ( functor(O, N, A), clause(D:terminates(O, _), _) )).
 
 :- end_tests(domain_files).
+
+:- begin_tests(office).
+
+office_map([agent_at(cell(6, 6)), at(coffee, cell(1, 2)), at(mail, cell(7, 5)),
+            at(office, cell(0, 7))]).
+
+test(coffee_is_fetched_then_brought,
+     [true(Plan == [go_to(coffee), pick(coffee), go_to(office)])]) :-
+    office_map(S),
+    htn_plan(office, S, [deliver_coffee], Plan).
+
+test(both_are_fetched_before_one_walk_to_the_office,
+     [true(Plan == [go_to(coffee), pick(coffee), go_to(mail), pick(mail), go_to(office)])]) :-
+    office_map(S),
+    htn_plan(office, S, [deliver_both], Plan).
+
+test(what_is_carried_or_delivered_is_not_fetched_again,
+     [true(Plans == [[go_to(office)], [go_to(mail), pick(mail), go_to(office)], []])]) :-
+    Map = [agent_at(cell(6, 6)), at(mail, cell(7, 5)), at(office, cell(0, 7))],
+    htn_plan(office, [holding(coffee)|Map], [deliver_coffee], P1),
+    htn_plan(office, [delivered(coffee)|Map], [deliver_both], P2),
+    htn_plan(office, [agent_at(cell(0, 7)), at(office, cell(0, 7)), delivered(coffee),
+                      delivered(mail)], [deliver_both], P3),
+    Plans = [P1, P2, P3].
+
+test(pick_needs_the_agent_on_the_item) :-
+    option_applicable(office, [agent_at(cell(1, 2)), at(coffee, cell(1, 2))], pick(coffee)),
+    \+ option_applicable(office, [agent_at(cell(1, 3)), at(coffee, cell(1, 2))], pick(coffee)).
+
+test(go_to_ends_on_its_argument) :-
+    option_terminated(office, [agent_at(cell(0, 7)), at(office, cell(0, 7))], go_to(office)),
+    \+ option_terminated(office, [agent_at(cell(0, 6)), at(office, cell(0, 7))], go_to(office)).
+
+% go_to reads its argument's cell and the agent's (the image), nothing else: the walls are
+% fixed, so no other object steers the agent.
+test(go_to_closure, [true(Ts == ["action", "at(coffee,_)", "img:agent_at(_)"])]) :-
+    closure_texts(office, go_to(coffee), Ts).
+
+test(pick_closure, [true(Ts == Expected)]) :-
+    closure_texts(office, pick(mail), Ts),
+    sorted_texts(["action", "at(mail,_)", "at(office,_)", "holdable(mail)", "holding(mail)",
+                  "img:agent_at(_)"], Expected).
+
+% Every go_to is relabelled in hindsight (the coffee, the mail and the office steer nothing),
+% and reaching the office while carrying something delivers it.
+test(go_to_hindsight) :-
+    option_hindsight(office, 1, go_to(coffee), 0, [0], []),
+    option_hindsight(office, 1, go_to(office), 0, [2], [[holding(coffee)], [holding(mail)]]),
+    \+ option_hindsight(office, 1, pick(coffee), _, _, _).
+
+:- end_tests(office).
 
 :- begin_tests(applicability).
 
