@@ -5,6 +5,7 @@
     hdreprel abstraction taxi 'drop(p1)' [--json]
     hdreprel abstraction craftworld 'go_to(axe)' [--json]
     hdreprel train --domain taxi --task 1 --agent hdreprel --steps 100000 --seed 0 --out DIR
+    hdreprel train --domain DIR/NAME.pl ...      (a domain file outside the package)
     hdreprel train --out DIR --resume            (continue an interrupted run)
     hdreprel train ... --from RUN                (transfer: start from RUN's networks)
     hdreprel eval RUN [--checkpoint latest|best|step_N] [--passengers N] [--episodes K] [--json]
