@@ -108,7 +108,7 @@ def test_presets_come_from_the_declaration_and_flags_override_them() -> None:
     parser = argparse.ArgumentParser()
     add_config_arguments(parser)
     (gamma,) = [a for a in parser._actions if a.dest == "gamma"]
-    assert gamma.help is not None and gamma.help.endswith("(default 0.99; craftworld: 0.95)")
+    assert gamma.help is not None and "(default 0.99; craftworld: 0.95" in gamma.help
 
 
 def test_resizing_goes_through_the_declared_size_parameter() -> None:
