@@ -11,7 +11,7 @@
     (Option(name='pick', args=('p1',)), Option(name='drop', args=('p1',)))
 """
 
-from hdreprel.knowledge.domain import Domain, bundled_domains, load_domain, resolve_domain_file
+from hdreprel.knowledge.domain import Domain, load_domain
 from hdreprel.knowledge.engine import DEFAULT_QUERY_LIMIT, set_query_time_limit
 from hdreprel.knowledge.errors import (
     DomainLoadError,
@@ -58,8 +58,6 @@ __all__ = [
     "Statement",
     "UnknownOptionError",
     "UnknownTaskError",
-    "bundled_domains",
     "load_domain",
-    "resolve_domain_file",
     "set_query_time_limit",
 ]
