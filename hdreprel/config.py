@@ -131,8 +131,9 @@ class TrainConfig:
     argument_marks: bool = _f(
         True,
         "end each option's input with a 0/1 per field its argument-free templates select, 1 "
-        "where the field is the argument's (Craftworld's go_to reads every object: which one "
-        "is X; taxi has none; observation:option_argument_marks/4, see docs/design.md)",
+        "where the field is the argument's (Craftworld's go_to reads every holdable type's "
+        "cell: which one is X; taxi has none; observation:option_argument_marks/4, see "
+        "docs/design.md)",
     )
     hindsight: int = _f(
         4,
