@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any, NamedTuple
 
 from hdreprel.prolog import Domain, NoPlanError, Option, OptionStatus
 
@@ -25,6 +26,26 @@ class OptionEnd(str, Enum):
     FAILED = "failed"  # its operator no longer applies: a dead end for this option
     TIMEOUT = "timeout"  # its step budget ran out: cut off, not a terminal state
     EPISODE_END = "episode_end"  # the environment truncated the episode
+
+
+class OptionReturn(NamedTuple):
+    """What one step earns an option, and whether its sub-MDP ends there (paper Def. 2)."""
+
+    reward: float
+    terminal: bool
+
+
+def option_return(
+    reward: float, reached: bool, failed: bool, task_ended: bool, subgoal_reward: float
+) -> OptionReturn:
+    """Paper Def. 2 for one step of an option: R_o is the environment's ``reward``, plus t_R
+    (``subgoal_reward``) where the step reaches the option's termination condition beta;
+    the transition is terminal (absorbing, no bootstrapping) there, where the option fails
+    (its operator no longer applies), and at the task's end. A step that uses up the option's
+    step budget, or that the environment truncates, is cut off: not terminal."""
+    return OptionReturn(
+        reward + subgoal_reward if reached else reward, reached or failed or task_ended
+    )
 
 
 @dataclass(frozen=True)
@@ -103,17 +124,34 @@ class OptionExecutor:
         elif self.option_steps >= self.option_step_limit:
             end = OptionEnd.TIMEOUT
         else:
-            return OptionStep(option, reward, False, OptionEnd.RUNNING)
-
-        step = OptionStep(
-            option,
-            reward + self.subgoal_reward if end is OptionEnd.SUBGOAL else reward,
-            terminal=end in (OptionEnd.SUBGOAL, OptionEnd.FAILED),
-            end=end,
+            end = OptionEnd.RUNNING
+        reward_o, terminal = option_return(
+            reward,
+            end is OptionEnd.SUBGOAL,
+            end is OptionEnd.FAILED,
+            terminated,
+            self.subgoal_reward,
         )
-        if not (terminated or truncated):
+        if end is not OptionEnd.RUNNING and not (terminated or truncated):
             self._advance(facts, end)
-        return step
+        return OptionStep(option, reward_o, terminal, end)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Where the executor is in its plan (a checkpoint's ``executor``)."""
+        return {
+            "plan": [(o.name, o.args) for o in self.plan],
+            "index": self.index,
+            "option_steps": self.option_steps,
+            "replans": self.replans,
+            "stuck": self.stuck,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.plan = [Option(n, tuple(a)) for n, a in state["plan"]]
+        self.index = state["index"]
+        self.option_steps = state["option_steps"]
+        self.replans = state["replans"]
+        self.stuck = state["stuck"]
 
     def _advance(self, facts: list[str], end: OptionEnd) -> None:
         option = self.plan[self.index]
