@@ -39,6 +39,9 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from hdreprel.executor import option_return
+from hdreprel.prolog import Domain, Option
+
 Vector = npt.NDArray[np.float32]
 
 
@@ -69,6 +72,45 @@ class HindsightRule:
         return self.only <= facts
 
 
+@dataclass
+class HindsightRules:
+    """Each option's ``HindsightRule`` (None where the domain file allows no hindsight), as
+    the domain file declares it (``observation:option_hindsight/8``) for observations of
+    ``slots`` object slots; asked of Prolog once per option."""
+
+    domain: Domain
+    slots: int
+    _rules: dict[Option, HindsightRule | None] = field(default_factory=dict)
+
+    def __call__(self, option: Option) -> HindsightRule | None:
+        if option not in self._rules:
+            self._rules[option] = self._rule(option)
+        return self._rules[option]
+
+    def _rule(self, option: Option) -> HindsightRule | None:
+        found = self.domain.hindsight(option, self.slots)
+        if found is None:
+            return None
+        cell = self.domain.latent_layout().fields[found.latent]
+        layout = self.domain.layout(self.slots)
+        target = layout.fields[found.fields[0]]
+        drawn = None
+        if found.drawn:  # every object instance's cell, to keep obstacles alone
+            occupants = [
+                (f.offset, f.offset + 1)
+                for f in layout.fields
+                if f.codec == "cell" and f.scale == target.scale
+            ]
+            drawn = Drawn(target.scale, np.asarray(occupants, dtype=np.int64))
+        return HindsightRule(
+            slice(cell.offset, cell.offset + cell.width),
+            slice(target.offset, target.offset + target.width),
+            found.unless,
+            found.only,
+            drawn,
+        )
+
+
 @dataclass(frozen=True)
 class Drawn:
     """How to move an argument that the image draws on its cell, one pixel per cell: the
@@ -89,7 +131,8 @@ class SegmentStep(NamedTuple):
     image: Vector | None
     next_image: Vector | None
     latent: Vector | None
-    """the true latent input vector before the step (None without a grounding network)"""
+    """the true latent input vector before the step (empty without a grounding network; None
+    in checkpoints of runs before hdreprel.agents.latents)"""
     next_latent: Vector | None
     action: int
     reward: float
@@ -157,18 +200,17 @@ class HindsightSegment:
                     if moved is None:
                         continue
                     images = moved
-                reward = step.reward
-                if reached:
-                    reward = (
-                        step.reward if reach_reward is None else reach_reward
-                    ) + subgoal_reward
+                paid = step.reward if reach_reward is None or not reached else reach_reward
+                # the run goes on after the step (a step that ended the task is not kept),
+                # and only the moved goal ends the relabelled option
+                reward, done = option_return(paid, reached, False, False, subgoal_reward)
                 yield Relabelled(
                     grounding,
                     _moved(step.objects, target, goal),
                     _moved(step.next_objects, target, goal),
                     step,
                     reward,
-                    reached,
+                    done,
                     *images,
                 )
 
