@@ -21,6 +21,7 @@ and only the marks say which of them is X's. Taxi's options have none.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +30,7 @@ from hdreprel.grounding import LatentGrounder
 from hdreprel.prolog import Domain, Option
 
 FloatArray = npt.NDArray[np.float32]
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -41,12 +43,118 @@ class InputSpec:
     latent_dim: int = 0
 
 
+class InputPiece(Protocol):
+    """One piece of an option's input vector, read off an observation."""
+
+    def width(self, option: Option) -> int:
+        """How many entries the piece gives ``option``."""
+        ...
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        """``option``'s entries, from the object vector and the latent vector."""
+        ...
+
+
+@dataclass
+class LatentReadings:
+    """The entries of the latent vector (a grounding network's) that ``option``'s ``img:``
+    literals name, the same for every grounding of a lifted option."""
+
+    domain: Domain
+    grounder: LatentGrounder
+    _entries: dict[str, IntArray] = field(default_factory=dict)
+
+    def entries(self, option: Option) -> IntArray:
+        if option.lifted not in self._entries:
+            fields = self.domain.latent_fields(option)
+            self._entries[option.lifted] = self.grounder.entries(fields)
+        return self._entries[option.lifted]
+
+    def width(self, option: Option) -> int:
+        return len(self.entries(option))
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        if latent is None:
+            raise ValueError(f"{option}: grounded inputs need the latent vector")
+        return np.take(latent, self.entries(option))
+
+
+class NoLatentReadings:
+    """No grounding network: no latent entries."""
+
+    def entries(self, option: Option) -> IntArray:
+        return np.zeros(0, dtype=np.int64)
+
+    def width(self, option: Option) -> int:
+        return 0
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        return np.zeros(0, dtype=np.float32)
+
+
+@dataclass
+class StructuredState:
+    """The object-vector entries of the fields that ``option``'s closure selects, role-first."""
+
+    domain: Domain
+    slots: int
+    _entries: dict[Option, IntArray] = field(default_factory=dict)
+
+    def entries(self, option: Option) -> IntArray:
+        if option not in self._entries:
+            layout = self.domain.layout(self.slots)
+            self._entries[option] = layout.entries(self.domain.input_fields(option, self.slots))
+        return self._entries[option]
+
+    def width(self, option: Option) -> int:
+        return len(self.entries(option))
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        return np.take(objects, self.entries(option))
+
+
+@dataclass
+class ArgumentMarks:
+    """``option``'s argument marks: constants, one 0/1 per field of an argument-free
+    template, 1 where the field is the argument's."""
+
+    domain: Domain
+    slots: int
+    _marks: dict[Option, FloatArray] = field(default_factory=dict)
+
+    def marks(self, option: Option) -> FloatArray:
+        if option not in self._marks:
+            marks = self.domain.argument_marks(option, self.slots)
+            self._marks[option] = np.asarray(marks, dtype=np.float32)
+        return self._marks[option]
+
+    def width(self, option: Option) -> int:
+        return len(self.marks(option))
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        return self.marks(option)
+
+
+class NoArgumentMarks:
+    """Argument marks switched off: none."""
+
+    def marks(self, option: Option) -> FloatArray:
+        return np.zeros(0, dtype=np.float32)
+
+    def width(self, option: Option) -> int:
+        return 0
+
+    def take(self, option: Option, objects: FloatArray, latent: FloatArray | None) -> FloatArray:
+        return self.marks(option)
+
+
 @dataclass
 class AbstractionInputs:
     """Selects each option's abstract state from observations of one layout (``slots``).
 
-    Everything is asked of Prolog once per ground option and cached; selecting is then one
-    numpy ``take`` per step.
+    The vector is three pieces, chosen once: the latent readings (with a grounder), the
+    structured state, the argument marks (with ``argument_marks``). Everything is asked of
+    Prolog once per ground option and cached; selecting is then one numpy ``take`` per piece.
     """
 
     domain: Domain
@@ -55,18 +163,27 @@ class AbstractionInputs:
     """With one, each option's vector starts with its entries of the latent vector."""
     argument_marks: bool = False
     """Each option's vector ends with its argument marks."""
-    _entries: dict[Option, npt.NDArray[np.int64]] = field(default_factory=dict)
-    _marks: dict[Option, FloatArray] = field(default_factory=dict)
-    _latent: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)
     _specs: dict[str, InputSpec] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.latent: LatentReadings | NoLatentReadings = (
+            NoLatentReadings()
+            if self.grounder is None
+            else LatentReadings(self.domain, self.grounder)
+        )
+        self.structured = StructuredState(self.domain, self.slots)
+        self.argument: ArgumentMarks | NoArgumentMarks = (
+            ArgumentMarks(self.domain, self.slots) if self.argument_marks else NoArgumentMarks()
+        )
+        self.pieces: tuple[InputPiece, ...] = (self.latent, self.structured, self.argument)
 
     def spec(self, option: Option) -> InputSpec:
         """The input shape of ``option``'s lifted option, the same for every grounding."""
         lifted = option.lifted
-        structured = len(self.entries(option)) + len(self.marks(option))
+        structured = self.structured.width(option) + self.argument.width(option)
         if lifted not in self._specs:
             closure = self.domain.lifted_closure(option.name, len(option.args))
-            latent = len(self.latent_entries(option))
+            latent = self.latent.width(option)
             self._specs[lifted] = InputSpec(bool(closure.latent), latent + structured, latent)
         spec = self._specs[lifted]
         if structured != spec.vector_dim - spec.latent_dim:
@@ -77,39 +194,22 @@ class AbstractionInputs:
             )
         return spec
 
-    def latent_entries(self, option: Option) -> npt.NDArray[np.int64]:
+    def latent_entries(self, option: Option) -> IntArray:
         """The latent-vector entries of ``option``'s ``img:`` literals (none without a
         grounder)."""
-        lifted = option.lifted
-        if lifted not in self._latent:
-            if self.grounder is None:
-                self._latent[lifted] = np.zeros(0, dtype=np.int64)
-            else:
-                self._latent[lifted] = self.grounder.entries(self.domain.latent_fields(option))
-        return self._latent[lifted]
+        return self.latent.entries(option)
 
-    def entries(self, option: Option) -> npt.NDArray[np.int64]:
+    def entries(self, option: Option) -> IntArray:
         """The object-vector entries that form ``option``'s structured input, role-first."""
-        if option not in self._entries:
-            layout = self.domain.layout(self.slots)
-            self._entries[option] = layout.entries(self.domain.input_fields(option, self.slots))
-        return self._entries[option]
+        return self.structured.entries(option)
 
     def marks(self, option: Option) -> FloatArray:
         """``option``'s argument marks (none without ``argument_marks``)."""
-        if option not in self._marks:
-            marks = self.domain.argument_marks(option, self.slots) if self.argument_marks else ()
-            self._marks[option] = np.asarray(marks, dtype=np.float32)
-        return self._marks[option]
+        return self.argument.marks(option)
 
     def select(
         self, option: Option, objects: FloatArray, latent: FloatArray | None = None
     ) -> FloatArray:
         """``option``'s vector: its entries of the latent vector ``latent`` (with a grounder),
         its structured features in the object vector, then its argument marks."""
-        parts = [np.take(objects, self.entries(option)), self.marks(option)]
-        if self.grounder is not None:
-            if latent is None:
-                raise ValueError(f"{option}: grounded inputs need the latent vector")
-            parts.insert(0, np.take(latent, self.latent_entries(option)))
-        return np.concatenate(parts)
+        return np.concatenate([piece.take(option, objects, latent) for piece in self.pieces])
