@@ -27,7 +27,7 @@ import gymnasium
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.agents import GreedyDQN, GreedyHDRePReL, HDRePReLAgent, q_values
+from hdreprel.agents import GreedyDQN, GreedyHDRePReL, HDRePReLAgent, Step, q_values
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import masked_argmax
 from hdreprel.envs import task_preset
@@ -311,7 +311,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
                 replan, new_plan = executor.last_replan, tuple(map(str, executor.plan))
         else:
             controller.observe(
-                obs, action, float(reward), next_obs, next_info, terminated, truncated
+                Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
             )
         steps.append(
             TraceStep(

@@ -44,7 +44,7 @@ import gymnasium
 import numpy as np
 import torch
 
-from hdreprel.agents import DQNAgent, HDRePReLAgent, greedy_actions, make_grounder
+from hdreprel.agents import DQNAgent, HDRePReLAgent, Step, greedy_actions, make_grounder
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.dqn import Mask, configure_torch
 from hdreprel.envs import TASKS, make_task, task_preset
@@ -165,9 +165,10 @@ def evaluate(
             actions = greedy_actions(dqn, images, vectors, group_masks)
             for i, action in zip(members, actions, strict=True):
                 next_obs, reward, terminated, truncated, info = envs[i].step(int(action))
-                controllers[i].observe(
+                step = Step(
                     obs[i], int(action), float(reward), next_obs, info, terminated, truncated
                 )
+                controllers[i].observe(step)
                 obs[i] = next_obs
                 masks[i] = action_mask(info, mask_noops)
                 returns[i] += float(reward)
@@ -695,7 +696,7 @@ def _train(
                 next_obs, reward, terminated, truncated, next_info = env.step(action)
             with timers.time("observe"):
                 agent.observe(
-                    obs, action, float(reward), next_obs, next_info, terminated, truncated
+                    Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
                 )
             obs, info = next_obs, next_info
             step += 1

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hdreprel.agents import HDRePReLAgent, _Learner
+from hdreprel.agents import HDRePReLAgent, Learner, Step
+from hdreprel.agents.experience import HindsightSubgoals
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.prolog import Option
@@ -24,17 +25,17 @@ def hdreprel_agent(config: TrainConfig) -> tuple[HDRePReLAgent, Any]:
     return agent, env
 
 
-def learner(n_step: int) -> _Learner:
+def learner(n_step: int) -> Learner:
     dqn = DoubleDQN(DQNConfig(gamma=0.5, hidden=(8,)), None, 1, seed=0)
-    return _Learner(dqn, ReplayBuffer(1000, None, 1), False, n_step)
+    return Learner(dqn, ReplayBuffer(1000, None, 1), False, n_step)
 
 
-def push(lrn: _Learner, t: int, reward: float, terminal: bool = False, ends: bool = False) -> None:
+def push(lrn: Learner, t: int, reward: float, terminal: bool = False, ends: bool = False) -> None:
     v = np.array([t], dtype=np.float32)
     lrn.store(None, v, t % 6, reward, None, v + 1, terminal, ends)
 
 
-def stored(lrn: _Learner) -> list[tuple[float, float, float, float, float]]:
+def stored(lrn: Learner) -> list[tuple[float, float, float, float, float]]:
     n = len(lrn.buffer)
     b = lrn.buffer
     return [
@@ -107,13 +108,13 @@ def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -
     agent, env = hdreprel_agent(config)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
-    assert agent.grounding is not None
-    start = agent.grounding.truth  # the agent's cell (0, 0), as the facts give it
+    assert agent.grounder is not None
+    start = agent.latents.truth  # the agent's cell (0, 0), as the facts give it
     np.testing.assert_array_equal(np.flatnonzero(start), [0, 10])  # row 0, column 0
     assert agent.executor.current == Option("go_to", ("axe",))
     agent.act(obs, 0.0, np.random.default_rng(0))
     next_obs, reward, terminated, truncated, info = env.step(RIGHT)
-    agent.observe(obs, RIGHT, float(reward), next_obs, info, terminated, truncated)
+    agent.observe(Step(obs, RIGHT, float(reward), next_obs, info, terminated, truncated))
 
     learner = agent.learners["go_to/1"]
     assert learner.new_transitions == 0  # go_to(axe)'s own step waits in its 3-step window
@@ -149,7 +150,7 @@ def test_groundings_change_nothing_where_an_option_has_one() -> None:
         for _ in range(300):
             action = agent.act(obs, 1.0, rng)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+            agent.observe(Step(obs, action, float(reward), next_obs, info, terminated, truncated))
             obs = next_obs
             if terminated or truncated or agent.gave_up:
                 obs, info = env.reset()
@@ -173,10 +174,11 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     for _ in range(3):
         agent.act(obs, 0.0, rng)
         next_obs, reward, terminated, truncated, info = env.step(RIGHT)
-        agent.observe(obs, RIGHT, float(reward), next_obs, info, terminated, truncated)
+        agent.observe(Step(obs, RIGHT, float(reward), next_obs, info, terminated, truncated))
         obs = next_obs
     assert agent.executor.current == Option("pick", ("axe",))
-    assert agent.segment.steps == []
+    (hindsight,) = [s for s in agent.sources if isinstance(s, HindsightSubgoals)]
+    assert hindsight.segment.steps == []
 
     b = agent.learners["go_to/1"].buffer
     # the vector: the agent's one-hot row and column, the axe's 3 slots, then every field
@@ -213,7 +215,7 @@ def walk_right_to_the_end(agent: HDRePReLAgent, env: Any, obs: Any) -> None:
     while not terminated:
         agent.act(obs, 0.0, rng)
         obs_next, reward, terminated, truncated, info = env.step(RIGHT)
-        agent.observe(obs, RIGHT, float(reward), obs_next, info, terminated, truncated)
+        agent.observe(Step(obs, RIGHT, float(reward), obs_next, info, terminated, truncated))
         obs = obs_next
 
 
@@ -329,7 +331,7 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
         for _ in range(60):
             action = agent.act(obs, 1.0, rng)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+            agent.observe(Step(obs, action, float(reward), next_obs, info, terminated, truncated))
             obs = next_obs
             broken += terminated
             if terminated or truncated or agent.gave_up:

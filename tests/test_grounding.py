@@ -12,7 +12,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from hdreprel.agents import DQNAgent, HDRePReLAgent
+from hdreprel.agents import DQNAgent, HDRePReLAgent, Step
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.grounding import GroundingNetwork, LatentGrounder
@@ -107,7 +107,7 @@ def random_steps(
     for _ in range(n):
         action = agent.act(obs, 1.0, rng)
         next_obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(obs, action, float(reward), next_obs, info, terminated, truncated)
+        agent.observe(Step(obs, action, float(reward), next_obs, info, terminated, truncated))
         obs = next_obs
 
 
@@ -123,10 +123,10 @@ def started(agent_kind: str) -> tuple[gymnasium.Env[Any, Any], Any, Any]:
 
 def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
     env, agent, obs = started("hdreprel")
-    assert isinstance(agent, HDRePReLAgent) and agent.grounding is not None
+    assert isinstance(agent, HDRePReLAgent) and agent.grounder is not None
     option = agent.executor.current
     assert option is not None
-    truth = agent.grounding.truth
+    truth = agent.latents.truth
     # the acting input carries the (untrained) network's reading, not the facts
     assert agent.grounder is not None
     read = agent.grounder.read_one(obs["image"])
@@ -142,8 +142,8 @@ def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
 
 def test_dqn_baseline_reads_the_latent_vector_first() -> None:
     env, agent, obs = started("dqn")
-    assert isinstance(agent, DQNAgent) and agent.grounding is not None
-    truth = agent.grounding.truth
+    assert isinstance(agent, DQNAgent) and agent.grounder is not None
+    truth = agent.latents.truth
     vector = agent.policy_input(obs)[2]
     assert vector.shape == (16 + obs["objects"].shape[0],)
     np.testing.assert_array_equal(vector[16:], obs["objects"])

@@ -1,0 +1,45 @@
+"""The two agents that the training loop runs: HDRePReL and the end-to-end DQN baseline.
+
+Both act on the raw hybrid observation ``{"image", "objects"}`` and the facts in ``info``,
+store their own transitions (``observe`` takes each environment ``Step``), and train in
+batch mode when the loop asks. HDRePReL keeps one double DQN per *lifted* option (taxi:
+pick/1, drop/1), each with its own replay buffer, and feeds it the option's abstract state;
+the executor (Prolog plans, terminations, replanning) decides which option acts and what
+reward it earns (paper Def. 2). The baseline is one double DQN on the image and the whole
+object vector, with the environment's reward.
+
+Each switch of ours is a part built once from the config, not a branch in the agent:
+
+- ``latents`` (``TrainConfig.ground_latents``): a grounding network's reading of the image
+  joins the inputs, or nothing does (hdreprel.agents.latents);
+- ``experience`` (``TrainConfig.all_groundings``, ``TrainConfig.hindsight``): the sources
+  that turn each step into transitions: the running option's own, those of the other
+  groundings that could have run, hindsight subgoals (hdreprel.agents.experience);
+- the argument marks (``TrainConfig.argument_marks``): a piece of each option's input
+  (hdreprel.merge).
+
+Greedy actions keep to the environment's ``info["action_mask"]`` when the caller passes it
+(``TrainConfig.mask_noops``).
+"""
+
+from hdreprel.agents.controller import Controller, GreedyPolicy, Observation, Step
+from hdreprel.agents.dqn_agent import DQNAgent, GreedyDQN
+from hdreprel.agents.hdreprel_agent import GreedyHDRePReL, HDRePReLAgent
+from hdreprel.agents.latents import make_grounder
+from hdreprel.agents.learners import Learner, dqn_config, greedy_actions, q_values
+
+__all__ = [
+    "Controller",
+    "DQNAgent",
+    "GreedyDQN",
+    "GreedyHDRePReL",
+    "GreedyPolicy",
+    "HDRePReLAgent",
+    "Learner",
+    "Observation",
+    "Step",
+    "dqn_config",
+    "greedy_actions",
+    "make_grounder",
+    "q_values",
+]

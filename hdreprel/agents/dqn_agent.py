@@ -1,0 +1,122 @@
+"""The paper's baseline: one double DQN on the image and the whole object vector."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, Vector
+from hdreprel.agents.latents import Latents, latents_for
+from hdreprel.agents.learners import Learner, dqn_config
+from hdreprel.config import TrainConfig
+from hdreprel.dqn import DoubleDQN, Mask
+from hdreprel.grounding import GROUNDING, LatentGrounder
+from hdreprel.replay import ReplayBuffer
+
+
+def joined(latent: Vector, obs: Observation) -> Vector:
+    """The baseline's vector: the latent vector (empty without a grounding network), then
+    the objects."""
+    return np.concatenate((latent, obs["objects"]))
+
+
+class GreedyDQN(GreedyPolicy):
+    """The baseline's policy for evaluation: acts with the network, stores nothing."""
+
+    gave_up = False
+
+    def __init__(self, dqn: DoubleDQN, latents: Latents) -> None:
+        self.dqn = dqn
+        self.latents = latents
+
+    @property
+    def grounder(self) -> LatentGrounder | None:
+        return self.latents.grounder
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        pass
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.dqn, obs["image"], joined(self.latents.read(obs), obs)
+
+    def observe(self, step: Step) -> None:
+        pass
+
+
+class DQNAgent(GreedyDQN):
+    """The paper's baseline: one double DQN on the CNN embedding of the image joined with
+    the whole object vector, the same network sizes, the environment's reward. It acts as
+    its greedy policy does (with epsilon) and also stores what it sees. With a grounding
+    network, the vector starts with the whole latent vector (true values when stored, the
+    network's reading when acting)."""
+
+    replans = None  # no planner
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        image_shape: tuple[int, int, int],
+        vector_dim: int,
+        grounder: LatentGrounder | None = None,
+    ) -> None:
+        self.config = config
+        latents = latents_for(grounder, config.grounding_every)
+        dim = vector_dim + latents.dim
+        dqn = DoubleDQN(dqn_config(config), image_shape, dim)
+        super().__init__(dqn, latents)
+        self.learner = Learner(
+            dqn, ReplayBuffer(config.buffer_size, image_shape, dim), True, config.n_step
+        )
+
+    @property
+    def loss_names(self) -> tuple[str, ...]:
+        return ("q", *self.latents.loss_names)
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        self.latents.reset(obs, info)
+
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
+        vector = joined(self.latents.read_counted(obs), obs)
+        return self.dqn.act(obs["image"], vector, epsilon, rng, mask)
+
+    def observe(self, step: Step) -> None:
+        latent, next_latent = self.latents.observe(step)
+        self.learner.store(
+            step.obs["image"],
+            joined(latent, step.obs),
+            step.action,
+            step.reward,
+            step.next_obs["image"],
+            joined(next_latent, step.next_obs),
+            step.terminated,
+            step.terminated or step.truncated,
+        )
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        losses = {"q": self.learner.train(self.config, rng)}
+        return {**losses, **self.latents.train(rng)}
+
+    def greedy(self) -> GreedyDQN:
+        return GreedyDQN(self.learner.dqn, self.latents)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"learners": {"q": self.learner.state_dict()}, **self.latents.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learners"]["q"])
+        self.latents.load_state_dict(state)
+
+    def network_states(self) -> dict[str, dict[str, Any]]:
+        return {"q": self.learner.dqn.network_state(), **self.latents.network_states()}
+
+    def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
+        rest = dict(networks)
+        self.latents.load_network(rest.pop(GROUNDING, None))
+        self.learner.dqn.load_networks_from(rest["q"])

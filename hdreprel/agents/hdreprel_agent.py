@@ -1,0 +1,244 @@
+"""HDRePReL: the planner's options, each learned by the double DQN of its lifted option.
+
+The agent is composed of parts built once from the config: the latent values of its inputs
+(hdreprel.agents.latents), the options' inputs (hdreprel.merge.AbstractionInputs), one
+learner per lifted option (hdreprel.agents.learners), which groundings could have run, and
+the experience sources that turn each step into transitions (hdreprel.agents.experience).
+The executor (Prolog plans, terminations, replanning) decides which option acts and what
+reward it earns (paper Def. 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, Vector
+from hdreprel.agents.experience import OptionTransition, OptionView, Part, experience_parts
+from hdreprel.agents.latents import latents_for, make_grounder
+from hdreprel.agents.learners import Learner, OptionLearners
+from hdreprel.config import TrainConfig
+from hdreprel.dqn import DoubleDQN, Mask
+from hdreprel.executor import OptionEnd, OptionExecutor
+from hdreprel.grounding import GROUNDING, LatentGrounder
+from hdreprel.hindsight import HindsightRule, HindsightRules
+from hdreprel.merge import AbstractionInputs
+from hdreprel.prolog import Domain, Option
+
+
+@dataclass(frozen=True)
+class _Acted:
+    """What ``act`` chose with, for ``observe`` to complete: the running option and its
+    view of the state (with the true latent values)."""
+
+    option: Option
+    image: Image | None
+    vector: Vector
+
+
+class HDRePReLAgent:
+    """Planner + reasoner + one double DQN per lifted option (paper Fig. 3).
+
+    Its parts: ``latents`` (the grounding network, or none), ``inputs`` (each option's
+    abstract state), ``options`` (the learners), ``siblings`` (which other groundings could
+    have run) and ``sources`` (what each step teaches the learners). ``episode`` runs the
+    training episode's plan as the greedy policy runs an evaluation episode's.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        domain: Domain,
+        goal: str,
+        slots: int,
+        image_shape: tuple[int, int, int],
+    ) -> None:
+        self.config = config
+        self.domain = domain
+        self.goal = goal
+        self.latents = latents_for(
+            make_grounder(config, domain, image_shape), config.grounding_every
+        )
+        self.inputs = AbstractionInputs(domain, slots, self.latents.grounder, config.argument_marks)
+        self.options = OptionLearners(config, self.inputs, image_shape)
+        self._rules = HindsightRules(domain, slots)
+        self.siblings, self.sources = experience_parts(config, domain, self.options, self._rules)
+        self._parts: tuple[Part, ...] = (self.latents, self.siblings, *self.sources)
+        self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
+        self._acted: _Acted | None = None
+
+    @property
+    def grounder(self) -> LatentGrounder | None:
+        return self.latents.grounder
+
+    @property
+    def learners(self) -> dict[str, Learner]:
+        """The learners made so far, by lifted option."""
+        return self.options.learners
+
+    @property
+    def untrained(self) -> set[str]:
+        """Lifted options that started without networks although others were given."""
+        return self.options.untrained
+
+    @property
+    def loss_names(self) -> tuple[str, ...]:
+        names = tuple(o.split("/")[0] for o in self.domain.options)
+        return (*names, *self.latents.loss_names)
+
+    def new_executor(self) -> OptionExecutor:
+        return OptionExecutor(
+            self.domain, self.goal, self.config.subgoal_reward, self.config.option_step_limit
+        )
+
+    def learner(self, option: Option) -> Learner:
+        """The learner of ``option``'s lifted option, made on first use."""
+        return self.options.learner(option)
+
+    def abstract_state(
+        self, option: Option, obs: Observation, latent: Vector | None = None
+    ) -> tuple[Image | None, Vector]:
+        """``option``'s view of an observation: the image if its closure has latent
+        literals, and the vector: its entries of the latent vector ``latent`` (None: the
+        grounding network's reading of the image), then the structured entries its closure
+        selects."""
+        latent = self.latents.read(obs) if latent is None else latent
+        return self.options.abstract_state(option, obs, latent)
+
+    def hindsight_rule(self, option: Option) -> HindsightRule | None:
+        """Where ``option``'s subgoal can be relabelled in hindsight (hdreprel.hindsight),
+        or None."""
+        return self._rules(option)
+
+    # --- the training episode ------------------------------------------------------------
+
+    @property
+    def executor(self) -> OptionExecutor:
+        """The executor of the training episode."""
+        return self.episode.executor
+
+    @property
+    def replans(self) -> int | None:
+        return self.executor.replans
+
+    @property
+    def gave_up(self) -> bool:
+        return self.episode.gave_up
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        self.episode.reset(obs, info)
+        for part in self._parts:
+            part.reset(obs, info)
+
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
+        dqn, image, vector = self.input_with(self.executor, obs, self.latents.read_counted(obs))
+        option = self.executor.current
+        assert option is not None
+        # the transition observe() completes holds the true latent values
+        stored = self.inputs.select(option, obs["objects"], self.latents.truth)
+        self._acted = _Acted(option, image, stored)
+        return dqn.act(image, vector, epsilon, rng, mask)
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.episode.policy_input(obs)
+
+    def input_with(
+        self, executor: OptionExecutor, obs: Observation, latent: Vector | None = None
+    ) -> tuple[DoubleDQN, Image | None, Vector]:
+        """The learner of ``executor``'s running option and that option's view of ``obs``
+        (``latent``: see ``abstract_state``)."""
+        option = executor.current
+        if option is None:
+            raise RuntimeError("no option is running: the episode should have ended")
+        image, vector = self.abstract_state(option, obs, latent)
+        return self.learner(option).dqn, image, vector
+
+    def observe(self, step: Step) -> None:
+        """Move the executor on, and hand the running option's step to each experience
+        source."""
+        assert self._acted is not None, "observe() follows act()"
+        acted, self._acted = self._acted, None
+        option, facts = acted.option, step.info["facts"]
+        latent, next_latent = self.latents.observe(step)
+        siblings = self.siblings.step(option, facts)
+        outcome = self.executor.step(
+            facts, step.reward, step.terminated, step.truncated, siblings.status(option)
+        )
+        before = OptionView(acted.image, acted.vector, latent)
+        next_image, next_vector = self.options.abstract_state(option, step.next_obs, next_latent)
+        after = OptionView(next_image, next_vector, next_latent)
+        ends = outcome.end is not OptionEnd.RUNNING or self.executor.current is None
+        transition = OptionTransition(step, option, outcome, ends, before, after, siblings)
+        for source in self.sources:
+            source.add(transition)
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        """A training phase: each option's learner does its share of the updates, then the
+        grounding network its own."""
+        losses = self.options.train(rng)
+        return {**losses, **self.latents.train(rng)}
+
+    def greedy(self) -> GreedyHDRePReL:
+        return GreedyHDRePReL(self)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resume needs; each part saves its own entries."""
+        state: dict[str, Any] = {
+            **self.options.state_dict(),
+            "executor": self.executor.state_dict(),
+        }
+        for part in self._parts:
+            entries = part.state_dict()
+            clash = entries.keys() & state.keys()
+            assert not clash, f"two parts save {sorted(clash)}"
+            state.update(entries)
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore the learners, the executor and each part of a checkpoint."""
+        self.options.load_state_dict(state)
+        for part in self._parts:
+            part.load_state_dict(state)
+        self.executor.load_state_dict(state["executor"])
+
+    def network_states(self) -> dict[str, dict[str, Any]]:
+        """The networks alone, by lifted option (and the grounding network): what a transfer
+        (+T) takes along."""
+        return {**self.options.network_states(), **self.latents.network_states()}
+
+    def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
+        """Start each lifted option's network from ``networks`` (fresh buffers)."""
+        rest = dict(networks)
+        self.latents.load_network(rest.pop(GROUNDING, None))
+        self.options.transfer_from(rest)
+
+
+class GreedyHDRePReL(GreedyPolicy):
+    """The HDRePReL policy for evaluation: shares the networks, has its own executor."""
+
+    def __init__(self, agent: HDRePReLAgent) -> None:
+        self.agent = agent
+        self.executor = agent.new_executor()
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        self.executor.reset(info["facts"])
+
+    @property
+    def gave_up(self) -> bool:
+        return self.executor.current is None
+
+    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+        return self.agent.input_with(self.executor, obs)
+
+    def observe(self, step: Step) -> None:
+        self.executor.step(step.info["facts"], step.reward, step.terminated, step.truncated)

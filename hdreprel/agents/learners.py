@@ -1,0 +1,199 @@
+"""The learners: a double DQN with its replay buffer and its share of the update budget, and
+HDRePReL's pool of them, one per lifted option."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from hdreprel.agents.controller import Image, Observation, Vector
+from hdreprel.config import TrainConfig
+from hdreprel.dqn import DoubleDQN, DQNConfig, Mask, masked_argmax
+from hdreprel.merge import AbstractionInputs
+from hdreprel.prolog import Option
+from hdreprel.replay import ReplayBuffer
+
+
+def dqn_config(config: TrainConfig) -> DQNConfig:
+    """The learner hyperparameters of a run."""
+    return DQNConfig(
+        lr=config.lr,
+        gamma=config.gamma,
+        batch_size=config.batch_size,
+        hidden=config.hidden,
+        channels=config.channels,
+        huber_delta=config.huber_delta,
+        target_tau=config.target_tau,
+        grad_clip=config.grad_clip,
+        update_dtype=config.update_dtype,
+    )
+
+
+def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
+    """The online network's action values ``(B, actions)`` of one learner for a batch of
+    inputs (one forward pass)."""
+    with torch.inference_mode():
+        image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
+        q: torch.Tensor = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
+    return q
+
+
+def greedy_actions(
+    dqn: DoubleDQN,
+    images: list[Image | None],
+    vectors: list[Vector],
+    masks: list[Mask | None] | None = None,
+) -> npt.NDArray[np.int64]:
+    """The greedy actions of one learner for a batch of inputs (one forward pass), each
+    among the actions its mask allows (see ``masked_argmax``)."""
+    return masked_argmax(q_values(dqn, images, vectors), masks)
+
+
+@dataclass
+class Learner:
+    """One double DQN with its replay buffer, its n-step window, and its share of the update
+    budget."""
+
+    dqn: DoubleDQN
+    buffer: ReplayBuffer
+    uses_image: bool
+    n_step: int = 1
+    new_transitions: int = 0
+    update_credit: float = 0.0
+    window: list[tuple[Image | None, Vector, int, float]] = field(default_factory=list)
+
+    def store(
+        self,
+        image: Image | None,
+        vector: Vector,
+        action: int,
+        reward: float,
+        next_image: Image | None,
+        next_vector: Vector,
+        terminal: bool,
+        ends: bool,
+    ) -> None:
+        """Add one step of this learner's trajectory. Steps become n-step transitions (reward
+        the discounted sum over up to n steps, bootstrapped by gamma**k): a full window
+        yields its oldest step; a trajectory that ends (``terminal``, or cut off: ``ends``)
+        yields all of them. Only these count towards the update budget; other experience
+        goes straight to ``buffer``."""
+        self.window.append((image, vector, action, reward))
+        gamma = self.dqn.config.gamma
+        if terminal or ends:
+            while self.window:
+                self._emit(gamma, next_image, next_vector, terminal)
+        elif len(self.window) == self.n_step:
+            self._emit(gamma, next_image, next_vector, False)
+
+    def _emit(
+        self, gamma: float, next_image: Image | None, next_vector: Vector, terminal: bool
+    ) -> None:
+        image, vector, action, _ = self.window[0]
+        ret = sum(gamma**i * r for i, (_, _, _, r) in enumerate(self.window))
+        self.buffer.add(
+            image, vector, action, ret, next_image, next_vector, terminal, steps=len(self.window)
+        )
+        self.window.pop(0)
+        self.new_transitions += 1
+
+    def train(self, config: TrainConfig, rng: np.random.Generator) -> list[float]:
+        self.update_credit += config.updates_per_step * self.new_transitions
+        self.new_transitions = 0
+        if len(self.buffer) < config.batch_size:
+            return []
+        n = int(self.update_credit)
+        self.update_credit -= n
+        bound = self.buffer.return_bound() if config.bound_targets else None
+        return [
+            self.dqn.update(self.buffer.sample(config.batch_size, rng), bound) for _ in range(n)
+        ]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "dqn": self.dqn.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "new_transitions": self.new_transitions,
+            "update_credit": self.update_credit,
+            "window": list(self.window),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.dqn.load_state_dict(state["dqn"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.new_transitions = int(state["new_transitions"])
+        self.update_credit = float(state["update_credit"])
+        self.window = list(state["window"])
+
+
+@dataclass
+class OptionLearners:
+    """One learner per lifted option, made when one of its groundings first needs it (its
+    input shape comes from the closure and the observation declaration: ``inputs``)."""
+
+    config: TrainConfig
+    inputs: AbstractionInputs
+    image_shape: tuple[int, int, int]
+    learners: dict[str, Learner] = field(default_factory=dict)
+    groundings: dict[str, Option] = field(default_factory=dict)
+    """the option each learner was first made for"""
+    untrained: set[str] = field(default_factory=set)
+    """Lifted options that started without networks although others were given (a
+    checkpoint from a run in which they never ran)."""
+    _transfer: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def learner(self, option: Option) -> Learner:
+        """The learner of ``option``'s lifted option."""
+        lifted = option.lifted
+        if lifted not in self.learners:
+            spec = self.inputs.spec(option)
+            image = self.image_shape if spec.uses_image else None
+            dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim)
+            if lifted in self._transfer:
+                dqn.load_networks_from(self._transfer[lifted])
+            elif self._transfer:
+                self.untrained.add(lifted)
+            buffer = ReplayBuffer(self.config.buffer_size, image, spec.vector_dim)
+            self.learners[lifted] = Learner(dqn, buffer, spec.uses_image, self.config.n_step)
+            self.groundings[lifted] = option
+        return self.learners[lifted]
+
+    def abstract_state(
+        self, option: Option, obs: Observation, latent: Vector
+    ) -> tuple[Image | None, Vector]:
+        """``option``'s view of an observation whose latent vector is ``latent``: the image if
+        its closure has latent literals, and its vector (``AbstractionInputs.select``)."""
+        image = obs["image"] if self.learner(option).uses_image else None
+        return image, self.inputs.select(option, obs["objects"], latent)
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        """Each learner's share of the updates, by lifted option name."""
+        return {
+            lifted.split("/")[0]: learner.train(self.config, rng)
+            for lifted, learner in sorted(self.learners.items())
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "learners": {k: v.state_dict() for k, v in self.learners.items()},
+            "groundings": {k: (o.name, o.args) for k, o in self.groundings.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for lifted, learner_state in state["learners"].items():
+            name, args = state["groundings"][lifted]
+            self.learner(Option(name, tuple(args))).load_state_dict(learner_state)
+
+    def network_states(self) -> dict[str, dict[str, Any]]:
+        return {k: v.dqn.network_state() for k, v in self.learners.items()}
+
+    def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
+        """Start each lifted option's network from ``networks`` (fresh buffers)."""
+        self._transfer = networks
+        for lifted, learner in self.learners.items():
+            if lifted in self._transfer:
+                learner.dqn.load_networks_from(self._transfer[lifted])
