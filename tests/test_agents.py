@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from hdreprel.agents import HDRePReLAgent, Learner, Step
-from hdreprel.agents.experience import HindsightSubgoals
+from hdreprel.agents.experience import (
+    ApplicableGroundings,
+    HindsightSubgoals,
+    OtherGroundings,
+    RunningGroundingOnly,
+    RunningOption,
+)
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, DQNConfig
 from hdreprel.prolog import Option
@@ -92,6 +98,36 @@ def test_update_budget_follows_new_transitions() -> None:
     for t in range(2):
         push(lrn, t, 0.0)
     assert len(lrn.train(config, rng)) == 1
+
+
+@pytest.mark.parametrize(
+    "switches, siblings, sources, saved",
+    [
+        (
+            {},
+            ApplicableGroundings,
+            [RunningOption, HindsightSubgoals, OtherGroundings],
+            {"statuses", "hindsight", "facts", "reach_rewards"},
+        ),
+        (
+            {"all_groundings": False, "hindsight": 0},
+            RunningGroundingOnly,
+            [RunningOption],
+            set(),
+        ),
+    ],
+)
+def test_the_switches_choose_the_parts(
+    switches: dict[str, Any], siblings: type, sources: list[type], saved: set[str]
+) -> None:
+    """A switch is a part built once: its source, and its entries in the checkpoint."""
+    agent, env = hdreprel_agent(TrainConfig(domain="craftworld", task="make_bread", **switches))
+    assert isinstance(agent.siblings, siblings)
+    assert [type(s) for s in agent.sources] == sources
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    always = {"learners", "groundings", "executor", "grounding"}
+    assert set(agent.state_dict()) == always | saved
 
 
 # The agent at (0, 0) runs go_to(axe); one step right puts it on the hammer.

@@ -7,7 +7,7 @@ import pytest
 
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DOWN, LEFT, PICK, RIGHT, UP
-from hdreprel.executor import OptionEnd, OptionExecutor
+from hdreprel.executor import OptionEnd, OptionExecutor, option_return
 from hdreprel.merge import AbstractionInputs
 from hdreprel.prolog import Domain, Option, load_domain
 
@@ -15,6 +15,15 @@ from hdreprel.prolog import Domain, Option, load_domain
 @pytest.fixture
 def taxi() -> Domain:
     return load_domain("taxi")
+
+
+def test_def_2_reward_and_terminal() -> None:
+    """R_o = R + t_R where the step reaches beta; terminal there, where the option fails and
+    at the task's end; a step cut off (step budget, truncation) is none of them."""
+    assert option_return(-1.0, True, False, False, 30.0) == (29.0, True)
+    assert option_return(-1.0, False, True, False, 30.0) == (-1.0, True)
+    assert option_return(-1.0, False, False, True, 30.0) == (-1.0, True)
+    assert option_return(-1.0, False, False, False, 30.0) == (-1.0, False)
 
 
 def test_subgoal_reward_and_next_option(taxi: Domain) -> None:
