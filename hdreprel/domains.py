@@ -36,6 +36,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from hdreprel.errors import FileKeyError
 from hdreprel.paths import domains_dir
 
 if sys.version_info >= (3, 11):
@@ -51,12 +52,8 @@ _ENV_ID = re.compile(r"([\w:.-]+/)?[\w:.-]+-v\d+")
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
 
-class DeclarationError(ValueError):
+class DeclarationError(FileKeyError):
     """A domain's environment declaration that cannot be used: names the file and the key."""
-
-    def __init__(self, file: Path, key: str, message: str) -> None:
-        self.file, self.key = file, key
-        super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
 
 
 @dataclass(frozen=True)

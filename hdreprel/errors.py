@@ -5,6 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 
+class FileKeyError(ValueError):
+    """A file (a grid, a domain declaration) that cannot be used: names the file and the key
+    at fault."""
+
+    def __init__(self, file: Path, key: str, message: str) -> None:
+        self.file, self.key = file, key
+        super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint or run folder that cannot be used."""
 

@@ -45,6 +45,7 @@ from typing import Any
 
 from hdreprel.config import AGENTS, FlagError, TrainConfig, table_flags, transfer_config
 from hdreprel.domains import Declaration, is_domain_path, load_declaration
+from hdreprel.errors import FileKeyError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -57,12 +58,8 @@ SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
 """Config fields a grid sets from its own keys, never through a ``train`` table."""
 
 
-class GridError(ValueError):
+class GridError(FileKeyError):
     """A grid file that cannot be run: names the file and the key at fault."""
-
-    def __init__(self, file: Path, key: str, message: str) -> None:
-        self.file, self.key = file, key
-        super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
 
 
 @dataclass(frozen=True)
