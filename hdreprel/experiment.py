@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from hdreprel.config import TrainConfig, config_arguments
-from hdreprel.grid import Grid, GridRun
+from hdreprel.grid import EPISODE_STEPS, Grid, GridRun
 from hdreprel.train import RunFolder
 
 RESULT_FILES = (
@@ -204,10 +204,12 @@ def _zero_shot(spec: RunSpec, log: TextIO) -> None:
 
 
 def _episode(spec: RunSpec, log: TextIO) -> None:
-    """The final networks' greedy episode on the first evaluation seed: its trace as text and
-    its GIF, for the report (a failure to draw it is logged, and costs the run nothing)."""
+    """The final networks' greedy episode on the first evaluation seed, its first
+    ``EPISODE_STEPS`` steps: its trace as text and its GIF, for the report (a failure to draw
+    it is logged, and costs the run nothing)."""
     folder = Path(spec.folder)
-    argv = ["explain", spec.folder, "--gif", str(folder / "episode.gif")]
+    argv = ["explain", spec.folder, "--steps", str(EPISODE_STEPS)]
+    argv += ["--gif", str(folder / "episode.gif")]
     command = [sys.executable, "-m", "hdreprel.cli", *argv]
     _note(log, " ".join(command))
     with open(folder / "episode.txt", "w") as trace:

@@ -56,6 +56,10 @@ GRID_KEYS = ("grid", "train", "tasks")
 TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")
 SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
 """Config fields a grid sets from its own keys, never through a ``train`` table."""
+EPISODE_STEPS = 200
+"""The length limit of a finished run's recorded greedy episode: a successful one is far
+shorter (taxi task 3 takes about 60 steps), and a failing baseline's full 1000 steps would make
+a 1.6 MB GIF."""
 
 
 class GridError(FileKeyError):

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from hdreprel.config import TrainConfig
-from hdreprel.grid import ZeroShot
+from hdreprel.grid import EPISODE_STEPS, ZeroShot
 
 SUCCESS = 0.95
 """The greedy success an evaluation must reach for 'steps to >= 95%'."""
@@ -541,8 +541,8 @@ def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
             "",
         ]
     if lines:
-        lines = ["", "Greedy episodes of the final networks (`hdreprel explain`), the first "
-                 "evaluation seed:", "", *lines]  # fmt: skip
+        lines = ["", "Greedy episodes of the final networks (`hdreprel explain`) on the first "
+                 f"evaluation seed, cut off after {EPISODE_STEPS} steps:", "", *lines]  # fmt: skip
     return lines
 
 
