@@ -223,6 +223,7 @@ def test_plan_and_abstraction_load_no_torch() -> None:
         "import sys\n"
         "from hdreprel.cli import main\n"
         "assert main(['plan', 'taxi', '--passengers', '3']) == 0\n"
+        "assert 'hdreprel.envs.craftworld' not in sys.modules, 'a plan of taxi made a craftworld'\n"
         "assert main(['abstraction', 'craftworld', 'go_to(axe)']) == 0\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )

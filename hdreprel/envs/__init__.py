@@ -10,14 +10,36 @@ The ids, and each domain's task presets, are declared beside its domain file
 (``domains/NAME.toml``, read by hdreprel.domains); :func:`make_task` builds a task from them.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from hdreprel.domains import TaskPreset
-from hdreprel.envs.craftworld import CraftworldEnv
-from hdreprel.envs.office import OfficeEnv
 from hdreprel.envs.presets import make_task
 from hdreprel.envs.registration import register_declaration, register_envs
-from hdreprel.envs.taxi import HybridTaxiEnv
 
-register_envs()
+if TYPE_CHECKING:
+    from hdreprel.envs.craftworld import CraftworldEnv
+    from hdreprel.envs.office import OfficeEnv
+    from hdreprel.envs.taxi import HybridTaxiEnv
+
+register_envs()  # by entry-point strings: no environment module is imported until it is made
+
+_CLASSES = {
+    "CraftworldEnv": "hdreprel.envs.craftworld",
+    "HybridTaxiEnv": "hdreprel.envs.taxi",
+    "OfficeEnv": "hdreprel.envs.office",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The environment classes, imported on first use (``hdreprel plan taxi`` needs only
+    taxi's; each module costs its start-up)."""
+    if name in _CLASSES:
+        return getattr(importlib.import_module(_CLASSES[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CraftworldEnv",
