@@ -175,6 +175,8 @@ def test_the_shipped_grids_are_valid() -> None:
     assert all(t.why for t in paper.tasks)  # every budget says why
     smoke = load_grid(ROOT / "experiments" / "smoke.toml")
     assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 8
+    office = load_grid(ROOT / "experiments" / "office.toml")
+    assert len(office.runs) == 20 and all(t.why for t in office.tasks)
 
 
 def test_an_unreachable_cluster_is_one_clear_error(
