@@ -82,12 +82,13 @@ transfer: setup
 # The paper's Figures 5 and 6: every (task, agent, seed) of GRID on Ray (a local cluster, or
 # RAY_ADDRESS's); run it again to resume. Then the report from the runs' committed results.
 GRID ?= experiments/paper.toml
-RESULTS ?= results/paper
 reproduce: setup
 	$(VENV)/bin/hdreprel experiment $(GRID) $(ARGS)
 
+# The README's results tables and docs/results.md, docs/office/results.md with their figures.
 figures: setup
-	$(VENV)/bin/hdreprel report $(RESULTS) --out docs
+	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
+	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).

@@ -167,6 +167,12 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument(
         "--out", type=Path, default=Path("docs"), help="where results.md and figures/ go (docs)"
     )
+    report.add_argument(
+        "--readme",
+        type=Path,
+        help="also write the grid's summary table into this file, between its two marker "
+        "lines (<!-- results of the grid NAME: ... -->; make figures: README.md)",
+    )
 
     evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
     evaluate.add_argument("run", type=Path, help="a run folder")
@@ -601,7 +607,7 @@ def _experiment(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from hdreprel.report import write_report
 
-    written = write_report(args.runs, args.out)
+    written = write_report(args.runs, args.out, args.readme)
     for path in written:
         print(path)
     return 0

@@ -546,8 +546,78 @@ def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
     return lines
 
 
-def write_report(root: Path, out: Path) -> list[Path]:
-    """Write results.md and the figures of the grid under ``root`` into ``out``."""
+def summary_markdown(results: Results, details: str) -> list[str]:
+    """The README's table of a grid: per task, each agent's seeds, mean steps to the first
+    evaluation >= 95% and final success, and P(HDRePReL > DQN); ``details`` is the path of
+    the full results.md."""
+    agents = results.agents
+    names = [_agent(a) for a in agents]
+    lines = [
+        "| task | seeds | "
+        + " | ".join(f"{n}: first ≥ 95% | {n}: final success" for n in names)
+        + " | P(HDRePReL > DQN) |",
+        "|---|---|" + "---|---|" * len(agents) + "---|",
+    ]
+    _, found = _comparison(results)
+    for task in results.grid["tasks"]:
+        seeds, cells = [], []
+        for agent in agents:
+            runs = results.of(task["name"], agent)
+            seeds.append(str(len(runs)))
+            if not runs:
+                cells += ["-", "-"]
+                continue
+            row = TaskRow(task["name"], agent, runs)
+            mean, censored = row.first_mean()
+            never = sum(f is None for f in row.firsts)
+            first = ("≥ " if censored else "") + _k(mean[0])
+            cells += [first + (f" ({never} never)" if never else ""), _ci(row.final())]
+        p = found.get(task["name"])
+        lines.append(
+            f"| {task['name']} | {' + '.join(seeds)} | "
+            + " | ".join(cells)
+            + f" | {_ci(p) if p else '-'} |"
+        )
+    counted = sum(len(v) for v in results.runs.values())
+    return [
+        *lines,
+        "",
+        f"{counted} of {len(results.grid['runs'])} runs of `{results.grid['file']}` counted; "
+        f"means over seeds [95% CI]; seeds given as {' + '.join(names)}. Per-seed steps, "
+        f"areas under the curve and the answers to Q1 and Q2: "
+        f"[{details}]({details}).",
+    ]
+
+
+def readme_markers(grid: str) -> tuple[str, str]:
+    """The lines between which ``hdreprel report --readme`` writes a grid's table."""
+    return (
+        f"<!-- results of the grid {grid}: written by hdreprel report, do not edit -->",
+        f"<!-- end of the results of the grid {grid} -->",
+    )
+
+
+def update_readme(path: Path, grid: str, lines: Sequence[str]) -> None:
+    """Replace what stands between ``readme_markers(grid)`` in ``path`` with ``lines``; a file
+    without both markers, in order, is a ValueError naming it and the missing line."""
+    begin, end = readme_markers(grid)
+    text = path.read_text()
+    kept = text.splitlines()
+    for marker in (begin, end):
+        if marker not in kept:
+            raise ValueError(f"{path}: no line {marker!r} to write the table of {grid} at")
+    first, last = kept.index(begin), kept.index(end)
+    if last < first:
+        raise ValueError(f"{path}: {end!r} comes before {begin!r}")
+    new = [*kept[: first + 1], *lines, *kept[last:]]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(new) + "\n")
+    tmp.replace(path)
+
+
+def write_report(root: Path, out: Path, readme: Path | None = None) -> list[Path]:
+    """Write results.md and the figures of the grid under ``root`` into ``out``, and, given
+    ``readme``, the grid's summary table into it (see update_readme)."""
     results = read_results(root)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -559,4 +629,8 @@ def write_report(root: Path, out: Path) -> list[Path]:
     episodes = copy_episodes(root, results, out)
     target.write_text(results_markdown(results) + "".join(f"{line}\n" for line in episodes))
     written.append(target)
+    if readme is not None:
+        details = os.path.relpath(target.resolve(), readme.resolve().parent)
+        update_readme(readme, results.grid["name"], summary_markdown(results, details))
+        written.append(readme)
     return written

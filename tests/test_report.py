@@ -153,3 +153,47 @@ def test_one_seed_of_either_agent_gives_no_verdict() -> None:
     assert _verdict((0.9, 0.6, 1.0), seeds=5) == "HDRePReL ahead"
     assert _verdict((0.5, 0.2, 0.8), seeds=5) == "no clear difference"
     assert _verdict((0.1, 0.0, 0.3), seeds=5) == "the baseline ahead"
+
+
+README = """# A project
+
+Some prose that stays.
+
+<!-- results of the grid grid: written by hdreprel report, do not edit -->
+an old table
+<!-- end of the results of the grid grid -->
+
+More prose that stays.
+"""
+
+
+def test_report_writes_the_summary_table_between_the_readme_markers(
+    grid_folder: Path, tmp_path: Path
+) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text(README)
+    docs = tmp_path / "docs"
+    for _ in range(2):  # a second report replaces the first table, it does not add one
+        assert main(["report", str(grid_folder), "--out", str(docs), "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith("# A project\n\nSome prose that stays.\n\n<!-- results of the grid")
+    assert text.endswith("<!-- end of the results of the grid grid -->\n\nMore prose that stays.\n")
+    assert "an old table" not in text and text.count("| t1 |") == 1
+    final = interval([1.0, 1.0, 0.9])
+    assert (
+        f"| t1 | 3 + 2 | ≥ 1.5K (1 never) | {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}] "
+        "| ≥ 2K (2 never) | 0.00 | 1.00 |" in text
+    )
+    assert "| t2 | 3 + 0 | 0K | 1.00 | - | - | - |" in text
+    assert "8 of 12 runs of `" in text and "[docs/results.md](docs/results.md)" in text
+
+
+def test_a_readme_without_the_markers_is_refused_and_left_as_it_was(
+    grid_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text("# A project\n")
+    status = main(["report", str(grid_folder), "--out", str(tmp_path), "--readme", str(readme)])
+    assert status == 2 and readme.read_text() == "# A project\n"
+    err = capsys.readouterr().err
+    assert str(readme) in err and "<!-- results of the grid grid: written by" in err
