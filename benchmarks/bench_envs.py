@@ -13,6 +13,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+from machine import machine_line
 
 from hdreprel.envs import make_task
 
@@ -50,6 +51,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
     args = parser.parse_args()
+    print(machine_line("none (no torch)"))
     print(f"{'task':<24} {'unwrapped':>12} {'make()':>12}   steps/s")
     for domain, task in _BENCHMARKS:
         made = make_task(domain, task)

@@ -10,6 +10,8 @@ import statistics
 import time
 from collections.abc import Callable
 
+from machine import machine_line
+
 from hdreprel.knowledge import Domain, load_domain
 
 
@@ -41,6 +43,7 @@ def cold_closure(domain: Domain, option: str) -> Callable[[], object]:
 
 
 def main() -> None:
+    print(machine_line("none (no torch)"))
     taxi = load_domain("taxi")
     craft = load_domain("craftworld")
     craft_facts = [

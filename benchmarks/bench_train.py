@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from machine import machine_line, update_dtypes
+
 from hdreprel import train as training
 from hdreprel.config import TrainConfig
 from hdreprel.grounding import LatentGrounder
@@ -68,6 +70,7 @@ def main() -> None:
 
     training.evaluate = untimed_evaluate  # type: ignore[assignment]
     base = TrainConfig(**overrides)  # type: ignore[arg-type]
+    print(machine_line(f"{base.update_dtype} updates ({update_dtypes()})"))
     print(
         f"training throughput, taxi task 1, {STEPS} env steps, {base.updates_per_step} "
         f"updates per step, {base.update_dtype} updates, {base.threads} torch thread(s)"

@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 import torch.nn.functional as F
+from machine import machine_line, update_dtypes
 from torch import nn
 
 from hdreprel.dqn import DoubleDQN, DQNConfig, configure_torch
@@ -139,6 +140,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=12, help="windows per figure")
     args = parser.parse_args()
     configure_torch(1)
+    print(machine_line(f"float32 and bfloat16, one column each; {update_dtypes()}"))
     print(f"torch {torch.__version__}, 1 thread, batch {_BATCH}; best / median of {args.repeats}")
     header = (
         "update/s",
