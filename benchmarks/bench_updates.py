@@ -40,6 +40,7 @@ _NETWORKS: tuple[tuple[str, ImageShape, int], ...] = (
     ("taxi", (1, 8, 8), 27),
     ("craftworld", (1, 10, 10), 48),
 )
+_ACTIONS = 6  # both environments'
 _BATCH = 128
 _SMALL_BATCH = 8
 _FILL = 10_000
@@ -78,7 +79,7 @@ class _PlainQNetwork(nn.Module):
             nn.ReLU(),
             nn.Linear(256, 256),
             nn.ReLU(),
-            nn.Linear(256, 6),
+            nn.Linear(256, _ACTIONS),
         )
 
     def forward(self, image: torch.Tensor, vector: torch.Tensor) -> torch.Tensor:
@@ -152,8 +153,10 @@ def main() -> None:
     for name, image_shape, vector_dim in _NETWORKS:
         rng = np.random.default_rng(0)
         buffer = filled_buffer(image_shape, vector_dim, rng)
-        dqn = DoubleDQN(DQNConfig(), image_shape, vector_dim, seed=0)
-        low = DoubleDQN(DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, seed=0)
+        dqn = DoubleDQN(DQNConfig(), image_shape, vector_dim, _ACTIONS, seed=0)
+        low = DoubleDQN(
+            DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, _ACTIONS, seed=0
+        )
         plain = plain_update_step(image_shape, vector_dim)
         batches = [buffer.sample(_BATCH, rng) for _ in range(_PRESAMPLED)]
         small = [buffer.sample(_SMALL_BATCH, rng) for _ in range(_PRESAMPLED)]

@@ -115,7 +115,6 @@ class DQNConfig:
     hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the MLP (paper Table I)")
     channels: tuple[int, ...] = _f((16, 32), "output channels of the conv layers")
     kernel: int = _f(4, "conv kernel size, stride 1 (paper Table I)")
-    n_actions: int = _f(6, "number of discrete actions (paper Table I)")
     update_dtype: str = _f(
         "float32",
         "dtype of the update's matrix products: float32, or bfloat16 (the Q-value head, the "
@@ -135,7 +134,6 @@ class DQNConfig:
             ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
             ("channels", len(self.channels) >= 1 and min(self.channels) >= 1, "positive sizes"),
             ("kernel", self.kernel >= 1, "at least 1"),
-            ("n_actions", self.n_actions >= 1, "at least 1"),
             ("update_dtype", self.update_dtype in UPDATE_DTYPES, f"one of {UPDATE_DTYPES}"),
         ]
         for name, ok, expected in checks:
@@ -148,6 +146,7 @@ class DQNConfig:
 class DoubleDQN:
     """An online and a target ``QNetwork``, Adam, and the double-DQN update.
 
+    ``n_actions`` is the width of the Q-value head: the environment's ``action_space.n``.
     ``seed`` None initialises the networks from torch's global generator (which the run
     seeds); an int initialises them from that seed and leaves the global generator alone.
     """
@@ -157,17 +156,19 @@ class DoubleDQN:
         config: DQNConfig,
         image_shape: ImageShape | None,
         vector_dim: int,
+        n_actions: int,
         *,
         seed: int | None = None,
     ) -> None:
         self.config = config
         self.image_shape = image_shape
         self.vector_dim = vector_dim
+        self.n_actions = n_actions
         with _seeded(seed):
             self.online = QNetwork(
                 image_shape,
                 vector_dim,
-                config.n_actions,
+                n_actions,
                 config.hidden,
                 config.channels,
                 config.kernel,
@@ -242,7 +243,7 @@ class DoubleDQN:
         ``rng`` draws only when ``epsilon`` > 0, so greedy acting consumes nothing.
         """
         if epsilon > 0.0 and rng.random() < epsilon:
-            return int(rng.integers(self.config.n_actions))
+            return int(rng.integers(self.n_actions))
         with torch.inference_mode():
             return int(masked_argmax(self._q_one(image, vector)[None], [mask])[0])
 
@@ -385,13 +386,14 @@ class DoubleDQN:
 
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue bit-exactly: both networks, the optimizer
-        state, the update counter (and the config, for the record)."""
+        state, the update counter (and the config and the number of actions, for the
+        record)."""
         return {
             "online": self.online.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "updates": self.updates,
-            "config": dataclasses.asdict(self.config),
+            "config": {**dataclasses.asdict(self.config), "n_actions": self.n_actions},
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:

@@ -323,7 +323,7 @@ class QNetwork(nn.Module):
         self,
         image_shape: ImageShape | None,
         vector_dim: int,
-        n_actions: int = 6,
+        n_actions: int,
         hidden: Sequence[int] = (256, 256),
         channels: Sequence[int] = (16, 32),
         kernel: int = 4,

@@ -101,18 +101,20 @@ def make_env(config: TrainConfig, **overrides: Any) -> gymnasium.Env[Any, Any]:
 
 
 def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
-    """The agent a config asks for, shaped for ``env``'s observations."""
+    """The agent a config asks for, shaped for ``env``'s observations and actions."""
     space = env.observation_space
     assert isinstance(space, gymnasium.spaces.Dict)
     image_space, vector_space = space["image"], space["objects"]
     assert image_space.shape is not None and vector_space.shape is not None
     image_shape = tuple(image_space.shape)
     vector_dim = int(vector_space.shape[0])
+    assert isinstance(env.action_space, gymnasium.spaces.Discrete)
+    n_actions = int(env.action_space.n)
     if config.agent == "dqn":
         grounder = None
         if config.ground_latents:  # the baseline reads the domain file for this alone
             grounder = make_grounder(config, load_domain(config.domain), image_shape)  # type: ignore[arg-type]
-        return DQNAgent(config, image_shape, vector_dim, grounder)  # type: ignore[arg-type]
+        return DQNAgent(config, image_shape, vector_dim, n_actions, grounder)  # type: ignore[arg-type]
     domain = load_domain(config.domain)
     declaration = load_declaration(config.domain)
     goal = declaration.task(config.task).goal
@@ -123,7 +125,7 @@ def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
             f"{goal!r} is not a task of {domain.file} (its tasks: {', '.join(domain.tasks)})",
         )
     slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
-    return HDRePReLAgent(config, domain, goal, slots, image_shape)  # type: ignore[arg-type]
+    return HDRePReLAgent(config, domain, goal, slots, image_shape, n_actions)  # type: ignore[arg-type]
 
 
 def seed_everything(seed: int) -> np.random.Generator:

@@ -32,7 +32,7 @@ def hdreprel_agent(config: TrainConfig) -> tuple[HDRePReLAgent, Any]:
 
 
 def learner(n_step: int) -> Learner:
-    dqn = DoubleDQN(DQNConfig(gamma=0.5, hidden=(8,)), None, 1, seed=0)
+    dqn = DoubleDQN(DQNConfig(gamma=0.5, hidden=(8,)), None, 1, 6, seed=0)
     return Learner(dqn, ReplayBuffer(1000, None, 1), False, n_step)
 
 

@@ -19,6 +19,7 @@ from hdreprel.replay import Batch, ReplayBuffer
 
 TAXI_IMAGE = (1, 8, 8)
 CRAFT_IMAGE = (1, 10, 10)
+N_ACTIONS = 6  # taxi's and Craftworld's
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -109,17 +110,17 @@ def test_encoder_passes_gradcheck() -> None:
 
 
 def test_qnetwork_shapes_with_and_without_each_input() -> None:
-    both = QNetwork(TAXI_IMAGE, 27)
+    both = QNetwork(TAXI_IMAGE, 27, N_ACTIONS)
     assert both(torch.rand(4, *TAXI_IMAGE), torch.rand(4, 27)).shape == (4, 6)
     image_only = QNetwork(CRAFT_IMAGE, 0, n_actions=5)
     assert image_only(torch.rand(3, *CRAFT_IMAGE), torch.zeros(3, 0)).shape == (3, 5)
-    vector_only = QNetwork(None, 9, hidden=(32,))
+    vector_only = QNetwork(None, 9, N_ACTIONS, hidden=(32,))
     assert vector_only.encoder is None
     assert vector_only(None, torch.rand(2, 9)).shape == (2, 6)
     with pytest.raises(ValueError, match="reads an image"):
         both(None, torch.rand(4, 27))
     with pytest.raises(ValueError, match="image, a vector, or both"):
-        QNetwork(None, 0)
+        QNetwork(None, 0, N_ACTIONS)
 
 
 # --- replay buffer --------------------------------------------------------------------------
@@ -287,12 +288,12 @@ def test_same_seed_gives_identical_parameters_after_updates() -> None:
     batches = _random_batches(20, TAXI_IMAGE, 10)
     runs = []
     for _ in range(2):
-        dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, seed=3)
+        dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, N_ACTIONS, seed=3)
         losses = [dqn.update(batch) for batch in batches]
         runs.append((losses, _parameters(dqn)))
     assert runs[0][0] == runs[1][0]
     assert all(torch.equal(a, b) for a, b in zip(runs[0][1], runs[1][1], strict=True))
-    other = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, seed=4)
+    other = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, N_ACTIONS, seed=4)
     assert not torch.equal(_parameters(other)[0], runs[0][1][0])
 
 
@@ -300,7 +301,7 @@ def test_seeded_construction_leaves_the_global_generator_alone() -> None:
     torch.manual_seed(11)
     expected = torch.rand(3)
     torch.manual_seed(11)
-    DoubleDQN(DQNConfig(), None, 4, seed=0)
+    DoubleDQN(DQNConfig(), None, 4, N_ACTIONS, seed=0)
     assert torch.equal(torch.rand(3), expected)
 
 
@@ -315,10 +316,10 @@ def _through_a_file(state: dict[str, Any]) -> dict[str, Any]:
 
 def test_checkpoint_round_trip_gives_same_q_values_and_same_next_update() -> None:
     batches = _random_batches(6, CRAFT_IMAGE, 8)
-    dqn = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=0)
+    dqn = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, N_ACTIONS, seed=0)
     for batch in batches[:5]:
         dqn.update(batch)
-    resumed = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, seed=99)
+    resumed = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, N_ACTIONS, seed=99)
     resumed.load_state_dict(_through_a_file(dqn.state_dict()))
     assert resumed.updates == 5
     image = np.full(CRAFT_IMAGE, 0.5, dtype=np.float32)
@@ -336,7 +337,7 @@ def test_optimizer_state_stays_a_plain_adam_state() -> None:
     """The update calls Adam's fused kernel itself; a checkpoint's optimizer state must still
     load into, and step on, a plain torch.optim.Adam exactly as DoubleDQN steps it."""
     batches = _random_batches(4, TAXI_IMAGE, 5)
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
     for batch in batches[:3]:
         dqn.update(batch)
     params = [p.detach().clone().requires_grad_() for p in dqn.online.parameters()]
@@ -352,10 +353,10 @@ def test_optimizer_state_stays_a_plain_adam_state() -> None:
 
 
 def test_load_networks_from_transfers_networks_with_a_fresh_optimizer() -> None:
-    source = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=0)
+    source = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
     for batch in _random_batches(3, TAXI_IMAGE, 5):
         source.update(batch)
-    learner = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, seed=1)
+    learner = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=1)
     learner.load_networks_from(source.network_state())
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.ones(5, dtype=np.float32)
@@ -370,13 +371,13 @@ def _first_weight(network: QNetwork) -> torch.Tensor:
 
 def test_target_network_steps() -> None:
     batches = _random_batches(3, None, 4)
-    hard = DoubleDQN(DQNConfig(target_tau=1.0, target_update_every=2), None, 4, seed=0)
+    hard = DoubleDQN(DQNConfig(target_tau=1.0, target_update_every=2), None, 4, N_ACTIONS, seed=0)
     hard.update(batches[0])
     assert not torch.equal(_first_weight(hard.target), _first_weight(hard.online))
     hard.update(batches[1])
     assert torch.equal(_first_weight(hard.target), _first_weight(hard.online))
 
-    polyak = DoubleDQN(DQNConfig(target_tau=0.25), None, 4, seed=0)
+    polyak = DoubleDQN(DQNConfig(target_tau=0.25), None, 4, N_ACTIONS, seed=0)
     before = _first_weight(polyak.target)
     polyak.update(batches[2])
     expected = before + 0.25 * (_first_weight(polyak.online) - before)
@@ -385,7 +386,7 @@ def test_target_network_steps() -> None:
 
 def test_every_target_parameter_takes_the_polyak_step() -> None:
     """The target steps as one flat tensor: each of its parameters moves, none is left out."""
-    dqn = DoubleDQN(DQNConfig(target_tau=0.25), TAXI_IMAGE, 4, seed=0)
+    dqn = DoubleDQN(DQNConfig(target_tau=0.25), TAXI_IMAGE, 4, N_ACTIONS, seed=0)
     before = [p.clone() for p in dqn.target.parameters()]
     dqn.update(_random_batches(1, TAXI_IMAGE, 4)[0])
     for b, t, o in zip(before, dqn.target.parameters(), dqn.online.parameters(), strict=True):
@@ -411,7 +412,7 @@ def test_bfloat16_layers_compute_what_linear_and_relu_compute(
 
 
 def test_act_is_epsilon_greedy_and_greedy_draws_nothing() -> None:
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, seed=0)
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
     rng = np.random.default_rng(0)
@@ -429,7 +430,7 @@ def test_greedy_actions_keep_to_the_mask() -> None:
     # the best allowed; no mask, or one that allows nothing: the plain argmax
     assert masked_argmax(q, masks).tolist() == [1, 0, 0, 2]
     assert masked_argmax(q).tolist() == [0, 0, 0, 0]
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, seed=0)
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
     order = np.argsort(-dqn.q_values(image, vector))
@@ -458,7 +459,7 @@ def test_learns_a_two_state_chain_through_bootstrapping(dtype: str) -> None:
         else:
             buffer.add(None, states[0], action, 0.1, None, states[0], True)
         buffer.add(None, states[1], action, 1.0 if action == 1 else 0.0, None, states[1], True)
-    dqn = DoubleDQN(DQNConfig(hidden=(64, 64), update_dtype=dtype), None, 2, seed=0)
+    dqn = DoubleDQN(DQNConfig(hidden=(64, 64), update_dtype=dtype), None, 2, N_ACTIONS, seed=0)
     _learn_greedy_policy(dqn, buffer, 600)
     rng = np.random.default_rng(0)
     assert dqn.act(None, states[0], 0.0, rng) == 0
@@ -479,7 +480,7 @@ def test_learns_an_image_bandit(dtype: str) -> None:
         for action in range(6):
             reward = 1.0 if action == paying else 0.0
             buffer.add(images[context], empty, action, reward, images[context], empty, True)
-    dqn = DoubleDQN(DQNConfig(update_dtype=dtype), TAXI_IMAGE, 0, seed=0)
+    dqn = DoubleDQN(DQNConfig(update_dtype=dtype), TAXI_IMAGE, 0, N_ACTIONS, seed=0)
     _learn_greedy_policy(dqn, buffer, 300)
     rng = np.random.default_rng(0)
     assert dqn.act(images[0], empty, 0.0, rng) == 2
@@ -502,7 +503,6 @@ def test_learns_an_image_bandit(dtype: str) -> None:
         ("hidden", (256, 0)),
         ("channels", ()),
         ("kernel", 0),
-        ("n_actions", 0),
     ],
 )
 def test_config_rejects_out_of_range_values(field: str, value: Any) -> None:
@@ -515,8 +515,22 @@ def test_config_rejects_out_of_range_values(field: str, value: Any) -> None:
 def test_config_defaults_are_the_papers() -> None:
     config = DQNConfig()
     assert (config.lr, config.gamma, config.batch_size) == (3e-3, 0.99, 128)
-    assert (config.hidden, config.kernel, config.n_actions) == ((256, 256), 4, 6)
+    assert (config.hidden, config.kernel) == ((256, 256), 4)
     assert DQNConfig(grad_clip=None).grad_clip is None
+
+
+@pytest.mark.parametrize("n_actions", [1, 4, 9])
+def test_the_q_value_head_has_one_output_per_action(n_actions: int) -> None:
+    """The number of actions is the learner's argument (the environment's), not a setting."""
+    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, n_actions, seed=0)
+    image = np.zeros(TAXI_IMAGE, dtype=np.float32)
+    vector = np.zeros(3, dtype=np.float32)
+    assert dqn.q_values(image, vector).shape == (n_actions,)
+    assert dqn.target.linears[-1].out_features == n_actions
+    rng = np.random.default_rng(0)
+    assert {dqn.act(image, vector, 1.0, rng) for _ in range(100)} == set(range(n_actions))
+    with pytest.raises(ValueError, match="n_actions must be at least 1"):
+        DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, 0)
 
 
 # --- the hand-written update against autograd ------------------------------------------------
@@ -588,7 +602,7 @@ def test_update_is_the_autograd_update(
     batches = _random_batches(4, image_shape, vector_dim)
     n_step = torch.tensor([1.0, 3.0]).repeat(16)  # n-step transitions discount by gamma**3
     batches = [dataclasses.replace(b, steps=n_step) for b in batches]
-    dqn = DoubleDQN(config, image_shape, vector_dim, seed=0)
+    dqn = DoubleDQN(config, image_shape, vector_dim, N_ACTIONS, seed=0)
     reference = _AutogradUpdate(dqn)
     for i, batch in enumerate(batches):
         assert dqn.update(batch) == pytest.approx(reference.update(batch), rel=1e-5)
@@ -632,7 +646,7 @@ def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(
     layer's, a sum that mostly cancels, is the least precise: about 12% here); the
     parameters, Adam and the Q-value head stay float32."""
     batches = _random_batches(3, image_shape, vector_dim)
-    dqn = DoubleDQN(config, image_shape, vector_dim, seed=0)
+    dqn = DoubleDQN(config, image_shape, vector_dim, N_ACTIONS, seed=0)
     for batch in batches:
         reference = _AutogradUpdate(dqn)  # float32, from where this learner stands
         assert dqn.update(batch) == pytest.approx(reference.update(batch), rel=3e-2)
@@ -646,7 +660,7 @@ def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(
     # a checkpoint holds float32 networks, and a restored learner updates as the original
     state = dqn.state_dict()
     assert all(v.dtype == torch.float32 for v in state["online"].values())
-    twin = DoubleDQN(config, image_shape, vector_dim, seed=1)
+    twin = DoubleDQN(config, image_shape, vector_dim, N_ACTIONS, seed=1)
     twin.load_state_dict(_through_a_file(state))
     assert twin.update(batches[0]) == dqn.update(batches[0])
     for a, b in zip(twin.online.parameters(), dqn.online.parameters(), strict=True):
@@ -672,7 +686,7 @@ def test_return_bound_is_the_largest_terminal_reward_while_costs_stay_costs() ->
 
 def test_bounded_targets_are_clipped() -> None:
     """A target above the bound trains as the bound itself."""
-    dqn = DoubleDQN(DQNConfig(hidden=(8,)), None, 1, seed=0)
+    dqn = DoubleDQN(DQNConfig(hidden=(8,)), None, 1, N_ACTIONS, seed=0)
     twin = copy.deepcopy(dqn)
     v = torch.zeros(4, 1)
 

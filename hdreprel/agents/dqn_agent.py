@@ -58,12 +58,13 @@ class DQNAgent(GreedyDQN):
         config: TrainConfig,
         image_shape: tuple[int, int, int],
         vector_dim: int,
+        n_actions: int,
         grounder: LatentGrounder | None = None,
     ) -> None:
         self.config = config
         latents = latents_for(grounder, config.grounding_every)
         dim = vector_dim + latents.dim
-        dqn = DoubleDQN(dqn_config(config), image_shape, dim)
+        dqn = DoubleDQN(dqn_config(config), image_shape, dim, n_actions)
         super().__init__(dqn, latents)
         self.learner = Learner(
             dqn, ReplayBuffer(config.buffer_size, image_shape, dim), True, config.n_step

@@ -54,6 +54,7 @@ class HDRePReLAgent:
         goal: str,
         slots: int,
         image_shape: tuple[int, int, int],
+        n_actions: int,
     ) -> None:
         self.config = config
         self.domain = domain
@@ -62,7 +63,7 @@ class HDRePReLAgent:
             make_grounder(config, domain, image_shape), config.grounding_every
         )
         self.inputs = AbstractionInputs(domain, slots, self.latents.grounder, config.argument_marks)
-        self.options = OptionLearners(config, self.inputs, image_shape)
+        self.options = OptionLearners(config, self.inputs, image_shape, n_actions)
         self._rules = HindsightRules(domain, slots)
         self.siblings, self.sources = experience_parts(config, domain, self.options, self._rules)
         self._parts: tuple[Part, ...] = (self.latents, self.siblings, *self.sources)

@@ -133,11 +133,13 @@ class Learner:
 @dataclass
 class OptionLearners:
     """One learner per lifted option, made when one of its groundings first needs it (its
-    input shape comes from the closure and the observation declaration: ``inputs``)."""
+    input shape comes from the closure and the observation declaration: ``inputs``; its
+    output, one Q-value per action, from the environment: ``n_actions``)."""
 
     config: TrainConfig
     inputs: AbstractionInputs
     image_shape: tuple[int, int, int]
+    n_actions: int
     learners: dict[str, Learner] = field(default_factory=dict)
     groundings: dict[str, Option] = field(default_factory=dict)
     """the option each learner was first made for"""
@@ -152,7 +154,7 @@ class OptionLearners:
         if lifted not in self.learners:
             spec = self.inputs.spec(option)
             image = self.image_shape if spec.uses_image else None
-            dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim)
+            dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim, self.n_actions)
             if lifted in self._transfer:
                 dqn.load_networks_from(self._transfer[lifted])
             elif self._transfer:
