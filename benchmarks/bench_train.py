@@ -67,16 +67,16 @@ def main() -> None:
             prolog_seconds[0], read_seconds[0] = before
 
     training.evaluate = untimed_evaluate  # type: ignore[assignment]
-    base = TrainConfig(**overrides)  # type: ignore[arg-type]
+    base = TrainConfig.of(**overrides)
     print(
-        f"training throughput, taxi task 1, {STEPS} env steps, {base.updates_per_step} "
-        f"updates per step, {base.update_dtype} updates, {base.threads} torch thread(s)"
+        f"training throughput, taxi task 1, {STEPS} env steps, {base.run.updates_per_step} "
+        f"updates per step, {base.learner.update_dtype} updates, {base.run.threads} torch thread(s)"
     )
     for agent in ("hdreprel", "dqn"):
         prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = 0.0
-        config = TrainConfig(
+        config = TrainConfig.of(
             agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5, **overrides
-        )  # type: ignore[arg-type]
+        )
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / agent
             t0 = time.perf_counter()

@@ -32,7 +32,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hdreprel.dqn import DoubleDQN, DQNConfig, configure_torch
+from hdreprel.config import DQNConfig
+from hdreprel.dqn import DoubleDQN, configure_torch
 from hdreprel.nets import ImageShape
 from hdreprel.replay import Batch, ReplayBuffer
 
@@ -153,7 +154,9 @@ def main() -> None:
     for name, image_shape, vector_dim in _NETWORKS:
         rng = np.random.default_rng(0)
         buffer = filled_buffer(image_shape, vector_dim, rng)
-        dqn = DoubleDQN(DQNConfig(), image_shape, vector_dim, _ACTIONS, seed=0)
+        dqn = DoubleDQN(
+            DQNConfig(update_dtype="float32"), image_shape, vector_dim, _ACTIONS, seed=0
+        )
         low = DoubleDQN(
             DQNConfig(update_dtype="bfloat16"), image_shape, vector_dim, _ACTIONS, seed=0
         )

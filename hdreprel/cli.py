@@ -40,6 +40,7 @@ from hdreprel.config import (
     TrainConfig,
     add_config_arguments,
     config_from_arguments,
+    flag_names,
     transfer_config,
 )
 from hdreprel.domains import DeclarationError, Resize, load_declaration
@@ -427,13 +428,7 @@ def _train(args: argparse.Namespace) -> int:
         folder = RunFolder(args.out)
         if not folder.config_file.exists():
             raise CheckpointError(f"--resume: {args.out} holds no run (no config.json)")
-        given = {
-            k
-            for k in vars(args)
-            if k in TrainConfig.__dataclass_fields__
-            and getattr(args, k) is not None
-            and k != "steps"
-        }
+        given = {k for k in flag_names() if k != "steps" and getattr(args, k) is not None}
         if given:
             raise ValueError(
                 f"--resume keeps the run's config; only --steps may be given, "
@@ -446,7 +441,7 @@ def _train(args: argparse.Namespace) -> int:
         config = config_from_arguments(args)
         source = None if args.transfer is None else args.transfer / "config.json"
         if source is not None and source.exists():  # else train() says there is no run
-            given = {k for k in TrainConfig.__dataclass_fields__ if getattr(args, k) is not None}
+            given = {k for k in flag_names() if getattr(args, k) is not None}
             config = transfer_config(config, TrainConfig.load(source), given)
     result = train(
         config, args.out, resume=args.resume, transfer=args.transfer, progress=not args.quiet
@@ -479,7 +474,7 @@ def _eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
     resize = _resize(args)
     config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, resize)
-    mask_noops = config.mask_noops if args.mask_noops is None else args.mask_noops
+    mask_noops = config.agent.mask_noops if args.mask_noops is None else args.mask_noops
     result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
     for lifted in sorted(getattr(agent, "untrained", ())):
         print(
@@ -489,10 +484,10 @@ def _eval(args: argparse.Namespace) -> int:
         )
     report = {
         "run": str(args.run),
-        "domain": config.domain,
-        "task": config.task,
-        "agent": config.agent,
-        **_size_of(config.domain, resize),
+        "domain": config.run.domain,
+        "task": config.run.task,
+        "agent": config.run.agent,
+        **_size_of(config.run.domain, resize),
         "checkpoint": args.checkpoint,
         "checkpoint_step": step,
         "mask_noops": mask_noops,
@@ -501,9 +496,9 @@ def _eval(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(report)
     else:
-        extra = "".join(f", {n} {name}" for name, n in _size_of(config.domain, resize).items())
+        extra = "".join(f", {n} {name}" for name, n in _size_of(config.run.domain, resize).items())
         print(
-            f"{config.agent} on {config.domain} task {config.task}{extra}, "
+            f"{config.run.agent} on {config.run.domain} task {config.run.task}{extra}, "
             f"{args.checkpoint} networks (step {step}): "
             f"success {result.success_rate:.3f}, return {result.mean_return:.2f}, "
             f"length {result.mean_length:.1f} over {result.episodes} episodes"
@@ -546,12 +541,15 @@ def _explain(args: argparse.Namespace) -> int:
 def _probe(watched: Any, args: argparse.Namespace) -> int:
     from hdreprel.probe import probe
 
-    result = probe(watched.agent, watched.env, args.maps, args.seed, watched.config.mask_noops)
+    result = probe(
+        watched.agent, watched.env, args.maps, args.seed, watched.config.agent.mask_noops
+    )
     if args.json:
         _print_json({"run": str(args.run), "checkpoint": args.checkpoint, **result.to_json()})
         return 0
+    run = watched.config.run
     print(
-        f"{watched.config.agent} on {watched.config.domain} task {watched.config.task}, "
+        f"{run.agent} on {run.domain} task {run.task}, "
         f"{args.checkpoint} networks (step {watched.checkpoint_step}), {result.maps} fresh "
         f"maps from seed {result.seed}, the agent put on every cell it can stand on"
     )
@@ -576,7 +574,7 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ValueError(f"--num-cpus must be at least 1, not {args.num_cpus}")
     print(
         f"{grid.file}: {len(runs)} runs ({len({r.task.name for r in runs})} tasks), "
-        f"{sum(r.config.steps for r in runs):,} environment steps in all",
+        f"{sum(r.config.run.steps for r in runs):,} environment steps in all",
         file=sys.stderr,
     )
     if args.check:

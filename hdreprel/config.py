@@ -1,8 +1,20 @@
-"""The training configuration: one frozen dataclass, validated, saved with every run.
+"""The training configuration: a run's, its agent's and its learners' settings, each a frozen
+dataclass that checks its own fields, composed into the TrainConfig saved with every run.
 
-Every field has a one-line help text (its ``metadata["help"]``) that becomes ``--help`` of
-``hdreprel train``; defaults are the paper's where the paper gives a value (Table I) and our
-documented choices where it does not.
+- ``RunConfig``: which run it is and its cadence (domain, task, agent, seed, steps; when it
+  collects, trains, evaluates and checkpoints);
+- ``AgentConfig``: how the agent acts and what it learns from (exploration, t_R, the options'
+  switches, the grounding network);
+- ``DQNConfig``: the hyperparameters of one double-DQN learner (networks, update, replay),
+  everything ``hdreprel.dqn.DoubleDQN`` reads.
+
+``TrainConfig`` holds one of each (``config.run``, ``config.agent``, ``config.learner``) and
+checks only what spans two of them. To the outside a config stays flat: each flag field has a
+one-line help text (its ``metadata["help"]``) that becomes a flag of ``hdreprel train``
+(``--lr``), and config.json holds one key per flag; each name belongs to exactly one section,
+and ``TrainConfig.of`` and ``TrainConfig.replace`` hand it there. Defaults are the paper's
+where the paper gives a value (Table I) and our documented choices where it does not. This
+module loads no torch: reading a config (``hdreprel plan``, ``hdreprel report``) needs none.
 """
 
 from __future__ import annotations
@@ -12,7 +24,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import Field, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -40,13 +52,21 @@ NOT_PRESETS = ("domain", "task", "agent", "seed")
 """Config fields that say which run it is: no domain declaration may preset them."""
 
 
-def _f(default: Any, help: str) -> Any:
-    return field(default=default, metadata={"help": help})
+def _f(default: Any, help: str, *, none: bool = False) -> Any:
+    """A flag field: a flag of ``hdreprel train`` and a key of config.json (``none``: its
+    section also takes None, which no flag can say)."""
+    return field(default=default, metadata={"help": help, "flag": True, "none": none})
+
+
+def _fixed(default: Any, help: str) -> Any:
+    """A field that is no flag and no key of config.json: every run keeps its default."""
+    return field(default=default, metadata={"help": help, "flag": False, "none": False})
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Hyperparameters and settings of one training run."""
+class RunConfig:
+    """Which run it is, how long it trains, and when it collects, trains, evaluates and
+    checkpoints."""
 
     domain: str = _f(
         "taxi",
@@ -63,43 +83,7 @@ class TrainConfig:
     )
     steps: int = _f(100_000, "environment steps to train for")
     seed: int = _f(0, "seed of python, numpy, torch and the environment")
-    # --- learning (paper Table I where it speaks) ---
-    lr: float = _f(
-        1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see docs/design.md)"
-    )
-    gamma: float = _f(
-        0.99, "discount factor (the paper's; Craftworld's preset differs: see docs/history.md)"
-    )
-    batch_size: int = _f(128, "minibatch size of an update")
-    buffer_size: int = _f(100_000, "replay capacity, per option agent")
-    hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the Q-network MLP")
-    channels: tuple[int, ...] = _f(
-        (16, 32), "output channels of the two CNN layers (kernel 4, stride 1)"
-    )
-    huber_delta: float = _f(
-        10.0,
-        "Huber loss threshold: errors beyond it get linear, bounded "
-        "gradients (1 starves the rare +40 subgoal rewards)",
-    )
-    target_tau: float = _f(0.01, "Polyak rate of the target network after each update")
-    grad_clip: float = _f(10.0, "gradient norm clip")
-    subgoal_reward: float = _f(30.0, "t_R, the intrinsic reward on reaching an option's subgoal")
-    n_step: int = _f(
-        3,
-        "steps of the multi-step return each transition learns from (1: plain one-step double DQN)",
-    )
-    bound_targets: bool = _f(
-        False,
-        "clip the TD targets at the largest terminal reward stored while no non-terminal one "
-        "exceeds 0 (no return can be larger then; see docs/design.md)",
-    )
-    update_dtype: str = _f(
-        "auto",
-        "dtype of the updates' matrix products: float32, bfloat16 (the Q-value head, the loss "
-        "and Adam stay float32), or auto: bfloat16 where the CPU has AMX units, else float32; "
-        "config.json records which (see docs/benchmarks.md)",
-    )
-    # --- batch-mode cadence and exploration (the paper gives none) ---
+    # --- batch-mode cadence (the paper gives none) ---
     collect_steps: int = _f(100, "environment steps collected between two training phases")
     updates_per_step: float = _f(
         1.0,
@@ -112,17 +96,55 @@ class TrainConfig:
         "trains once its buffer holds a batch (a rare option, Craftworld's pick, would "
         "otherwise wait for its own 1000 transitions)",
     )
+    # --- evaluation and bookkeeping ---
+    eval_every: int = _f(5_000, "environment steps between greedy evaluations")
+    eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
+    checkpoint_every: int = _f(10_000, "environment steps between checkpoints")
+    threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
+
+    def __post_init__(self) -> None:
+        _check_types(self)
+        if is_domain_path(self.domain):  # recorded absolute, to be found from anywhere
+            object.__setattr__(self, "domain", domain_key(self.domain))
+        _check_ranges(
+            self,
+            [
+                (
+                    "domain",
+                    is_domain_path(self.domain) or self.domain in bundled_domains(),
+                    f"one of {', '.join(bundled_domains())} or the path of a domain file",
+                ),
+                ("agent", self.agent in AGENTS, f"one of {', '.join(AGENTS)}"),
+                ("steps", self.steps >= 1, "at least 1"),
+                ("collect_steps", self.collect_steps >= 1, "at least 1"),
+                ("updates_per_step", self.updates_per_step >= 0, "non-negative"),
+                ("eval_every", self.eval_every >= 1, "at least 1"),
+                ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
+                ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
+                ("threads", self.threads >= 1, "at least 1"),
+            ],
+        )
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """How an agent acts (exploration, the options' rewards and limits) and what it learns
+    from (the experience switches and the grounding network)."""
+
+    subgoal_reward: float = _f(30.0, "t_R, the intrinsic reward on reaching an option's subgoal")
     mask_noops: bool = _f(
         True,
         "greedy actions only among those the environment's info['action_mask'] says change "
         "the state (no walking into walls, no pick with nothing to pick; see docs/design.md)",
     )
+    # --- exploration (the paper gives none) ---
     epsilon_start: float = _f(1.0, "initial exploration rate")
     epsilon_end: float = _f(
         0.1, "final exploration rate (0.05 left whole depot pairs unlearned; see docs/design.md)"
     )
     epsilon_decay_steps: int = _f(50_000, "environment steps of linear epsilon decay")
     option_step_limit: int = _f(100, "steps an option may run before the executor replans")
+    # --- ours: what each step teaches ---
     all_groundings: bool = _f(
         True,
         "also learn each lifted option from every step as its other applicable groundings "
@@ -149,77 +171,26 @@ class TrainConfig:
     )
     grounding_every: int = _f(8, "environment steps per update of the grounding network")
     grounding_lr: float = _f(3e-3, "Adam learning rate of the grounding network")
-    # --- evaluation and bookkeeping ---
-    eval_every: int = _f(5_000, "environment steps between greedy evaluations")
-    eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
-    checkpoint_every: int = _f(10_000, "environment steps between checkpoints")
-    threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            _check_type(f.name, getattr(self, f.name), f.default)
-        if is_domain_path(self.domain):  # recorded absolute, to be found from anywhere
-            object.__setattr__(self, "domain", domain_key(self.domain))
-        if self.update_dtype == "auto":  # resolved here, so that config.json says which
-            object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
-        checks: list[tuple[str, bool, str]] = [
-            (
-                "domain",
-                is_domain_path(self.domain) or self.domain in bundled_domains(),
-                f"one of {', '.join(bundled_domains())} or the path of a domain file",
-            ),
-            ("agent", self.agent in AGENTS, f"one of {', '.join(AGENTS)}"),
-            ("steps", self.steps >= 1, "at least 1"),
-            ("lr", self.lr > 0, "positive"),
-            ("gamma", 0.0 <= self.gamma <= 1.0, "in [0, 1]"),
-            ("batch_size", self.batch_size >= 1, "at least 1"),
-            ("buffer_size", self.buffer_size >= self.batch_size, "at least batch_size"),
-            ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
-            (
-                "channels",
-                len(self.channels) == 2 and all(c >= 1 for c in self.channels),
-                "two positive widths (the paper's 2 CNN layers)",
-            ),
-            ("huber_delta", self.huber_delta > 0, "positive"),
-            ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
-            ("grad_clip", self.grad_clip > 0, "positive"),
-            (
-                "update_dtype",
-                self.update_dtype in UPDATE_DTYPES,
-                f"one of {', '.join(UPDATE_DTYPES)} or auto",
-            ),
-            ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
-            ("n_step", self.n_step >= 1, "at least 1"),
-            ("collect_steps", self.collect_steps >= 1, "at least 1"),
-            ("updates_per_step", self.updates_per_step >= 0, "non-negative"),
-            (
-                "learning_starts",
-                self.batch_size <= self.learning_starts <= self.buffer_size,
-                "between batch_size and buffer_size",
-            ),
-            ("epsilon_start", 0.0 <= self.epsilon_start <= 1.0, "in [0, 1]"),
-            ("epsilon_end", 0.0 <= self.epsilon_end <= self.epsilon_start, "in [0, epsilon_start]"),
-            ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
-            ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
-            ("hindsight", self.hindsight >= 0, "at least 0"),
-            ("grounding_every", self.grounding_every >= 1, "at least 1"),
-            ("grounding_lr", self.grounding_lr > 0, "positive"),
-            ("eval_every", self.eval_every >= 1, "at least 1"),
-            ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
-            ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
-            ("threads", self.threads >= 1, "at least 1"),
-        ]
-        for name, ok, expected in checks:
-            if not ok:
-                raise ValueError(
-                    f"config {name}={getattr(self, name)!r} is out of range: expected {expected}"
-                )
-
-    @classmethod
-    def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
-        """A new run's config on ``domain``: the defaults, then the domain's preset (the
-        ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``."""
-        return cls(domain=domain, **{**domain_presets(domain), **changes})
+        _check_types(self)
+        _check_ranges(
+            self,
+            [
+                ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
+                ("epsilon_start", 0.0 <= self.epsilon_start <= 1.0, "in [0, 1]"),
+                (
+                    "epsilon_end",
+                    0.0 <= self.epsilon_end <= self.epsilon_start,
+                    "in [0, epsilon_start]",
+                ),
+                ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
+                ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+                ("hindsight", self.hindsight >= 0, "at least 0"),
+                ("grounding_every", self.grounding_every >= 1, "at least 1"),
+                ("grounding_lr", self.grounding_lr > 0, "positive"),
+            ],
+        )
 
     def epsilon(self, step: int) -> float:
         """The exploration rate after ``step`` environment steps (linear decay)."""
@@ -228,22 +199,174 @@ class TrainConfig:
         frac = step / self.epsilon_decay_steps
         return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
 
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyperparameters of one double-DQN learner: its networks, its update, its replay buffer
+    (each field's ``metadata["help"]`` says what).
+
+    Target network: ``target <- target + tau * (online - target)`` every
+    ``target_update_every`` updates; ``tau`` 1 is a hard copy. The default is Polyak averaging
+    after every update with tau 0.01 (a lag of about 100 updates): training is in short
+    batch-mode phases (tens of updates between collection phases), and a smooth target does not
+    jump at an arbitrary point of a phase the way a periodic copy does; it costs one
+    ``_foreach_lerp_`` per update, 1-2% of one (measured). The paper gives no rule.
+    """
+
+    lr: float = _f(
+        1e-3, "Adam learning rate (the paper's 0.003 learns taxi slower here; see docs/design.md)"
+    )
+    gamma: float = _f(
+        0.99, "discount factor (the paper's; Craftworld's preset differs: see docs/history.md)"
+    )
+    batch_size: int = _f(128, "minibatch size of an update")
+    buffer_size: int = _f(100_000, "replay capacity, per option agent")
+    hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the Q-network MLP")
+    channels: tuple[int, ...] = _f(
+        (16, 32), "output channels of the two CNN layers (kernel 4, stride 1)"
+    )
+    huber_delta: float = _f(
+        10.0,
+        "Huber loss threshold: errors beyond it get linear, bounded "
+        "gradients (1 starves the rare +40 subgoal rewards)",
+    )
+    target_tau: float = _f(0.01, "Polyak rate of the target network after each update")
+    grad_clip: float | None = _f(10.0, "gradient norm clip", none=True)
+    n_step: int = _f(
+        3,
+        "steps of the multi-step return each transition learns from (1: plain one-step double DQN)",
+    )
+    bound_targets: bool = _f(
+        False,
+        "clip the TD targets at the largest terminal reward stored while no non-terminal one "
+        "exceeds 0 (no return can be larger then; see docs/design.md)",
+    )
+    update_dtype: str = _f(
+        "auto",
+        "dtype of the updates' matrix products: float32, bfloat16 (the Q-value head, the loss "
+        "and Adam stay float32), or auto: bfloat16 where the CPU has AMX units, else float32; "
+        "config.json records which (see docs/benchmarks.md)",
+    )
+    # --- fixed for every run ---
+    target_update_every: int = _fixed(1, "updates between two target network steps")
+    adam_eps: float = _fixed(1e-8, "Adam epsilon (torch's default)")
+    kernel: int = _fixed(4, "conv kernel size, stride 1 (paper Table I)")
+
+    def __post_init__(self) -> None:
+        _check_types(self)
+        if self.update_dtype == "auto":  # resolved here, so that config.json says which
+            object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
+        _check_ranges(
+            self,
+            [
+                ("lr", self.lr > 0, "positive"),
+                ("gamma", 0.0 <= self.gamma <= 1.0, "in [0, 1]"),
+                ("batch_size", self.batch_size >= 1, "at least 1"),
+                ("buffer_size", self.buffer_size >= self.batch_size, "at least batch_size"),
+                ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
+                (
+                    "channels",
+                    len(self.channels) >= 1 and all(c >= 1 for c in self.channels),
+                    "positive widths, one per conv layer",
+                ),
+                ("huber_delta", self.huber_delta > 0, "positive"),
+                ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
+                ("grad_clip", self.grad_clip is None or self.grad_clip > 0, "positive"),
+                (
+                    "update_dtype",
+                    self.update_dtype in UPDATE_DTYPES,
+                    f"one of {', '.join(UPDATE_DTYPES)} or auto",
+                ),
+                ("n_step", self.n_step >= 1, "at least 1"),
+                ("target_update_every", self.target_update_every >= 1, "at least 1"),
+                ("adam_eps", self.adam_eps > 0, "positive"),
+                ("kernel", self.kernel >= 1, "at least 1"),
+            ],
+        )
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters and settings of one training run: the run's, its agent's, and those of
+    each of its learners (``run``, ``agent``, ``learner``)."""
+
+    run: RunConfig = field(default_factory=RunConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    learner: DQNConfig = field(default_factory=DQNConfig)
+
+    def __post_init__(self) -> None:
+        for section, f in _section_fields():
+            value = getattr(getattr(self, section), f.name)
+            if f.metadata["flag"] and value is None:  # no flag, no JSON key can say None
+                _check_type(f.name, value, f.default)
+            elif not f.metadata["flag"] and value != f.default:
+                raise ValueError(
+                    f"config {f.name}={value!r} is out of range: expected {f.default!r} "
+                    "(a run's config.json does not record it)"
+                )
+        # A learner alone may have any number of conv layers; a run has the paper's two.
+        _check_ranges(
+            self.learner,
+            [
+                (
+                    "channels",
+                    len(self.learner.channels) == 2,
+                    "two positive widths (the paper's 2 CNN layers)",
+                )
+            ],
+        )
+        _check_ranges(
+            self.run,
+            [
+                (
+                    "learning_starts",
+                    self.learner.batch_size <= self.run.learning_starts <= self.learner.buffer_size,
+                    "between batch_size and buffer_size",
+                )
+            ],
+        )
+
+    @classmethod
+    def of(cls, **values: Any) -> TrainConfig:
+        """The config of flat field values (``domain="craftworld", lr=3e-4``), each given to
+        the section that owns it; the fields not named keep their defaults."""
+        parts = _by_section(values)
+        return cls(
+            RunConfig(**parts["run"]), AgentConfig(**parts["agent"]), DQNConfig(**parts["learner"])
+        )
+
+    @classmethod
+    def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
+        """A new run's config on ``domain``: the defaults, then the domain's preset (the
+        ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``."""
+        return cls.of(domain=domain, **{**domain_presets(domain), **changes})
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """This config with flat field ``changes`` (``lr=3e-4, steps=300``), each made in the
+        section that owns it."""
+        parts = _by_section(changes)
+        return TrainConfig(
+            dataclasses.replace(self.run, **parts["run"]),
+            dataclasses.replace(self.agent, **parts["agent"]),
+            dataclasses.replace(self.learner, **parts["learner"]),
+        )
+
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The flag fields by name, section by section: what config.json holds."""
+        return {f.name: getattr(getattr(self, section), f.name) for section, f in flag_fields()}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> TrainConfig:
         if not isinstance(data, dict):
             raise ValueError(f"a config is a JSON object of fields, not {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(set(data) - set(flag_names()))
         if unknown:
             raise ValueError(f"unknown config fields {unknown}")
         values: dict[str, Any] = {
             k: tuple(v) if isinstance(v, list) else v
             for k, v in {**LEGACY_DEFAULTS, **data}.items()
         }
-        return cls(**values)
+        return cls.of(**values)
 
     def save(self, path: Path) -> None:
         path.write_text(json.dumps(self.to_json(), indent=2) + "\n")
@@ -259,6 +382,60 @@ class TrainConfig:
             return cls.from_json(data)
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from e
+
+
+SECTIONS: tuple[tuple[str, type[Any]], ...] = (
+    ("run", RunConfig),
+    ("agent", AgentConfig),
+    ("learner", DQNConfig),
+)
+"""TrainConfig's sections: its field name and the class of each, in config.json's order."""
+
+
+def _section_fields() -> list[tuple[str, Field[Any]]]:
+    return [(section, f) for section, kind in SECTIONS for f in fields(kind)]
+
+
+def flag_fields() -> list[tuple[str, Field[Any]]]:
+    """Each flag field (a flag of ``hdreprel train``, a key of config.json) and the section
+    that owns it, section by section."""
+    return [(section, f) for section, f in _section_fields() if f.metadata["flag"]]
+
+
+def flag_names() -> tuple[str, ...]:
+    """The names of the flag fields: the keys of config.json."""
+    return tuple(f.name for _, f in flag_fields())
+
+
+def _by_section(values: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Flat flag values split by the section that owns each; a name that is no flag field
+    is a TypeError, as a dataclass's unknown keyword is."""
+    owners = {f.name: section for section, f in flag_fields()}
+    parts: dict[str, dict[str, Any]] = {section: {} for section, _ in SECTIONS}
+    for name, value in values.items():
+        if name not in owners:
+            raise TypeError(
+                f"{name!r} is not a field of a run's config (see hdreprel train --help)"
+            )
+        parts[owners[name]][name] = value
+    return parts
+
+
+def _check_types(section: Any) -> None:
+    """Each field of a section has its default's type (``_check_type``)."""
+    for f in fields(section):
+        value = getattr(section, f.name)
+        if not (value is None and f.metadata["none"]):
+            _check_type(f.name, value, f.default)
+
+
+def _check_ranges(owner: Any, checks: Iterable[tuple[str, bool, str]]) -> None:
+    """Raise for the first ``(field, ok, expected)`` of ``owner`` that is not ok."""
+    for name, ok, expected in checks:
+        if not ok:
+            raise ValueError(
+                f"config {name}={getattr(owner, name)!r} is out of range: expected {expected}"
+            )
 
 
 def _check_type(name: str, value: Any, default: Any) -> None:
@@ -299,7 +476,7 @@ def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
     """A TOML table of ``hdreprel train`` flags as config changes: each key a field (``-`` for
     ``_`` allowed), each value of the field's type (an int does for a float, a list of ints
     for a tuple); a FlagError names the key at fault. Ranges are TrainConfig's to check."""
-    known = {f.name: f for f in fields(TrainConfig)}
+    known = {f.name: f for _, f in flag_fields()}
     flags: dict[str, Any] = {}
     for key, value in table.items():
         name = key.replace("-", "_")
@@ -346,7 +523,7 @@ def domain_presets(domain: str) -> dict[str, Any]:
     try:
         flags = table_flags(declaration.train)
         # ranges, with the defaults around them (a dtype given: "auto" would import torch)
-        TrainConfig(**{"update_dtype": "float32", **flags})
+        TrainConfig.of(**{"update_dtype": "float32", **flags})
     except FlagError as e:
         raise DeclarationError(declaration.file, f"train.{e.key}", e.message) from e
     except ValueError as e:  # "config gamma=2 is out of range: ..."
@@ -356,10 +533,16 @@ def domain_presets(domain: str) -> dict[str, Any]:
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per TrainConfig field, with its help text and default (and the domain
-    presets that change it)."""
+    """One ``--flag`` per flag field, with its help text and default (and the domain presets
+    that change it), in one argument group per section of TrainConfig."""
     presets_of = {name: domain_presets(name) for name in bundled_domains()}
-    for f in fields(TrainConfig):
+    groups = {
+        section: parser.add_argument_group(
+            f"{section} settings ({kind.__name__})", (kind.__doc__ or "").split("\n\n")[0]
+        )
+        for section, kind in SECTIONS
+    }
+    for section, f in flag_fields():
         flag = "--" + f.name.replace("_", "-")
         kind: Any = type(f.default)
         presets = "".join(
@@ -378,21 +561,19 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             kwargs.update(action=argparse.BooleanOptionalAction)
         else:
             kwargs.update(type=kind)
-        parser.add_argument(flag, **kwargs)
+        groups[section].add_argument(flag, **kwargs)
 
 
 def config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
     """The config of ``base`` (or, for a new run, the defaults and the domain's preset) with
     every flag the user gave applied."""
     changes = {
-        f.name: getattr(args, f.name)
-        for f in fields(TrainConfig)
-        if getattr(args, f.name, None) is not None
+        name: getattr(args, name) for name in flag_names() if getattr(args, name, None) is not None
     }
     changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
     if base is None:
-        return TrainConfig.for_domain(changes.pop("domain", TrainConfig.domain), **changes)
-    return dataclasses.replace(base, **changes)
+        return TrainConfig.for_domain(changes.pop("domain", RunConfig.domain), **changes)
+    return base.replace(**changes)
 
 
 def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[str]) -> TrainConfig:
@@ -406,17 +587,15 @@ def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[st
     """
     if "epsilon_start" in given:
         return config
-    start = source.epsilon(source.steps)
-    return dataclasses.replace(
-        config, epsilon_start=start, epsilon_end=min(config.epsilon_end, start)
-    )
+    start = source.agent.epsilon(source.run.steps)
+    return config.replace(epsilon_start=start, epsilon_end=min(config.agent.epsilon_end, start))
 
 
 def config_arguments(config: TrainConfig) -> list[str]:
     """The ``hdreprel train`` flags that give ``config`` exactly (every field spelled out)."""
     argv: list[str] = []
-    for f in fields(TrainConfig):
-        flag, value = "--" + f.name.replace("_", "-"), getattr(config, f.name)
+    for name, value in config.to_json().items():
+        flag = "--" + name.replace("_", "-")
         if isinstance(value, bool):
             argv.append(flag if value else "--no-" + flag[2:])
         elif isinstance(value, tuple):

@@ -16,7 +16,6 @@ import contextlib
 import copy
 import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -25,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from hdreprel.dtypes import UPDATE_DTYPES
+from hdreprel.config import DQNConfig
 from hdreprel.nets import ImageShape, QNetwork
 from hdreprel.replay import Batch
 
@@ -82,65 +81,6 @@ def double_dqn_targets(
     best = next_q_online.argmax(dim=1, keepdim=True)
     next_value = next_q_target.gather(1, best).squeeze(1)
     return rewards + gamma * (1.0 - dones) * next_value
-
-
-def _f(default: Any, help: str) -> Any:
-    return field(default=default, metadata={"help": help})
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """Hyperparameters of one double-DQN learner (each field's ``metadata["help"]`` says what).
-
-    Target network: ``target <- target + tau * (online - target)`` every
-    ``target_update_every`` updates; ``tau`` 1 is a hard copy. The default is Polyak averaging
-    after every update with tau 0.01 (a lag of about 100 updates): training is in short
-    batch-mode phases (tens of updates between collection phases), and a smooth target does not
-    jump at an arbitrary point of a phase the way a periodic copy does; it costs one
-    ``_foreach_lerp_`` per update, 1-2% of one (measured). The paper gives no rule; 0.01 is also
-    ``TrainConfig.target_tau``'s default.
-    """
-
-    lr: float = _f(
-        3e-3,
-        "Adam learning rate (paper Table I; high for Adam: the authors' Deep RePReL used 3e-4)",
-    )
-    gamma: float = _f(0.99, "discount factor (paper Table I)")
-    batch_size: int = _f(128, "minibatch size of an update (paper Table I)")
-    huber_delta: float = _f(1.0, "Huber loss threshold between its quadratic and linear parts")
-    target_tau: float = _f(0.01, "target network step toward the online one (1: hard copy)")
-    target_update_every: int = _f(1, "updates between two target network steps")
-    grad_clip: float | None = _f(10.0, "max global gradient norm (None: no clipping)")
-    adam_eps: float = _f(1e-8, "Adam epsilon (torch's default)")
-    hidden: tuple[int, ...] = _f((256, 256), "hidden layer sizes of the MLP (paper Table I)")
-    channels: tuple[int, ...] = _f((16, 32), "output channels of the conv layers")
-    kernel: int = _f(4, "conv kernel size, stride 1 (paper Table I)")
-    update_dtype: str = _f(
-        "float32",
-        "dtype of the update's matrix products: float32, or bfloat16 (the Q-value head, the "
-        "loss, the gradients' sum and Adam stay float32)",
-    )
-
-    def __post_init__(self) -> None:
-        checks: list[tuple[str, bool, str]] = [
-            ("lr", self.lr > 0, "positive"),
-            ("gamma", 0.0 <= self.gamma <= 1.0, "in [0, 1]"),
-            ("batch_size", self.batch_size >= 1, "at least 1"),
-            ("huber_delta", self.huber_delta > 0, "positive"),
-            ("target_tau", 0.0 < self.target_tau <= 1.0, "in (0, 1]"),
-            ("target_update_every", self.target_update_every >= 1, "at least 1"),
-            ("grad_clip", self.grad_clip is None or self.grad_clip > 0, "positive or None"),
-            ("adam_eps", self.adam_eps > 0, "positive"),
-            ("hidden", all(h >= 1 for h in self.hidden), "positive sizes"),
-            ("channels", len(self.channels) >= 1 and min(self.channels) >= 1, "positive sizes"),
-            ("kernel", self.kernel >= 1, "at least 1"),
-            ("update_dtype", self.update_dtype in UPDATE_DTYPES, f"one of {UPDATE_DTYPES}"),
-        ]
-        for name, ok, expected in checks:
-            if not ok:
-                raise ValueError(
-                    f"DQNConfig.{name} must be {expected}, got {getattr(self, name)!r}"
-                )
 
 
 class DoubleDQN:

@@ -95,7 +95,7 @@ def run_state(folder: Path, config: TrainConfig) -> tuple[str, str]:
         return "other", f"{folder} holds a run of another config ({differ}); move it away to rerun"
     if state == "failed":
         return "other", f"{folder} failed earlier ({why}); move it away to run it again"
-    if state == "finished" and _summary_step(folder / "summary.json") >= config.steps:
+    if state == "finished" and _summary_step(folder / "summary.json") >= config.run.steps:
         return "finished", ""
     return "interrupted", ""
 
@@ -140,7 +140,7 @@ def _execute(spec: RunSpec, source: Outcome | None) -> Outcome:
         if state != "finished":
             argv = ["train", "--out", spec.folder]  # its progress lines feed the grid's bar
             if state == "interrupted":
-                argv += ["--resume", "--steps", str(config.steps)]
+                argv += ["--resume", "--steps", str(config.run.steps)]
             else:
                 argv += config_arguments(config)
                 if spec.source_folder is not None:
@@ -449,7 +449,7 @@ class _Bar:
         self.started = time.time()
         self.total_runs = total_runs
         self.done_before = total_runs - len(todo)
-        total = sum(r.config.steps for r in todo)
+        total = sum(r.config.run.steps for r in todo)
         self.initial = sum(self._steps(r) for r in todo)
         self.bar = tqdm(
             total=total, initial=self.initial, unit="step", unit_scale=True, desc="grid",
@@ -461,8 +461,8 @@ class _Bar:
     def _steps(self, run: GridRun) -> int:
         """The steps a run has done, read from its log's last progress line or its summary."""
         folder = self.out / run.name
-        if _summary_step(folder / "summary.json") >= run.config.steps:
-            return run.config.steps
+        if _summary_step(folder / "summary.json") >= run.config.run.steps:
+            return run.config.run.steps
         try:
             with open(self.out / f"{run.name}.log", "rb") as f:
                 f.seek(0, os.SEEK_END)
@@ -470,11 +470,12 @@ class _Bar:
                 found = _STEP.findall(f.read())
         except OSError:
             return 0
-        return min(int(found[-1]), run.config.steps) if found else 0
+        return min(int(found[-1]), run.config.run.steps) if found else 0
 
     def refresh(self, result: GridResult, pending: set[str]) -> None:
         steps = sum(
-            self.todo[n].config.steps if result.outcomes.get(n, Outcome(n, "")).status == "finished"
+            self.todo[n].config.run.steps
+            if result.outcomes.get(n, Outcome(n, "")).status == "finished"
             else self._steps(self.todo[n])
             for n in self.todo
         )  # fmt: skip

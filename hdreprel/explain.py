@@ -227,10 +227,10 @@ def open_run(run: Path, checkpoint: str = "latest", resize: Resize | None = None
     config = TrainConfig.load(folder.config_file)
     size: dict[str, int] = {}
     if resize is not None:
-        declaration = load_declaration(config.domain)
+        declaration = load_declaration(config.run.domain)
         arguments = declaration.resized(resize)  # refuses a flag the domain has no size for
         size = {k: v for k, v in arguments.items() if k != "max_episode_steps"}
-        if config.agent == "dqn":
+        if config.run.agent == "dqn":
             trained = _vector_size(make_env(config))
             asked = _vector_size(make_env(config, **size))
             if asked != trained:
@@ -264,14 +264,14 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     controller.reset(obs, info)
     header = TraceHeader(
         str(watched.run),
-        config.domain,
-        config.task,
-        config.agent,
+        config.run.domain,
+        config.run.task,
+        config.run.agent,
         watched.checkpoint,
         watched.checkpoint_step,
         seed,
         watched.size,
-        config.mask_noops,
+        config.agent.mask_noops,
         ACTION_NAMES,
     )
     steps: list[TraceStep] = []
@@ -283,7 +283,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         facts = frozenset(info["facts"])
         dqn, image, vector = controller.policy_input(obs)
         q = q_values(dqn, [image], [vector])
-        mask = action_mask(info, config.mask_noops)
+        mask = action_mask(info, config.agent.mask_noops)
         action = int(masked_argmax(q, [mask])[0])
         plan: tuple[str, ...] = ()
         running = None

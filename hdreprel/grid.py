@@ -215,7 +215,7 @@ def load_grid(path: Path) -> Grid:
         raise GridError(path, "grid.name", f"expected a non-empty string, not {name!r}")
     common = _train_flags(path, "train", data.get("train", {}))
     try:  # a flag of the whole grid out of range is named where it is written
-        TrainConfig(**common)
+        TrainConfig.of(**common)
     except ValueError as e:
         raise GridError(path, f"train.{_field_of(e)}", str(e)) from e
     tasks_table = _table(path, "tasks", data.get("tasks", {}))

@@ -115,7 +115,7 @@ def _not_counted(folder: Path, wanted: TrainConfig) -> str:
         return f"another config: {differ}"
     if not (folder / "summary.json").exists():
         rows = _rows(folder / "metrics.csv")
-        return f"unfinished (at step {rows[-1]['step'] if rows else 0} of {wanted.steps})"
+        return f"unfinished (at step {rows[-1]['step'] if rows else 0} of {wanted.run.steps})"
     return ""
 
 

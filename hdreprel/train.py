@@ -97,7 +97,7 @@ class Timers:
 
 def make_env(config: TrainConfig, **overrides: Any) -> gymnasium.Env[Any, Any]:
     """The training environment of a config (``overrides`` change its arguments)."""
-    return make_task(config.domain, config.task, **overrides)
+    return make_task(config.run.domain, config.run.task, **overrides)
 
 
 def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
@@ -110,18 +110,18 @@ def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
     vector_dim = int(vector_space.shape[0])
     assert isinstance(env.action_space, gymnasium.spaces.Discrete)
     n_actions = int(env.action_space.n)
-    if config.agent == "dqn":
+    if config.run.agent == "dqn":
         grounder = None
-        if config.ground_latents:  # the baseline reads the domain file for this alone
-            grounder = make_grounder(config, load_domain(config.domain), image_shape)  # type: ignore[arg-type]
+        if config.agent.ground_latents:  # the baseline reads the domain file for this alone
+            grounder = make_grounder(config, load_domain(config.run.domain), image_shape)  # type: ignore[arg-type]
         return DQNAgent(config, image_shape, vector_dim, n_actions, grounder)  # type: ignore[arg-type]
-    domain = load_domain(config.domain)
-    declaration = load_declaration(config.domain)
-    goal = declaration.task(config.task).goal
+    domain = load_domain(config.run.domain)
+    declaration = load_declaration(config.run.domain)
+    goal = declaration.task(config.run.task).goal
     if goal not in domain.tasks:
         raise DeclarationError(
             declaration.file,
-            f"tasks.{config.task}.goal",
+            f"tasks.{config.run.task}.goal",
             f"{goal!r} is not a task of {domain.file} (its tasks: {', '.join(domain.tasks)})",
         )
     slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
@@ -578,11 +578,11 @@ def _train(
     progress: bool,
     stopped: Callable[[], int | None],
 ) -> EvalResult:
-    configure_torch(config.threads)
+    configure_torch(config.run.threads)
     folder = RunFolder(out)
-    rng = seed_everything(config.seed)  # before any network exists (a resume restores later)
+    rng = seed_everything(config.run.seed)  # before any network exists (a resume restores later)
     env = make_env(config)
-    eval_envs = [make_env(config) for _ in range(config.eval_episodes)]
+    eval_envs = [make_env(config) for _ in range(config.run.eval_episodes)]
     agent = build_agent(config, env)
     columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
     if agent.grounder is not None:
@@ -613,7 +613,7 @@ def _train(
         else:
             if not resume:
                 folder.create(config)
-            obs, info = env.reset(seed=config.seed)
+            obs, info = env.reset(seed=config.run.seed)
             agent.reset(obs, info)
             step = episodes = updates = ep_length = 0
             ep_return = 0.0
@@ -623,14 +623,15 @@ def _train(
         window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
         board = _TensorBoard(out / "tb")
-        bar = _Progress(config.steps, progress)
-        title = f"{config.agent} on {config.domain} task {config.task}, seed {config.seed}"
+        bar = _Progress(config.run.steps, progress)
+        run = config.run
+        title = f"{run.agent} on {run.domain} task {run.task}, seed {run.seed}"
         timers = Timers()
 
         def record_eval() -> EvalResult:
             nonlocal best
             with timers.time("eval"):
-                result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
+                result = evaluate(agent, eval_envs, mask_noops=config.agent.mask_noops)
             row: dict[str, Any] = {
                 "step": step,
                 "episodes": episodes,
@@ -639,7 +640,7 @@ def _train(
                 "eval_length": result.mean_length,
                 "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
                 "train_success": float(np.mean([s for _, s in recent])) if recent else "",
-                "epsilon": config.epsilon(step),
+                "epsilon": config.agent.epsilon(step),
                 "updates": updates,
                 "replans": "" if agent.replans is None else agent.replans,
             }
@@ -663,7 +664,7 @@ def _train(
                     "eval/return": result.mean_return,
                     "eval/success": result.success_rate,
                     "eval/length": result.mean_length,
-                    "train/epsilon": config.epsilon(step),
+                    "train/epsilon": config.agent.epsilon(step),
                     **{f"time/{k}": v for k, v in timers.seconds.items()},
                 },
             )
@@ -698,10 +699,10 @@ def _train(
         if step == 0:
             last = record_eval()
         bar.start(step)
-        while step < config.steps:
-            epsilon = config.epsilon(step)
+        while step < config.run.steps:
+            epsilon = config.agent.epsilon(step)
             with timers.time("act"):
-                action = agent.act(obs, epsilon, rng, action_mask(info, config.mask_noops))
+                action = agent.act(obs, epsilon, rng, action_mask(info, config.agent.mask_noops))
             with timers.time("env"):
                 next_obs, reward, terminated, truncated, next_info = env.step(action)
             with timers.time("observe"):
@@ -719,7 +720,7 @@ def _train(
                 obs, info = env.reset()
                 agent.reset(obs, info)
                 ep_return, ep_length = 0.0, 0
-            if step % config.collect_steps == 0 and step >= config.learning_starts:
+            if step % config.run.collect_steps == 0 and step >= config.run.learning_starts:
                 with timers.time("update"):
                     for name, values in agent.train(rng).items():
                         if not all(map(math.isfinite, values)):
@@ -730,17 +731,20 @@ def _train(
                         losses[name].extend(values)
                         if name != GROUNDING:
                             updates += len(values)
-            if step % config.eval_every == 0 or step == config.steps:
+            if step % config.run.eval_every == 0 or step == config.run.steps:
                 last = record_eval()
-            if step % config.checkpoint_every == 0 or step in (FIRST_CHECKPOINT, config.steps):
+            if step % config.run.checkpoint_every == 0 or step in (
+                FIRST_CHECKPOINT,
+                config.run.steps,
+            ):
                 checkpoint()
             bar.update(step, epsilon, window)
             signum = stopped()
-            if signum is not None and step < config.steps:
+            if signum is not None and step < config.run.steps:
                 checkpoint()
                 board.close()
                 raise TrainingInterrupted(signum, step, folder.latest)
-        bar.update(step, config.epsilon(step), window, force=True)
+        bar.update(step, config.agent.epsilon(step), window, force=True)
         folder.finish(
             {
                 "status": "finished",
@@ -761,16 +765,17 @@ def _start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
     if not source.config_file.exists():
         raise CheckpointError(f"--from {run}: no run there (no config.json)")
     theirs = TrainConfig.load(source.config_file)
-    if theirs.domain != config.domain or theirs.agent != config.agent:
+    if theirs.run.domain != config.run.domain or theirs.run.agent != config.run.agent:
         raise CheckpointError(
-            f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
-            f"start a {config.agent} run on {config.domain}"
+            f"--from {run}: a {theirs.run.agent} run on {theirs.run.domain} cannot "
+            f"start a {config.run.agent} run on {config.run.domain}"
         )
+    their_fields, our_fields = theirs.to_json(), config.to_json()
     for name in ("ground_latents", "argument_marks", "hidden", "channels"):  # the shapes
-        if getattr(theirs, name) != getattr(config, name):
+        if their_fields[name] != our_fields[name]:
             raise CheckpointError(
                 f"--from {run}: its networks were trained with {name}="
-                f"{getattr(theirs, name)}; this run has {name}={getattr(config, name)}"
+                f"{their_fields[name]}; this run has {name}={our_fields[name]}"
             )
     try:
         agent.transfer_from(source.load_checkpoint()["networks"])
@@ -811,11 +816,11 @@ def _resumable(folder: RunFolder, config: TrainConfig) -> dict[str, Any] | None:
             f"{folder.path} was trained with another config; only --steps may change on --resume"
         )
     done = int(checkpoint["step"])
-    if config.steps < done:
+    if config.run.steps < done:
         raise CheckpointError(
-            f"{folder.path} has trained {done} steps; --steps {config.steps} would be fewer"
+            f"{folder.path} has trained {done} steps; --steps {config.run.steps} would be fewer"
         )
-    if state == "finished" and config.steps <= done:
+    if state == "finished" and config.run.steps <= done:
         raise RunFinished(
             f"{folder.path} is finished ({why}); nothing changed (--steps N with N > {done} "
             f"extends it)"
@@ -848,7 +853,7 @@ def load_run(
     config = TrainConfig.load(folder.config_file)
     # as in training: one thread, subnormals flushed (without, a 5-episode evaluation on 2
     # passengers took 52 s instead of 8 s here, the other core busy)
-    configure_torch(config.threads)
+    configure_torch(config.run.threads)
     path = folder.checkpoint_path(checkpoint)
     if not path.exists():
         raise CheckpointError(
@@ -856,7 +861,7 @@ def load_run(
             f"{', '.join(folder.checkpoint_names()) or 'none'}"
         )
     if resize is not None:
-        env_overrides = {**load_declaration(config.domain).resized(resize), **env_overrides}
+        env_overrides = {**load_declaration(config.run.domain).resized(resize), **env_overrides}
     envs = [make_env(config, **env_overrides) for _ in range(episodes)]
     agent = build_agent(config, envs[0])
     try:

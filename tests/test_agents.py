@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -16,8 +17,8 @@ from hdreprel.agents.experience import (
     RunningGroundingOnly,
     RunningOption,
 )
-from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, DQNConfig
+from hdreprel.config import DQNConfig, TrainConfig
+from hdreprel.dqn import DoubleDQN
 from hdreprel.knowledge import Option
 from hdreprel.replay import ReplayBuffer
 from hdreprel.train import build_agent, make_env
@@ -31,9 +32,10 @@ def hdreprel_agent(config: TrainConfig) -> tuple[HDRePReLAgent, Any]:
     return agent, env
 
 
-def learner(n_step: int) -> Learner:
-    dqn = DoubleDQN(DQNConfig(gamma=0.5, hidden=(8,)), None, 1, 6, seed=0)
-    return Learner(dqn, ReplayBuffer(1000, None, 1), False, n_step)
+def learner(n_step: int, batch_size: int = 128) -> Learner:
+    config = DQNConfig(gamma=0.5, hidden=(8,), n_step=n_step, batch_size=batch_size)
+    dqn = DoubleDQN(config, None, 1, 6, seed=0)
+    return Learner(dqn, ReplayBuffer(1000, None, 1), False)
 
 
 def push(lrn: Learner, t: int, reward: float, terminal: bool = False, ends: bool = False) -> None:
@@ -88,16 +90,40 @@ def test_one_step_is_plain_dqn() -> None:
 
 
 def test_update_budget_follows_new_transitions() -> None:
-    lrn = learner(1)
-    config = TrainConfig(updates_per_step=0.25, learning_starts=128, batch_size=4, buffer_size=200)
+    lrn = learner(1, batch_size=4)
     rng = np.random.default_rng(0)
     for t in range(130):
         push(lrn, t, 0.0)
-    assert len(lrn.train(config, rng)) == 32  # 130 * 0.25 = 32.5: the half carries over
+    assert len(lrn.train(0.25, rng)) == 32  # 130 * 0.25 = 32.5: the half carries over
     assert lrn.update_credit == pytest.approx(0.5)
     for t in range(2):
         push(lrn, t, 0.0)
-    assert len(lrn.train(config, rng)) == 1
+    assert len(lrn.train(0.25, rng)) == 1
+
+
+class _Actions(gymnasium.Wrapper[Any, Any, Any, Any]):
+    """The environment, offering ``n`` actions."""
+
+    def __init__(self, env: gymnasium.Env[Any, Any], n: int) -> None:
+        super().__init__(env)
+        self.action_space = gymnasium.spaces.Discrete(n)
+
+
+@pytest.mark.parametrize("agent_kind", ["hdreprel", "dqn"])
+@pytest.mark.parametrize("n_actions", [6, 4])
+def test_the_learners_have_one_output_per_action_of_the_environment(
+    agent_kind: str, n_actions: int
+) -> None:
+    """The width of every Q-network is the environment's action count, which no config says."""
+    config = TrainConfig.of(agent=agent_kind)
+    env = _Actions(make_env(config), n_actions)
+    agent = build_agent(config, env)
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    dqn, image, vector = agent.policy_input(obs)
+    assert dqn.n_actions == n_actions
+    assert dqn.online.linears[-1].out_features == dqn.target.linears[-1].out_features == n_actions
+    assert dqn.q_values(image, vector).shape == (n_actions,)
 
 
 @pytest.mark.parametrize(
@@ -121,7 +147,7 @@ def test_the_switches_choose_the_parts(
     switches: dict[str, Any], siblings: type, sources: list[type], saved: set[str]
 ) -> None:
     """A switch is a part built once: its source, and its entries in the checkpoint."""
-    agent, env = hdreprel_agent(TrainConfig(domain="craftworld", task="make_bread", **switches))
+    agent, env = hdreprel_agent(TrainConfig.of(domain="craftworld", task="make_bread", **switches))
     assert isinstance(agent.siblings, siblings)
     assert [type(s) for s in agent.sources] == sources
     obs, info = env.reset(seed=0)
@@ -140,7 +166,7 @@ RIGHT = 3
 
 @pytest.mark.parametrize("all_groundings", [True, False])
 def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -> None:
-    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=all_groundings)
+    config = TrainConfig.of(domain="craftworld", task="make_bread", all_groundings=all_groundings)
     agent, env = hdreprel_agent(config)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
@@ -167,7 +193,7 @@ def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -
         for i in range(2)
     }
     assert got == {
-        tuple(hammer): (reward + config.subgoal_reward, True, 1),
+        tuple(hammer): (reward + config.agent.subgoal_reward, True, 1),
         tuple(wheat): (reward, False, 1),
     }
     # they add experience, not updates: only go_to(axe)'s transitions earn update credit
@@ -178,7 +204,7 @@ def test_groundings_change_nothing_where_an_option_has_one() -> None:
     """Taxi with one passenger: the same seed gives the same buffers with and without."""
     buffers = []
     for all_groundings in (True, False):
-        config = TrainConfig(all_groundings=all_groundings, seed=3)
+        config = TrainConfig.of(all_groundings=all_groundings, seed=3)
         agent, env = hdreprel_agent(config)
         rng = np.random.default_rng(3)
         obs, info = env.reset(seed=3)
@@ -202,7 +228,7 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     """Three steps right reach the axe at (0, 3). Each step is replayed with the axe on the
     cells the agent reached from it on (4 goals per step, evenly spread, deduplicated):
     a replayed step earns t_R + R and ends where it reaches the axe's new cell."""
-    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
+    config = TrainConfig.of(domain="craftworld", task="make_bread", all_groundings=False)
     agent, env = hdreprel_agent(config)
     obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
     agent.reset(obs, info)
@@ -260,7 +286,7 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
     pays 29, the option t_R + 29. Until go_to(wheat) has once reached its subgoal holding an
     axe, it is not replayed in such states; afterwards a replayed step that reaches the moved
     wheat earns those t_R + 29 too (not t_R - 1, which would teach two values for one input)."""
-    config = TrainConfig(domain="craftworld", task="make_bread", all_groundings=False)
+    config = TrainConfig.of(domain="craftworld", task="make_bread", all_groundings=False)
     agent, env = hdreprel_agent(config)
     layout = {"agent": (0, 0), "objects": {"axe": [(9, 9)], "wheat": [(0, 3)]}, "holding": "axe"}
     rewards = []
@@ -282,7 +308,7 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
 def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling() -> None:
     """The same walk to the wheat holding an axe, with a hammer far away: go_to(hammer)
     could have run, and is replayed with the hammer where the agent went."""
-    config = TrainConfig(domain="craftworld", task="make_bread")
+    config = TrainConfig.of(domain="craftworld", task="make_bread")
     agent, env = hdreprel_agent(config)
     layout = {
         "agent": (0, 0),
@@ -319,21 +345,21 @@ def test_hindsight_applies_only_where_the_domain_file_allows_it() -> None:
     for config, options in (
         (TrainConfig(), [Option("pick", ("p1",)), Option("drop", ("p1",))]),
         (
-            TrainConfig(domain="craftworld", task="break_rock"),
+            TrainConfig.of(domain="craftworld", task="break_rock"),
             [Option("go_to", ("tree",)), Option("pick", ("hammer",))],
         ),
     ):
         agent = build_agent(config, make_env(config))
         assert isinstance(agent, HDRePReLAgent)
         assert [agent.hindsight_rule(o) for o in options] == [None, None]
-    rock = TrainConfig(domain="craftworld", task="break_rock")
+    rock = TrainConfig.of(domain="craftworld", task="break_rock")
     breaker = build_agent(rock, make_env(rock))
     assert isinstance(breaker, HDRePReLAgent)
     rule = breaker.hindsight_rule(Option("go_to", ("rock",)))
     assert rule is not None  # a rock steers nobody who holds a hammer; the image draws it
     assert rule.only == frozenset({"holding(hammer)"})
     assert rule.drawn is not None and rule.drawn.scale == 10
-    bread = TrainConfig(domain="craftworld", task="make_bread")
+    bread = TrainConfig.of(domain="craftworld", task="make_bread")
     craft = build_agent(bread, make_env(bread))
     assert isinstance(craft, HDRePReLAgent)
     rule = craft.hindsight_rule(Option("go_to", ("wheat",)))
@@ -351,7 +377,7 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
     checked against the environment: set up the state it says (agent, objects, held tool),
     compare the image and the vector, take its action, compare reward (t_R more on the
     subgoal), end and the next observation (a broken rock is gone)."""
-    config = TrainConfig(domain="craftworld", task="break_rock")
+    config = TrainConfig.of(domain="craftworld", task="break_rock")
     agent, env = hdreprel_agent(config)
     rng = np.random.default_rng(1)
     layout = {

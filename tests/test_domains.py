@@ -4,7 +4,6 @@ configs, the CLI and the grid take from it."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import subprocess
 import sys
@@ -71,9 +70,9 @@ def test_the_list_of_domains_follows_the_folder(
     (tmp_path / "craft.toml").write_text((domains_dir() / "craftworld.toml").read_text())
     monkeypatch.setattr(domains, "domains_dir", lambda: tmp_path)
     assert bundled_domains() == ("craft", "taxi")
-    assert TrainConfig(domain="craft").domain == "craft"
+    assert TrainConfig.of(domain="craft").run.domain == "craft"
     with pytest.raises(ValueError, match="config domain='craftworld' is out of range"):
-        TrainConfig(domain="craftworld")
+        TrainConfig.of(domain="craftworld")
 
 
 @pytest.mark.parametrize("argv", list(BEFORE), ids=list(BEFORE))
@@ -97,14 +96,14 @@ def test_the_paper_grid_and_its_finished_runs_are_unchanged() -> None:
     for path in saved:
         config = TrainConfig.load(path)
         wanted = grid.run(f"{path.parent.parent.name}/{path.parent.name}").config
-        assert config == dataclasses.replace(wanted, update_dtype=config.update_dtype), path
+        assert config == wanted.replace(update_dtype=config.learner.update_dtype), path
 
 
 def test_presets_come_from_the_declaration_and_flags_override_them() -> None:
     assert dict(load_declaration("craftworld").train) == {"bound_targets": True, "gamma": 0.95}
-    assert parsed("--domain", "craftworld").gamma == 0.95
-    assert parsed("--domain", "craftworld", "--gamma", "0.9").gamma == 0.9
-    assert parsed("--domain", "taxi").gamma == 0.99
+    assert parsed("--domain", "craftworld").learner.gamma == 0.95
+    assert parsed("--domain", "craftworld", "--gamma", "0.9").learner.gamma == 0.9
+    assert parsed("--domain", "taxi").learner.gamma == 0.99
     parser = argparse.ArgumentParser()
     add_config_arguments(parser)
     (gamma,) = [a for a in parser._actions if a.dest == "gamma"]
@@ -181,7 +180,7 @@ def test_a_domain_path_is_recorded_absolute(
     monkeypatch.chdir(tmp_path)
     assert domain_key("mine/taxi.pl") == str(pl)
     config = parsed("--domain", "mine/taxi.pl", "--task", "2", "--update-dtype", "float32")
-    assert config.domain == str(pl)
+    assert config.run.domain == str(pl)
     assert TrainConfig.from_json(config.to_json()) == config
     assert load_declaration("mine/taxi.pl").task("2").domain == str(pl)
     assert domain_key("taxi") == "taxi"
@@ -205,7 +204,7 @@ def test_a_grid_finds_a_domain_file_beside_it(tmp_path: Path) -> None:
         'task = "make_bread"\nsteps = 1000\n'
     )
     (run,) = load_grid(grid_file).runs
-    assert run.config.domain == str(pl) and run.config.gamma == 0.95
+    assert run.config.run.domain == str(pl) and run.config.learner.gamma == 0.95
     assert run.task.figure == "craftworld"
 
 

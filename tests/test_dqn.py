@@ -13,13 +13,22 @@ import numpy as np
 import pytest
 import torch
 
-from hdreprel.dqn import UPDATE_DTYPES, DoubleDQN, DQNConfig, double_dqn_targets, masked_argmax
+from hdreprel.config import DQNConfig
+from hdreprel.dqn import DoubleDQN, double_dqn_targets, masked_argmax
+from hdreprel.dtypes import UPDATE_DTYPES
 from hdreprel.nets import ImageEncoder, QNetwork, _linear
 from hdreprel.replay import Batch, ReplayBuffer
 
 TAXI_IMAGE = (1, 8, 8)
 CRAFT_IMAGE = (1, 10, 10)
 N_ACTIONS = 6  # taxi's and Craftworld's
+
+
+def learner_config(**changes: Any) -> DQNConfig:
+    """The learner config these tests were written with: float32 updates (``auto`` picks
+    bfloat16 on a CPU with AMX units), and the learning rate and Huber threshold that
+    DQNConfig defaulted to before it took a run's defaults (1e-3, 10)."""
+    return DQNConfig(**{"lr": 3e-3, "huber_delta": 1.0, "update_dtype": "float32", **changes})
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -288,12 +297,12 @@ def test_same_seed_gives_identical_parameters_after_updates() -> None:
     batches = _random_batches(20, TAXI_IMAGE, 10)
     runs = []
     for _ in range(2):
-        dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, N_ACTIONS, seed=3)
+        dqn = DoubleDQN(learner_config(), TAXI_IMAGE, 10, N_ACTIONS, seed=3)
         losses = [dqn.update(batch) for batch in batches]
         runs.append((losses, _parameters(dqn)))
     assert runs[0][0] == runs[1][0]
     assert all(torch.equal(a, b) for a, b in zip(runs[0][1], runs[1][1], strict=True))
-    other = DoubleDQN(DQNConfig(), TAXI_IMAGE, 10, N_ACTIONS, seed=4)
+    other = DoubleDQN(learner_config(), TAXI_IMAGE, 10, N_ACTIONS, seed=4)
     assert not torch.equal(_parameters(other)[0], runs[0][1][0])
 
 
@@ -301,7 +310,7 @@ def test_seeded_construction_leaves_the_global_generator_alone() -> None:
     torch.manual_seed(11)
     expected = torch.rand(3)
     torch.manual_seed(11)
-    DoubleDQN(DQNConfig(), None, 4, N_ACTIONS, seed=0)
+    DoubleDQN(learner_config(), None, 4, N_ACTIONS, seed=0)
     assert torch.equal(torch.rand(3), expected)
 
 
@@ -316,10 +325,10 @@ def _through_a_file(state: dict[str, Any]) -> dict[str, Any]:
 
 def test_checkpoint_round_trip_gives_same_q_values_and_same_next_update() -> None:
     batches = _random_batches(6, CRAFT_IMAGE, 8)
-    dqn = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(), CRAFT_IMAGE, 8, N_ACTIONS, seed=0)
     for batch in batches[:5]:
         dqn.update(batch)
-    resumed = DoubleDQN(DQNConfig(), CRAFT_IMAGE, 8, N_ACTIONS, seed=99)
+    resumed = DoubleDQN(learner_config(), CRAFT_IMAGE, 8, N_ACTIONS, seed=99)
     resumed.load_state_dict(_through_a_file(dqn.state_dict()))
     assert resumed.updates == 5
     image = np.full(CRAFT_IMAGE, 0.5, dtype=np.float32)
@@ -337,7 +346,7 @@ def test_optimizer_state_stays_a_plain_adam_state() -> None:
     """The update calls Adam's fused kernel itself; a checkpoint's optimizer state must still
     load into, and step on, a plain torch.optim.Adam exactly as DoubleDQN steps it."""
     batches = _random_batches(4, TAXI_IMAGE, 5)
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
     for batch in batches[:3]:
         dqn.update(batch)
     params = [p.detach().clone().requires_grad_() for p in dqn.online.parameters()]
@@ -353,10 +362,10 @@ def test_optimizer_state_stays_a_plain_adam_state() -> None:
 
 
 def test_load_networks_from_transfers_networks_with_a_fresh_optimizer() -> None:
-    source = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
+    source = DoubleDQN(learner_config(), TAXI_IMAGE, 5, N_ACTIONS, seed=0)
     for batch in _random_batches(3, TAXI_IMAGE, 5):
         source.update(batch)
-    learner = DoubleDQN(DQNConfig(), TAXI_IMAGE, 5, N_ACTIONS, seed=1)
+    learner = DoubleDQN(learner_config(), TAXI_IMAGE, 5, N_ACTIONS, seed=1)
     learner.load_networks_from(source.network_state())
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.ones(5, dtype=np.float32)
@@ -371,13 +380,15 @@ def _first_weight(network: QNetwork) -> torch.Tensor:
 
 def test_target_network_steps() -> None:
     batches = _random_batches(3, None, 4)
-    hard = DoubleDQN(DQNConfig(target_tau=1.0, target_update_every=2), None, 4, N_ACTIONS, seed=0)
+    hard = DoubleDQN(
+        learner_config(target_tau=1.0, target_update_every=2), None, 4, N_ACTIONS, seed=0
+    )
     hard.update(batches[0])
     assert not torch.equal(_first_weight(hard.target), _first_weight(hard.online))
     hard.update(batches[1])
     assert torch.equal(_first_weight(hard.target), _first_weight(hard.online))
 
-    polyak = DoubleDQN(DQNConfig(target_tau=0.25), None, 4, N_ACTIONS, seed=0)
+    polyak = DoubleDQN(learner_config(target_tau=0.25), None, 4, N_ACTIONS, seed=0)
     before = _first_weight(polyak.target)
     polyak.update(batches[2])
     expected = before + 0.25 * (_first_weight(polyak.online) - before)
@@ -386,7 +397,7 @@ def test_target_network_steps() -> None:
 
 def test_every_target_parameter_takes_the_polyak_step() -> None:
     """The target steps as one flat tensor: each of its parameters moves, none is left out."""
-    dqn = DoubleDQN(DQNConfig(target_tau=0.25), TAXI_IMAGE, 4, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(target_tau=0.25), TAXI_IMAGE, 4, N_ACTIONS, seed=0)
     before = [p.clone() for p in dqn.target.parameters()]
     dqn.update(_random_batches(1, TAXI_IMAGE, 4)[0])
     for b, t, o in zip(before, dqn.target.parameters(), dqn.online.parameters(), strict=True):
@@ -412,7 +423,7 @@ def test_bfloat16_layers_compute_what_linear_and_relu_compute(
 
 
 def test_act_is_epsilon_greedy_and_greedy_draws_nothing() -> None:
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
     rng = np.random.default_rng(0)
@@ -430,7 +441,7 @@ def test_greedy_actions_keep_to_the_mask() -> None:
     # the best allowed; no mask, or one that allows nothing: the plain argmax
     assert masked_argmax(q, masks).tolist() == [1, 0, 0, 2]
     assert masked_argmax(q).tolist() == [0, 0, 0, 0]
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(), TAXI_IMAGE, 3, N_ACTIONS, seed=0)
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.array([0.1, 0.2, 0.3], dtype=np.float32)
     order = np.argsort(-dqn.q_values(image, vector))
@@ -459,7 +470,7 @@ def test_learns_a_two_state_chain_through_bootstrapping(dtype: str) -> None:
         else:
             buffer.add(None, states[0], action, 0.1, None, states[0], True)
         buffer.add(None, states[1], action, 1.0 if action == 1 else 0.0, None, states[1], True)
-    dqn = DoubleDQN(DQNConfig(hidden=(64, 64), update_dtype=dtype), None, 2, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(hidden=(64, 64), update_dtype=dtype), None, 2, N_ACTIONS, seed=0)
     _learn_greedy_policy(dqn, buffer, 600)
     rng = np.random.default_rng(0)
     assert dqn.act(None, states[0], 0.0, rng) == 0
@@ -480,7 +491,7 @@ def test_learns_an_image_bandit(dtype: str) -> None:
         for action in range(6):
             reward = 1.0 if action == paying else 0.0
             buffer.add(images[context], empty, action, reward, images[context], empty, True)
-    dqn = DoubleDQN(DQNConfig(update_dtype=dtype), TAXI_IMAGE, 0, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(update_dtype=dtype), TAXI_IMAGE, 0, N_ACTIONS, seed=0)
     _learn_greedy_policy(dqn, buffer, 300)
     rng = np.random.default_rng(0)
     assert dqn.act(images[0], empty, 0.0, rng) == 2
@@ -494,6 +505,7 @@ def test_learns_an_image_bandit(dtype: str) -> None:
         ("gamma", 1.5),
         ("gamma", -0.1),
         ("batch_size", 0),
+        ("buffer_size", 64),  # below the batch size
         ("huber_delta", 0.0),
         ("target_tau", 0.0),
         ("target_tau", 1.5),
@@ -502,27 +514,39 @@ def test_learns_an_image_bandit(dtype: str) -> None:
         ("adam_eps", 0.0),
         ("hidden", (256, 0)),
         ("channels", ()),
+        ("channels", (16, 0)),
         ("kernel", 0),
+        ("n_step", 0),
+        ("update_dtype", "float16"),
     ],
 )
 def test_config_rejects_out_of_range_values(field: str, value: Any) -> None:
     with pytest.raises(
-        ValueError, match=rf"DQNConfig\.{field} must be .*got {re.escape(repr(value))}"
+        ValueError, match=rf"config {field}={re.escape(repr(value))} is out of range: expected"
     ):
         DQNConfig(**{field: value})
 
 
-def test_config_defaults_are_the_papers() -> None:
+def test_config_defaults_are_the_runs() -> None:
+    """A learner's defaults are those of a run's learners (TrainConfig.learner); any number of
+    conv layers and no gradient clipping are a learner's to have, not a run's."""
     config = DQNConfig()
-    assert (config.lr, config.gamma, config.batch_size) == (3e-3, 0.99, 128)
-    assert (config.hidden, config.kernel) == ((256, 256), 4)
+    assert (config.lr, config.gamma, config.batch_size, config.huber_delta) == (
+        1e-3,
+        0.99,
+        128,
+        10.0,
+    )
+    assert (config.hidden, config.channels, config.kernel) == ((256, 256), (16, 32), 4)
+    assert config.update_dtype in UPDATE_DTYPES  # auto, resolved for this machine
     assert DQNConfig(grad_clip=None).grad_clip is None
+    assert DQNConfig(channels=(4,)).channels == (4,)
 
 
 @pytest.mark.parametrize("n_actions", [1, 4, 9])
 def test_the_q_value_head_has_one_output_per_action(n_actions: int) -> None:
     """The number of actions is the learner's argument (the environment's), not a setting."""
-    dqn = DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, n_actions, seed=0)
+    dqn = DoubleDQN(learner_config(), TAXI_IMAGE, 3, n_actions, seed=0)
     image = np.zeros(TAXI_IMAGE, dtype=np.float32)
     vector = np.zeros(3, dtype=np.float32)
     assert dqn.q_values(image, vector).shape == (n_actions,)
@@ -530,7 +554,7 @@ def test_the_q_value_head_has_one_output_per_action(n_actions: int) -> None:
     rng = np.random.default_rng(0)
     assert {dqn.act(image, vector, 1.0, rng) for _ in range(100)} == set(range(n_actions))
     with pytest.raises(ValueError, match="n_actions must be at least 1"):
-        DoubleDQN(DQNConfig(), TAXI_IMAGE, 3, 0)
+        DoubleDQN(learner_config(), TAXI_IMAGE, 3, 0)
 
 
 # --- the hand-written update against autograd ------------------------------------------------
@@ -588,12 +612,12 @@ class _AutogradUpdate:
 @pytest.mark.parametrize(
     ("image_shape", "vector_dim", "config"),
     [
-        (TAXI_IMAGE, 27, DQNConfig()),  # taxi: both layers as row bands
-        (CRAFT_IMAGE, 48, DQNConfig(grad_clip=None)),  # second layer as im2col
-        (CRAFT_IMAGE, 0, DQNConfig(grad_clip=0.05)),  # image only, clipping every update
-        (None, 9, DQNConfig(hidden=(32, 16, 8))),  # vector only, three hidden layers
-        ((2, 9, 7), 3, DQNConfig(channels=(4,), kernel=3, hidden=(16,))),  # one conv layer
-        ((2, 12, 11), 5, DQNConfig(channels=(4, 6, 5), kernel=3, hidden=(24,))),  # three
+        (TAXI_IMAGE, 27, learner_config()),  # taxi: both layers as row bands
+        (CRAFT_IMAGE, 48, learner_config(grad_clip=None)),  # second layer as im2col
+        (CRAFT_IMAGE, 0, learner_config(grad_clip=0.05)),  # image only, clipping every update
+        (None, 9, learner_config(hidden=(32, 16, 8))),  # vector only, three hidden layers
+        ((2, 9, 7), 3, learner_config(channels=(4,), kernel=3, hidden=(16,))),  # one conv layer
+        ((2, 12, 11), 5, learner_config(channels=(4, 6, 5), kernel=3, hidden=(24,))),  # three
     ],
 )
 def test_update_is_the_autograd_update(
@@ -633,9 +657,9 @@ def test_update_is_the_autograd_update(
 @pytest.mark.parametrize(
     ("image_shape", "vector_dim", "config"),
     [
-        (TAXI_IMAGE, 27, DQNConfig(update_dtype="bfloat16")),
-        (CRAFT_IMAGE, 48, DQNConfig(update_dtype="bfloat16", grad_clip=None)),
-        (None, 9, DQNConfig(update_dtype="bfloat16", hidden=(32, 16))),
+        (TAXI_IMAGE, 27, learner_config(update_dtype="bfloat16")),
+        (CRAFT_IMAGE, 48, learner_config(update_dtype="bfloat16", grad_clip=None)),
+        (None, 9, learner_config(update_dtype="bfloat16", hidden=(32, 16))),
     ],
 )
 def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(
@@ -686,7 +710,7 @@ def test_return_bound_is_the_largest_terminal_reward_while_costs_stay_costs() ->
 
 def test_bounded_targets_are_clipped() -> None:
     """A target above the bound trains as the bound itself."""
-    dqn = DoubleDQN(DQNConfig(hidden=(8,)), None, 1, N_ACTIONS, seed=0)
+    dqn = DoubleDQN(learner_config(hidden=(8,)), None, 1, N_ACTIONS, seed=0)
     twin = copy.deepcopy(dqn)
     v = torch.zeros(4, 1)
 

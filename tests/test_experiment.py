@@ -58,13 +58,13 @@ def test_a_grid_file_gives_one_run_per_task_agent_and_seed(tmp_path: Path) -> No
         "t2/hdreprel-s0", "t2/hdreprel-s1", "t2/dqn-s0", "t2/dqn-s1",
     ]  # fmt: skip
     first, transfer = grid.run("t1/dqn-s1"), grid.run("t2/dqn-s1")
-    assert first.config == TrainConfig(
+    assert first.config == TrainConfig.of(
         domain="taxi", task="1", agent="dqn", seed=1, steps=2000, eval_every=500
     )
     assert transfer.source == "t1/dqn-s1"
     # the task's own flags on top of the grid's, and exploration goes on from the source's end
-    assert transfer.config.lr == 0.0005 and transfer.config.eval_every == 500
-    assert transfer.config.epsilon_start == pytest.approx(first.config.epsilon(2000))
+    assert transfer.config.learner.lr == 0.0005 and transfer.config.run.eval_every == 500
+    assert transfer.config.agent.epsilon_start == pytest.approx(first.config.agent.epsilon(2000))
     assert grid.tasks[0].zero_shot is not None and grid.tasks[0].zero_shot.sizes == (2, 3)
 
 
@@ -255,8 +255,8 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
     grid_file = load_grid(ROOT / "experiments" / "smoke.toml")
     for run in grid_file.runs:
         folder = out / run.name
-        assert json.loads((folder / "summary.json").read_text())["step"] == run.config.steps
-        assert _steps(folder) == list(range(0, run.config.steps + 1, 500))  # none twice
+        assert json.loads((folder / "summary.json").read_text())["step"] == run.config.run.steps
+        assert _steps(folder) == list(range(0, run.config.run.steps + 1, 500))  # none twice
         assert TrainConfig.load(folder / "config.json") == run.config
         kept = sorted(p.name for p in (results / run.name).iterdir())
         expected = ["config.json", "metrics.csv", "summary.json"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +73,7 @@ def test_options_read_the_latent_entries_their_closure_names() -> None:
 def test_grounder_learns_where_the_craftworld_agent_is() -> None:
     """Supervised by the facts of random states, it reads the agent's cell off held-out
     images of other maps."""
-    config = TrainConfig(domain="craftworld", task="make_bread")
+    config = TrainConfig.of(domain="craftworld", task="make_bread")
     env = make_env(config)
     domain = load_domain("craftworld")
     grounder = LatentGrounder(domain.latent_layout(), (1, 10, 10), lr=3e-3, capacity=5000)
@@ -115,7 +114,7 @@ def random_steps(
 
 def started(agent_kind: str) -> tuple[gymnasium.Env[Any, Any], Any, Any]:
     """A taxi env, an agent of ``agent_kind`` with the default config, and the first obs."""
-    config = TrainConfig(agent=agent_kind, seed=0)
+    config = TrainConfig.of(agent=agent_kind, seed=0)
     env = make_env(config)
     agent = build_agent(config, env)
     obs, info = env.reset(seed=0)
@@ -154,7 +153,7 @@ def test_dqn_baseline_reads_the_latent_vector_first() -> None:
 
 
 def test_switched_off_gives_the_papers_inputs() -> None:
-    config = TrainConfig(ground_latents=False)
+    config = TrainConfig.of(ground_latents=False)
     env = make_env(config)
     agent = build_agent(config, env)
     assert isinstance(agent, HDRePReLAgent) and agent.grounder is None
@@ -174,13 +173,17 @@ def test_saved_configs_without_a_later_field_load_as_trained() -> None:
     for name in names:
         del data[name]
     config = TrainConfig.from_json(data)
-    assert tuple(getattr(config, name) for name in names) == (False, 0, False, False, "float32")
+    agent, learner = config.agent, config.learner
+    assert (agent.ground_latents, agent.hindsight, agent.mask_noops, agent.argument_marks) == (
+        (False, 0, False, False)
+    )
+    assert learner.update_dtype == "float32"
 
 
 @pytest.mark.parametrize("name", ["ground_latents", "argument_marks"])
 def test_transfer_needs_the_same_inputs(tmp_path: Path, name: str) -> None:
-    base = TrainConfig(steps=200, eval_every=200, eval_episodes=1, learning_starts=128)
-    train(dataclasses.replace(base, **{name: False}), tmp_path / "a", progress=False)
+    base = TrainConfig.of(steps=200, eval_every=200, eval_episodes=1, learning_starts=128)
+    train(base.replace(**{name: False}), tmp_path / "a", progress=False)
     with pytest.raises(CheckpointError, match=f"{name}=False"):
         train(base, tmp_path / "b", transfer=tmp_path / "a", progress=False)
     assert not (tmp_path / "b").exists()

@@ -20,7 +20,7 @@ from pathlib import Path
 from hdreprel.config import TrainConfig
 from hdreprel.train import train
 
-CONFIG = TrainConfig(
+CONFIG = TrainConfig.of(
     steps=20_000,
     seed=0,
     eval_every=20_000,

@@ -389,8 +389,10 @@ def test_an_office_copied_outside_the_package_trains_evaluates_and_resumes(
     argv = ["train", "--domain", str(pl), "--task", "deliver_coffee", *tiny]
     assert main([*argv, "--out", str(run), "--quiet"]) == 0
     config = TrainConfig.load(run / "config.json")
-    assert config.domain == str(pl.resolve()) and config.task == "deliver_coffee"
-    assert config.bound_targets and config.gamma == 0.95  # the declaration's [train] preset
+    assert config.run.domain == str(pl.resolve()) and config.run.task == "deliver_coffee"
+    assert (
+        config.learner.bound_targets and config.learner.gamma == 0.95
+    )  # the declaration's [train] preset
     rows = (run / "metrics.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["0", "400", "800"]
     assert "loss_go_to" in rows[0] and "loss_pick" in rows[0]

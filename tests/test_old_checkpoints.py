@@ -84,12 +84,21 @@ def test_an_old_checkpoint_loads_whole(old_run: Path) -> None:
     assert state["hindsight"]["steps"] and state["statuses"]  # the fixture exercises them
     agent = build_agent(config, make_env(config))
     agent.load_state_dict(state)
-    assert same(state, agent.state_dict()) == []
+    again = agent.state_dict()
+    # Each learner's state holds its config for the record, which no load reads: the learner
+    # config has since gained the fields a run kept elsewhere (buffer_size, n_step,
+    # bound_targets); every value the old record holds is still there.
+    for lifted, learner in state["learners"].items():
+        old, new = learner["dqn"]["config"], again["learners"][lifted]["dqn"]["config"]
+        assert old.items() <= new.items(), lifted
+        assert new.keys() - old.keys() == {"buffer_size", "n_step", "bound_targets"}
+        learner["dqn"]["config"] = new
+    assert same(state, again) == []
 
 
 def test_an_old_checkpoint_resumes_as_the_old_code_resumed_it(old_run: Path) -> None:
     config = TrainConfig.load(old_run / "config.json")
-    if float_kernels(config.threads) != (FIXTURE / "float_kernels.txt").read_text().strip():
+    if float_kernels(config.run.threads) != (FIXTURE / "float_kernels.txt").read_text().strip():
         pytest.skip("torch rounds differently here than where the fixture was recorded")
     train(
         TrainConfig.from_json({**config.to_json(), "steps": 300}),

@@ -3,7 +3,6 @@ figures."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -65,7 +64,7 @@ def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
         folder.mkdir(parents=True)
         config = run.config
         if run.name == "t1/dqn-s2":
-            config = dataclasses.replace(config, lr=0.002)
+            config = config.replace(lr=0.002)
         config.save(folder / "config.json")
         rows = ["step,episodes,eval_return,eval_success"]
         rows += [f"{500 * i},{i},{10 * s - 5},{s}" for i, s in enumerate(SUCCESS[run.name])]

@@ -4,7 +4,6 @@ evaluation, and the errors a user meets."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import signal
 import subprocess
@@ -54,7 +53,7 @@ TINY = dict(
 
 
 def tiny(**changes: object) -> TrainConfig:
-    return TrainConfig(**{**TINY, **changes})  # type: ignore[arg-type]
+    return TrainConfig.of(**{**TINY, **changes})
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +202,7 @@ def test_craftworld_runs_and_resumes_exactly(tmp_path: Path) -> None:
     networks = set(RunFolder(out).load_checkpoint()["networks"])
     assert networks <= {"go_to/1", "pick/1", "drop/1", "grounding"}
     halves = tmp_path / "halves"
-    train(dataclasses.replace(config, steps=300), halves, progress=False)
+    train(config.replace(steps=300), halves, progress=False)
     train(config, halves, resume=True, progress=False)
     assert (halves / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
 
@@ -342,15 +341,17 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
 
     assert domain_presets("craftworld") == {"bound_targets": True, "gamma": 0.95}
     assert domain_presets("taxi") == {}
-    assert config("--domain", "craftworld").gamma == 0.95
-    assert config("--domain", "craftworld", "--gamma", "0.9").gamma == 0.9
-    assert config("--domain", "taxi").gamma == 0.99
-    assert config("--domain", "craftworld").bound_targets
-    assert TrainConfig.for_domain("craftworld", task="break_rock").bound_targets
-    assert not config("--domain", "craftworld", "--no-bound-targets").bound_targets
-    assert not config("--domain", "taxi").bound_targets and not config().bound_targets
-    saved = TrainConfig(domain="craftworld", task="make_bread")  # e.g. a run being resumed
-    assert not config("--steps", "5", base=saved).bound_targets
+    assert config("--domain", "craftworld").learner.gamma == 0.95
+    assert config("--domain", "craftworld", "--gamma", "0.9").learner.gamma == 0.9
+    assert config("--domain", "taxi").learner.gamma == 0.99
+    assert config("--domain", "craftworld").learner.bound_targets
+    assert TrainConfig.for_domain("craftworld", task="break_rock").learner.bound_targets
+    assert not config("--domain", "craftworld", "--no-bound-targets").learner.bound_targets
+    assert (
+        not config("--domain", "taxi").learner.bound_targets and not config().learner.bound_targets
+    )
+    saved = TrainConfig.of(domain="craftworld", task="make_bread")  # e.g. a run being resumed
+    assert not config("--steps", "5", base=saved).learner.bound_targets
 
 
 @pytest.mark.parametrize(("native", "dtype"), [(True, "bfloat16"), (False, "float32")])
@@ -360,12 +361,12 @@ def test_update_dtype_auto_is_resolved_for_the_machine(
     """auto becomes bfloat16 on a CPU with AMX units and float32 elsewhere, when the config is
     made, so config.json records the dtype the run trained with; a given dtype is kept."""
     monkeypatch.setattr(config_module, "native_bfloat16", lambda: native)
-    assert TrainConfig().update_dtype == dtype
-    assert TrainConfig.from_json(TrainConfig().to_json()).update_dtype == dtype
+    assert TrainConfig().learner.update_dtype == dtype
+    assert TrainConfig.from_json(TrainConfig().to_json()).learner.update_dtype == dtype
     for given in ("float32", "bfloat16"):
-        assert TrainConfig(update_dtype=given).update_dtype == given
+        assert TrainConfig.of(update_dtype=given).learner.update_dtype == given
     with pytest.raises(ValueError, match=r"update_dtype='float16'.*float32, bfloat16 or auto"):
-        TrainConfig(update_dtype="float16")
+        TrainConfig.of(update_dtype="float16")
 
 
 def test_learning_curve_labels_steps_in_thousands() -> None:
@@ -387,11 +388,12 @@ def test_a_transferred_run_explores_from_where_its_source_ended(
     argv += ["--eval-episodes", "1", "--learning-starts", "128", "--batch-size", "32"]
     assert main([*argv, "--out", str(tmp_path / "continued")]) == 0
     continued = TrainConfig.load(tmp_path / "continued" / "config.json")
-    assert continued.epsilon_start == source.epsilon(source.steps) == source.epsilon_end
-    assert continued.epsilon(0) == source.epsilon_end
+    ended = source.agent.epsilon(source.run.steps)
+    assert continued.agent.epsilon_start == ended == source.agent.epsilon_end
+    assert continued.agent.epsilon(0) == source.agent.epsilon_end
     # a given --epsilon-start wins
     assert main([*argv, "--out", str(tmp_path / "restarted"), "--epsilon-start", "1"]) == 0
-    assert TrainConfig.load(tmp_path / "restarted" / "config.json").epsilon_start == 1.0
+    assert TrainConfig.load(tmp_path / "restarted" / "config.json").agent.epsilon_start == 1.0
 
 
 def test_config_arguments_give_the_same_config_back() -> None:

@@ -10,23 +10,23 @@ object vector, with the environment's reward.
 
 Each switch of ours is a part built once from the config, not a branch in the agent:
 
-- ``latents`` (``TrainConfig.ground_latents``): a grounding network's reading of the image
+- ``latents`` (``AgentConfig.ground_latents``): a grounding network's reading of the image
   joins the inputs, or nothing does (hdreprel.agents.latents);
-- ``experience`` (``TrainConfig.all_groundings``, ``TrainConfig.hindsight``): the sources
+- ``experience`` (``AgentConfig.all_groundings``, ``AgentConfig.hindsight``): the sources
   that turn each step into transitions: the running option's own, those of the other
   groundings that could have run, hindsight subgoals (hdreprel.agents.experience);
-- the argument marks (``TrainConfig.argument_marks``): a piece of each option's input
+- the argument marks (``AgentConfig.argument_marks``): a piece of each option's input
   (hdreprel.merge).
 
 Greedy actions keep to the environment's ``info["action_mask"]`` when the caller passes it
-(``TrainConfig.mask_noops``).
+(``AgentConfig.mask_noops``).
 """
 
 from hdreprel.agents.controller import Controller, GreedyPolicy, Observation, Step
 from hdreprel.agents.dqn_agent import DQNAgent, GreedyDQN
 from hdreprel.agents.hdreprel_agent import GreedyHDRePReL, HDRePReLAgent
 from hdreprel.agents.latents import make_grounder
-from hdreprel.agents.learners import Learner, dqn_config, greedy_actions, q_values
+from hdreprel.agents.learners import Learner, greedy_actions, q_values
 
 __all__ = [
     "Controller",
@@ -38,7 +38,6 @@ __all__ = [
     "Learner",
     "Observation",
     "Step",
-    "dqn_config",
     "greedy_actions",
     "make_grounder",
     "q_values",

@@ -8,7 +8,7 @@ import numpy as np
 
 from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, Vector
 from hdreprel.agents.latents import Latents, latents_for
-from hdreprel.agents.learners import Learner, dqn_config
+from hdreprel.agents.learners import Learner
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, Mask
 from hdreprel.grounding import GROUNDING, LatentGrounder
@@ -62,12 +62,12 @@ class DQNAgent(GreedyDQN):
         grounder: LatentGrounder | None = None,
     ) -> None:
         self.config = config
-        latents = latents_for(grounder, config.grounding_every)
+        latents = latents_for(grounder, config.agent.grounding_every)
         dim = vector_dim + latents.dim
-        dqn = DoubleDQN(dqn_config(config), image_shape, dim, n_actions)
+        dqn = DoubleDQN(config.learner, image_shape, dim, n_actions)
         super().__init__(dqn, latents)
         self.learner = Learner(
-            dqn, ReplayBuffer(config.buffer_size, image_shape, dim), True, config.n_step
+            dqn, ReplayBuffer(config.learner.buffer_size, image_shape, dim), True
         )
 
     @property
@@ -101,7 +101,7 @@ class DQNAgent(GreedyDQN):
         )
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        losses = {"q": self.learner.train(self.config, rng)}
+        losses = {"q": self.learner.train(self.config.run.updates_per_step, rng)}
         return {**losses, **self.latents.train(rng)}
 
     def greedy(self) -> GreedyDQN:

@@ -8,7 +8,7 @@ state, and puts it in the agent's checkpoints under its own keys.
 ``RunningOption`` (always) stores the running option's own step: R_o and the terminal flag
 of paper Def. 2, as n-step transitions, the only ones that earn updates.
 
-``OtherGroundings`` (``TrainConfig.all_groundings``, ours, not the paper's): the groundings
+``OtherGroundings`` (``AgentConfig.all_groundings``, ours, not the paper's): the groundings
 of a lifted option share one network, so a step taken while go_to(axe) runs is also a step
 of go_to(hammer), go_to(wheat), ...: the same action, each grounding's own abstract state,
 and the reward that grounding would have earned (t_R where the step reaches its beta). Each
@@ -21,7 +21,7 @@ Which groundings could have run is the agent's ``ApplicableGroundings`` part, wh
 Prolog once per step for their status and the running option's (the executor uses it);
 without ``all_groundings`` the part is ``RunningGroundingOnly``, and the executor asks itself.
 
-``HindsightSubgoals`` (``TrainConfig.hindsight``, ours): where the domain file allows it, a
+``HindsightSubgoals`` (``AgentConfig.hindsight``, ours): where the domain file allows it, a
 finished run of an option is replayed with its argument on the cells the agent reached
 (hdreprel.hindsight), for it and for the other groundings that could have run; more data,
 no more updates.
@@ -40,7 +40,7 @@ import numpy as np
 
 from hdreprel.agents.controller import Image, Observation, Step, Vector
 from hdreprel.agents.learners import OptionLearners
-from hdreprel.config import TrainConfig
+from hdreprel.config import AgentConfig
 from hdreprel.executor import OptionEnd, OptionStep, option_return
 from hdreprel.hindsight import (
     Drawn,
@@ -344,10 +344,10 @@ class HindsightSubgoals:
 
 
 def experience_parts(
-    config: TrainConfig, domain: Domain, learners: OptionLearners, rules: HindsightRules
+    config: AgentConfig, domain: Domain, learners: OptionLearners, rules: HindsightRules
 ) -> tuple[Groundings, list[ExperienceSource]]:
-    """The parts a config asks for: which groundings could have run, and the experience
-    sources, in the order their transitions go into a buffer."""
+    """The parts an agent's config asks for: which groundings could have run, and the
+    experience sources, in the order their transitions go into a buffer."""
     sources: list[ExperienceSource] = [RunningOption(learners)]
     if config.hindsight > 0:
         segment = HindsightSegment(config.hindsight)

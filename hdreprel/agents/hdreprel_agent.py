@@ -60,12 +60,16 @@ class HDRePReLAgent:
         self.domain = domain
         self.goal = goal
         self.latents = latents_for(
-            make_grounder(config, domain, image_shape), config.grounding_every
+            make_grounder(config, domain, image_shape), config.agent.grounding_every
         )
-        self.inputs = AbstractionInputs(domain, slots, self.latents.grounder, config.argument_marks)
+        self.inputs = AbstractionInputs(
+            domain, slots, self.latents.grounder, config.agent.argument_marks
+        )
         self.options = OptionLearners(config, self.inputs, image_shape, n_actions)
         self._rules = HindsightRules(domain, slots)
-        self.siblings, self.sources = experience_parts(config, domain, self.options, self._rules)
+        self.siblings, self.sources = experience_parts(
+            config.agent, domain, self.options, self._rules
+        )
         self._parts: tuple[Part, ...] = (self.latents, self.siblings, *self.sources)
         self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
         self._acted: _Acted | None = None
@@ -91,7 +95,10 @@ class HDRePReLAgent:
 
     def new_executor(self) -> OptionExecutor:
         return OptionExecutor(
-            self.domain, self.goal, self.config.subgoal_reward, self.config.option_step_limit
+            self.domain,
+            self.goal,
+            self.config.agent.subgoal_reward,
+            self.config.agent.option_step_limit,
         )
 
     def learner(self, option: Option) -> Learner:

@@ -1,6 +1,6 @@
 """An agent's latent values: the grounding network's reading of the image, or none.
 
-``TrainConfig.ground_latents`` (ours) trains a grounding network (hdreprel.grounding) on the
+``AgentConfig.ground_latents`` (ours) trains a grounding network (hdreprel.grounding) on the
 latent facts of the training steps. Its reading of the image (where the taxi or the
 Craftworld agent is) joins the inputs of the options whose closure has the ``img:`` literal,
 and the front of the baseline's vector; stored transitions hold the true values, acting reads
@@ -183,14 +183,14 @@ def make_grounder(
 ) -> LatentGrounder | None:
     """The grounding network a config asks for, or None (switched off, or a domain that
     declares no latent_field/1)."""
-    if not config.ground_latents or domain is None or not domain.latent_layout().fields:
+    if not config.agent.ground_latents or domain is None or not domain.latent_layout().fields:
         return None
     return LatentGrounder(
         domain.latent_layout(),
         image_shape,
-        lr=config.grounding_lr,
-        batch_size=config.batch_size,
-        capacity=config.buffer_size,
+        lr=config.agent.grounding_lr,
+        batch_size=config.learner.batch_size,
+        capacity=config.learner.buffer_size,
     )
 
 

@@ -12,25 +12,10 @@ import torch
 
 from hdreprel.agents.controller import Image, Observation, Vector
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, DQNConfig, Mask, masked_argmax
+from hdreprel.dqn import DoubleDQN, Mask, masked_argmax
 from hdreprel.knowledge import Option
 from hdreprel.merge import AbstractionInputs
 from hdreprel.replay import ReplayBuffer
-
-
-def dqn_config(config: TrainConfig) -> DQNConfig:
-    """The learner hyperparameters of a run."""
-    return DQNConfig(
-        lr=config.lr,
-        gamma=config.gamma,
-        batch_size=config.batch_size,
-        hidden=config.hidden,
-        channels=config.channels,
-        huber_delta=config.huber_delta,
-        target_tau=config.target_tau,
-        grad_clip=config.grad_clip,
-        update_dtype=config.update_dtype,
-    )
 
 
 def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
@@ -55,13 +40,12 @@ def greedy_actions(
 
 @dataclass
 class Learner:
-    """One double DQN with its replay buffer, its n-step window, and its share of the update
-    budget."""
+    """One double DQN with its replay buffer, its n-step window (``dqn.config.n_step`` steps),
+    and its share of the update budget."""
 
     dqn: DoubleDQN
     buffer: ReplayBuffer
     uses_image: bool
-    n_step: int = 1
     new_transitions: int = 0
     update_credit: float = 0.0
     window: list[tuple[Image | None, Vector, int, float]] = field(default_factory=list)
@@ -87,7 +71,7 @@ class Learner:
         if terminal or ends:
             while self.window:
                 self._emit(gamma, next_image, next_vector, terminal)
-        elif len(self.window) == self.n_step:
+        elif len(self.window) == self.dqn.config.n_step:
             self._emit(gamma, next_image, next_vector, False)
 
     def _emit(
@@ -101,8 +85,11 @@ class Learner:
         self.window.pop(0)
         self.new_transitions += 1
 
-    def train(self, config: TrainConfig, rng: np.random.Generator) -> list[float]:
-        self.update_credit += config.updates_per_step * self.new_transitions
+    def train(self, updates_per_step: float, rng: np.random.Generator) -> list[float]:
+        """A training phase: ``updates_per_step`` updates per transition stored since the last
+        one (the fractions carried over), once the buffer holds a batch."""
+        config = self.dqn.config
+        self.update_credit += updates_per_step * self.new_transitions
         self.new_transitions = 0
         if len(self.buffer) < config.batch_size:
             return []
@@ -154,13 +141,14 @@ class OptionLearners:
         if lifted not in self.learners:
             spec = self.inputs.spec(option)
             image = self.image_shape if spec.uses_image else None
-            dqn = DoubleDQN(dqn_config(self.config), image, spec.vector_dim, self.n_actions)
+            config = self.config.learner
+            dqn = DoubleDQN(config, image, spec.vector_dim, self.n_actions)
             if lifted in self._transfer:
                 dqn.load_networks_from(self._transfer[lifted])
             elif self._transfer:
                 self.untrained.add(lifted)
-            buffer = ReplayBuffer(self.config.buffer_size, image, spec.vector_dim)
-            self.learners[lifted] = Learner(dqn, buffer, spec.uses_image, self.config.n_step)
+            buffer = ReplayBuffer(config.buffer_size, image, spec.vector_dim)
+            self.learners[lifted] = Learner(dqn, buffer, spec.uses_image)
             self.groundings[lifted] = option
         return self.learners[lifted]
 
@@ -175,7 +163,7 @@ class OptionLearners:
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
         """Each learner's share of the updates, by lifted option name."""
         return {
-            lifted.split("/")[0]: learner.train(self.config, rng)
+            lifted.split("/")[0]: learner.train(self.config.run.updates_per_step, rng)
             for lifted, learner in sorted(self.learners.items())
         }
 
