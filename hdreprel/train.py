@@ -44,7 +44,14 @@ import gymnasium
 import numpy as np
 import torch
 
-from hdreprel.agents import DQNAgent, HDRePReLAgent, Step, greedy_actions, make_grounder
+from hdreprel.agents import (
+    Controller,
+    DQNAgent,
+    HDRePReLAgent,
+    Step,
+    greedy_actions,
+    make_grounder,
+)
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.domains import DeclarationError, Resize, load_declaration
 from hdreprel.dqn import Mask, configure_torch
@@ -153,49 +160,67 @@ def evaluate(
     counts as a failure.
     """
     controllers = [agent.greedy() for _ in envs]
-    obs, masks, returns, lengths = [], [], [0.0] * len(envs), [0] * len(envs)
-    successes = [False] * len(envs)
-    for i, (env, controller) in enumerate(zip(envs, controllers, strict=True)):
-        o, info = env.reset(seed=seed_base + i)
-        controller.reset(o, info)
-        obs.append(o)
-        masks.append(action_mask(info, mask_noops))
-    active = [i for i in range(len(envs)) if not controllers[i].gave_up]
+    episodes = [
+        _EvalEpisode.start(env, controller, seed_base + i, mask_noops)
+        for i, (env, controller) in enumerate(zip(envs, controllers, strict=True))
+    ]
+    active = [e for e in episodes if not e.controller.gave_up]
     while active:
-        groups: dict[int, tuple[Any, list[int], list[Any], list[Any], list[Any]]] = {}
-        for i in active:
-            dqn, image, vector = controllers[i].policy_input(obs[i])
-            group = groups.setdefault(id(dqn), (dqn, [], [], [], []))
-            group[1].append(i)
-            group[2].append(image)
-            group[3].append(vector)
-            group[4].append(masks[i])
-        still = []
-        for dqn, members, images, vectors, group_masks in groups.values():
-            actions = greedy_actions(dqn, images, vectors, group_masks)
-            for i, action in zip(members, actions, strict=True):
-                next_obs, reward, terminated, truncated, info = envs[i].step(int(action))
-                step = Step(
-                    obs[i], int(action), float(reward), next_obs, info, terminated, truncated
-                )
-                controllers[i].observe(step)
-                obs[i] = next_obs
-                masks[i] = action_mask(info, mask_noops)
-                returns[i] += float(reward)
-                lengths[i] += 1
-                if terminated:
-                    successes[i] = True
-                elif not (truncated or controllers[i].gave_up):
-                    still.append(i)
-        active = sorted(still)
-    no_plan = sum(c.gave_up and not ok for c, ok in zip(controllers, successes, strict=True))
+        inputs = [e.controller.policy_input(e.obs) for e in active]
+        by_learner: dict[int, list[int]] = {}  # the active episodes each learner acts in
+        for k, (dqn, _, _) in enumerate(inputs):
+            by_learner.setdefault(id(dqn), []).append(k)
+        for members in by_learner.values():
+            dqn = inputs[members[0]][0]
+            images = [inputs[k][1] for k in members]
+            vectors = [inputs[k][2] for k in members]
+            actions = greedy_actions(dqn, images, vectors, [active[k].mask for k in members])
+            for k, action in zip(members, actions, strict=True):
+                active[k].step(int(action))
+        active = [e for e in active if e.running]
     return EvalResult(
         len(envs),
-        float(np.mean(returns)),
-        float(np.mean(successes)),
-        float(np.mean(lengths)),
-        no_plan,
+        float(np.mean([e.episode_return for e in episodes])),
+        float(np.mean([e.success for e in episodes])),
+        float(np.mean([e.length for e in episodes])),
+        sum(e.controller.gave_up and not e.success for e in episodes),
     )
+
+
+@dataclass
+class _EvalEpisode:
+    """One greedy evaluation episode: its environment, its policy, where it stands."""
+
+    env: gymnasium.Env[Any, Any]
+    controller: Controller
+    obs: Any
+    mask: Mask | None
+    mask_noops: bool
+    episode_return: float = 0.0
+    length: int = 0
+    success: bool = False
+    running: bool = True
+
+    @classmethod
+    def start(
+        cls, env: gymnasium.Env[Any, Any], controller: Controller, seed: int, mask_noops: bool
+    ) -> _EvalEpisode:
+        obs, info = env.reset(seed=seed)
+        controller.reset(obs, info)
+        return cls(env, controller, obs, action_mask(info, mask_noops), mask_noops)
+
+    def step(self, action: int) -> None:
+        """Take ``action``; the episode runs on unless it ended or the planner gave up."""
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        self.controller.observe(
+            Step(self.obs, action, float(reward), next_obs, info, terminated, truncated)
+        )
+        self.obs = next_obs
+        self.mask = action_mask(info, self.mask_noops)
+        self.episode_return += float(reward)
+        self.length += 1
+        self.success = self.success or bool(terminated)
+        self.running = not (terminated or truncated or self.controller.gave_up)
 
 
 def action_mask(info: dict[str, Any], wanted: bool) -> Mask | None:
@@ -578,8 +603,66 @@ def _train(
     progress: bool,
     stopped: Callable[[], int | None],
 ) -> EvalResult:
+    run = _build_run(config, out)
+    if transfer is not None:  # checked against this config before anything is written
+        _start_from(transfer, config, run.agent)
+    with run.folder.locked():
+        checkpoint = _resumable(run.folder, config) if resume else None
+        at = _start(run, create=not resume) if checkpoint is None else _restore(run, checkpoint)
+        return _loop(run, at, _open_log(run, at, progress), stopped)
+
+
+@dataclass
+class _Run:
+    """The parts of a training run, built once: its config, folder, agent, environments (one
+    to train in, one per evaluation episode) and random generator."""
+
+    config: TrainConfig
+    folder: RunFolder
+    agent: Agent
+    env: gymnasium.Env[Any, Any]
+    eval_envs: list[gymnasium.Env[Any, Any]]
+    rng: np.random.Generator
+    columns: tuple[str, ...]
+    """the columns of metrics.csv"""
+    timers: Timers = field(default_factory=Timers)
+
+
+@dataclass
+class _Position:
+    """Where the loop stands: the training episode's observation, the counters, what the
+    episodes and updates since the last evaluation gave, and the metrics rows so far."""
+
+    obs: Any
+    info: dict[str, Any]
+    step: int
+    episodes: int
+    updates: int
+    episode_return: float
+    episode_length: int
+    recent: list[tuple[float, bool]]
+    """(return, success) of each training episode since the last evaluation"""
+    losses: dict[str, list[float]]
+    """each learner's losses since the last evaluation"""
+    rows: list[dict[str, Any]]
+
+
+@dataclass
+class _Log:
+    """Where the loop reports: the learning curve, TensorBoard, the progress line (over the
+    last 20 training episodes), and the best evaluation so far (its (success, return))."""
+
+    board: _TensorBoard
+    bar: _Progress
+    title: str
+    best: tuple[float, float] | None
+    window: deque[tuple[float, bool]]
+
+
+def _build_run(config: TrainConfig, out: Path) -> _Run:
+    """The parts of a run of ``config`` in the folder ``out``, from its seed (nothing is
+    written yet)."""
     configure_torch(config.run.threads)
-    folder = RunFolder(out)
     rng = seed_everything(config.run.seed)  # before any network exists (a resume restores later)
     env = make_env(config)
     eval_envs = [make_env(config) for _ in range(config.run.eval_episodes)]
@@ -587,175 +670,217 @@ def _train(
     columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
     if agent.grounder is not None:
         columns += ("grounding_error",)  # training steps whose latent reading was wrong
+    return _Run(config, RunFolder(out), agent, env, eval_envs, rng, columns)
 
-    if transfer is not None:  # checked against this config before anything is written
-        _start_from(transfer, config, agent)
-    state = None
-    with folder.locked():
-        if resume:
-            state = _resumable(folder, config)
-        if state is not None:
-            agent.load_state_dict(state["agent"])
-            env = pickle.loads(state["env"])
-            obs, info = state["obs"], state["info"]
-            rng.bit_generator.state = state["rng"]["numpy"]
-            random.setstate(state["rng"]["python"])
-            torch.set_rng_state(state["rng"]["torch"])
-            step, episodes, updates = state["step"], state["episodes"], state["updates"]
-            ep_return, ep_length = state["episode_return"], state["episode_length"]
-            recent: list[tuple[float, bool]] = state["recent"]
-            losses: dict[str, list[float]] = state["losses"]
-            rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
-            folder.write_metrics(rows, columns)
-            folder.write_atomic(
-                folder.config_file, (json.dumps(config.to_json(), indent=2) + "\n").encode()
-            )
-        else:
-            if not resume:
-                folder.create(config)
-            obs, info = env.reset(seed=config.run.seed)
-            agent.reset(obs, info)
-            step = episodes = updates = ep_length = 0
-            ep_return = 0.0
-            recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
-        # (success, return) of the best evaluation so far
-        best: tuple[float, float] | None = max(map(_score, rows), default=None)
-        window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
-        board = _TensorBoard(out / "tb")
-        bar = _Progress(config.run.steps, progress)
-        run = config.run
-        title = f"{run.agent} on {run.domain} task {run.task}, seed {run.seed}"
-        timers = Timers()
+def _start(run: _Run, create: bool) -> _Position:
+    """Step 0 of a new run (``create``: its folder made and its config written first)."""
+    if create:
+        run.folder.create(run.config)
+    obs, info = run.env.reset(seed=run.config.run.seed)
+    run.agent.reset(obs, info)
+    losses: dict[str, list[float]] = {n: [] for n in run.agent.loss_names}
+    return _Position(obs, info, 0, 0, 0, 0.0, 0, [], losses, [])
 
-        def record_eval() -> EvalResult:
-            nonlocal best
-            with timers.time("eval"):
-                result = evaluate(agent, eval_envs, mask_noops=config.agent.mask_noops)
-            row: dict[str, Any] = {
-                "step": step,
-                "episodes": episodes,
-                "eval_return": result.mean_return,
-                "eval_success": result.success_rate,
-                "eval_length": result.mean_length,
-                "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
-                "train_success": float(np.mean([s for _, s in recent])) if recent else "",
-                "epsilon": config.agent.epsilon(step),
-                "updates": updates,
-                "replans": "" if agent.replans is None else agent.replans,
-            }
-            for name in agent.loss_names:
-                row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
-                losses[name] = []
-            if agent.grounder is not None:
-                error = agent.grounder.error_rate()
-                row["grounding_error"] = "" if error is None else error
-            recent.clear()
-            rows.append({k: _format(v) for k, v in row.items()})
-            folder.write_metrics(rows, columns)
-            # the best is judged on the rounded figures the metrics keep, as a resume reads them
-            if _better(_score(rows[-1]), best):
-                best = _score(rows[-1])
-                folder.save_best(agent.network_states(), config, step, result)
-            plot_learning_curve(rows, out / "learning_curve.png", title)
-            board.scalars(
-                step,
-                {
-                    "eval/return": result.mean_return,
-                    "eval/success": result.success_rate,
-                    "eval/length": result.mean_length,
-                    "train/epsilon": config.agent.epsilon(step),
-                    **{f"time/{k}": v for k, v in timers.seconds.items()},
-                },
-            )
-            return result
 
-        def checkpoint() -> None:
-            folder.save_checkpoint(
-                {
-                    "config": config.to_json(),
-                    "step": step,
-                    "episodes": episodes,
-                    "updates": updates,
-                    "episode_return": ep_return,
-                    "episode_length": ep_length,
-                    "recent": list(recent),
-                    "losses": losses,
-                    "agent": agent.state_dict(),
-                    "networks": agent.network_states(),
-                    "env": pickle.dumps(env),
-                    "obs": obs,
-                    "info": info,
-                    "rng": {
-                        "numpy": rng.bit_generator.state,
-                        "python": random.getstate(),
-                        "torch": torch.get_rng_state(),
-                    },
-                },
-                step,
-            )
+def _restore(run: _Run, checkpoint: dict[str, Any]) -> _Position:
+    """Where ``checkpoint`` (a ``latest.pt``) left the run: the agent, the environment and the
+    generators as they were; metrics.csv cut back to its step, config.json written again."""
+    run.agent.load_state_dict(checkpoint["agent"])
+    run.env = pickle.loads(checkpoint["env"])
+    run.rng.bit_generator.state = checkpoint["rng"]["numpy"]
+    random.setstate(checkpoint["rng"]["python"])
+    torch.set_rng_state(checkpoint["rng"]["torch"])
+    step = checkpoint["step"]
+    rows = [r for r in run.folder.metric_rows() if int(r["step"]) <= step]
+    folder = run.folder
+    folder.write_metrics(rows, run.columns)
+    folder.write_atomic(
+        folder.config_file, (json.dumps(run.config.to_json(), indent=2) + "\n").encode()
+    )
+    return _Position(
+        checkpoint["obs"],
+        checkpoint["info"],
+        step,
+        checkpoint["episodes"],
+        checkpoint["updates"],
+        checkpoint["episode_return"],
+        checkpoint["episode_length"],
+        checkpoint["recent"],
+        checkpoint["losses"],
+        rows,
+    )
 
-        last = EvalResult(0, float("nan"), float("nan"), float("nan"))
-        if step == 0:
-            last = record_eval()
-        bar.start(step)
-        while step < config.run.steps:
-            epsilon = config.agent.epsilon(step)
-            with timers.time("act"):
-                action = agent.act(obs, epsilon, rng, action_mask(info, config.agent.mask_noops))
-            with timers.time("env"):
-                next_obs, reward, terminated, truncated, next_info = env.step(action)
-            with timers.time("observe"):
-                agent.observe(
-                    Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
-                )
-            obs, info = next_obs, next_info
-            step += 1
-            ep_return += float(reward)
-            ep_length += 1
-            if terminated or truncated or agent.gave_up:
-                episodes += 1
-                recent.append((ep_return, bool(terminated)))
-                window.append(recent[-1])
-                obs, info = env.reset()
-                agent.reset(obs, info)
-                ep_return, ep_length = 0.0, 0
-            if step % config.run.collect_steps == 0 and step >= config.run.learning_starts:
-                with timers.time("update"):
-                    for name, values in agent.train(rng).items():
-                        if not all(map(math.isfinite, values)):
-                            error = TrainingDiverged(name, step, folder.latest)
-                            folder.finish({"status": "failed", "reason": str(error), "step": step})
-                            board.close()
-                            raise error
-                        losses[name].extend(values)
-                        if name != GROUNDING:
-                            updates += len(values)
-            if step % config.run.eval_every == 0 or step == config.run.steps:
-                last = record_eval()
-            if step % config.run.checkpoint_every == 0 or step in (
-                FIRST_CHECKPOINT,
-                config.run.steps,
-            ):
-                checkpoint()
-            bar.update(step, epsilon, window)
-            signum = stopped()
-            if signum is not None and step < config.run.steps:
-                checkpoint()
-                board.close()
-                raise TrainingInterrupted(signum, step, folder.latest)
-        bar.update(step, config.agent.epsilon(step), window, force=True)
-        folder.finish(
-            {
-                "status": "finished",
-                "step": step,
-                "episodes": episodes,
-                "final_eval": last.to_json(),
-                "seconds": timers.seconds,
-            }
+
+def _open_log(run: _Run, at: _Position, progress: bool) -> _Log:
+    """The reports of a run that stands at ``at`` (``progress``: a progress line on stderr)."""
+    r = run.config.run
+    return _Log(
+        _TensorBoard(run.folder.path / "tb"),
+        _Progress(r.steps, progress),
+        f"{r.agent} on {r.domain} task {r.task}, seed {r.seed}",
+        max(map(_score, at.rows), default=None),
+        deque(at.recent[-20:], maxlen=20),
+    )
+
+
+def _loop(run: _Run, at: _Position, log: _Log, stopped: Callable[[], int | None]) -> EvalResult:
+    """Train from ``at`` to the config's steps: each step collects, every ``collect_steps``
+    the learners train, every ``eval_every`` the greedy policy is evaluated; checkpoints, and
+    a stop at a signal, in between. Returns the last evaluation."""
+    config = run.config.run
+    last = EvalResult(0, float("nan"), float("nan"), float("nan"))
+    if at.step == 0:
+        last = _evaluate_and_log(run, at, log)
+    log.bar.start(at.step)
+    while at.step < config.steps:
+        epsilon = run.config.agent.epsilon(at.step)
+        _collect_step(run, at, log, epsilon)
+        if at.step % config.collect_steps == 0 and at.step >= config.learning_starts:
+            _train_phase(run, at, log)
+        if at.step % config.eval_every == 0 or at.step == config.steps:
+            last = _evaluate_and_log(run, at, log)
+        if at.step % config.checkpoint_every == 0 or at.step in (FIRST_CHECKPOINT, config.steps):
+            _checkpoint(run, at)
+        log.bar.update(at.step, epsilon, log.window)
+        signum = stopped()
+        if signum is not None and at.step < config.steps:
+            _checkpoint(run, at)
+            log.board.close()
+            raise TrainingInterrupted(signum, at.step, run.folder.latest)
+    log.bar.update(at.step, run.config.agent.epsilon(at.step), log.window, force=True)
+    run.folder.finish(
+        {
+            "status": "finished",
+            "step": at.step,
+            "episodes": at.episodes,
+            "final_eval": last.to_json(),
+            "seconds": run.timers.seconds,
+        }
+    )
+    log.board.close()
+    return last
+
+
+def _collect_step(run: _Run, at: _Position, log: _Log, epsilon: float) -> None:
+    """One environment step with an ``epsilon``-greedy action, which the agent observes (and
+    stores); a new episode where this one ended."""
+    agent, env, timers = run.agent, run.env, run.timers
+    with timers.time("act"):
+        mask = action_mask(at.info, run.config.agent.mask_noops)
+        action = agent.act(at.obs, epsilon, run.rng, mask)
+    with timers.time("env"):
+        next_obs, reward, terminated, truncated, next_info = env.step(action)
+    with timers.time("observe"):
+        agent.observe(
+            Step(at.obs, action, float(reward), next_obs, next_info, terminated, truncated)
         )
-        board.close()
-        return last
+    at.obs, at.info = next_obs, next_info
+    at.step += 1
+    at.episode_return += float(reward)
+    at.episode_length += 1
+    if terminated or truncated or agent.gave_up:
+        at.episodes += 1
+        at.recent.append((at.episode_return, bool(terminated)))
+        log.window.append(at.recent[-1])
+        at.obs, at.info = env.reset()
+        agent.reset(at.obs, at.info)
+        at.episode_return, at.episode_length = 0.0, 0
+
+
+def _train_phase(run: _Run, at: _Position, log: _Log) -> None:
+    """Each learner's share of the updates (and the grounding network's); a loss that is not
+    finite fails the run (TrainingDiverged, summary.json says so)."""
+    with run.timers.time("update"):
+        for name, values in run.agent.train(run.rng).items():
+            if not all(map(math.isfinite, values)):
+                error = TrainingDiverged(name, at.step, run.folder.latest)
+                run.folder.finish({"status": "failed", "reason": str(error), "step": at.step})
+                log.board.close()
+                raise error
+            at.losses[name].extend(values)
+            if name != GROUNDING:
+                at.updates += len(values)
+
+
+def _evaluate_and_log(run: _Run, at: _Position, log: _Log) -> EvalResult:
+    """Evaluate the greedy policy; its metrics row joins metrics.csv (with what training did
+    since the last one), a better one than all before keeps its networks as best.pt, and the
+    learning curve and TensorBoard follow."""
+    config, agent = run.config, run.agent
+    with run.timers.time("eval"):
+        result = evaluate(agent, run.eval_envs, mask_noops=config.agent.mask_noops)
+    at.rows.append({k: _format(v) for k, v in _metrics_row(run, at, result).items()})
+    run.folder.write_metrics(at.rows, run.columns)
+    # the best is judged on the rounded figures the metrics keep, as a resume reads them
+    if _better(_score(at.rows[-1]), log.best):
+        log.best = _score(at.rows[-1])
+        run.folder.save_best(agent.network_states(), config, at.step, result)
+    plot_learning_curve(at.rows, run.folder.path / "learning_curve.png", log.title)
+    log.board.scalars(
+        at.step,
+        {
+            "eval/return": result.mean_return,
+            "eval/success": result.success_rate,
+            "eval/length": result.mean_length,
+            "train/epsilon": config.agent.epsilon(at.step),
+            **{f"time/{k}": v for k, v in run.timers.seconds.items()},
+        },
+    )
+    return result
+
+
+def _metrics_row(run: _Run, at: _Position, result: EvalResult) -> dict[str, Any]:
+    """The metrics row of evaluation ``result`` at ``at``; the training episodes and losses
+    it sums up are cleared, for the next row to sum up what comes after."""
+    agent, recent = run.agent, at.recent
+    row: dict[str, Any] = {
+        "step": at.step,
+        "episodes": at.episodes,
+        "eval_return": result.mean_return,
+        "eval_success": result.success_rate,
+        "eval_length": result.mean_length,
+        "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
+        "train_success": float(np.mean([s for _, s in recent])) if recent else "",
+        "epsilon": run.config.agent.epsilon(at.step),
+        "updates": at.updates,
+        "replans": "" if agent.replans is None else agent.replans,
+    }
+    for name in agent.loss_names:
+        row[f"loss_{name}"] = float(np.mean(at.losses[name])) if at.losses[name] else ""
+        at.losses[name] = []
+    if agent.grounder is not None:
+        error = agent.grounder.error_rate()
+        row["grounding_error"] = "" if error is None else error
+    recent.clear()
+    return row
+
+
+def _checkpoint(run: _Run, at: _Position) -> None:
+    """Save everything a resume needs (``latest.pt``) and the networks (``step_<N>.pt``)."""
+    run.folder.save_checkpoint(
+        {
+            "config": run.config.to_json(),
+            "step": at.step,
+            "episodes": at.episodes,
+            "updates": at.updates,
+            "episode_return": at.episode_return,
+            "episode_length": at.episode_length,
+            "recent": list(at.recent),
+            "losses": at.losses,
+            "agent": run.agent.state_dict(),
+            "networks": run.agent.network_states(),
+            "env": pickle.dumps(run.env),
+            "obs": at.obs,
+            "info": at.info,
+            "rng": {
+                "numpy": run.rng.bit_generator.state,
+                "python": random.getstate(),
+                "torch": torch.get_rng_state(),
+            },
+        },
+        at.step,
+    )
 
 
 def _start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
