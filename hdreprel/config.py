@@ -202,8 +202,8 @@ class AgentConfig:
 
 @dataclass(frozen=True)
 class DQNConfig:
-    """Hyperparameters of one double-DQN learner: its networks, its update, its replay buffer
-    (each field's ``metadata["help"]`` says what).
+    """Hyperparameters of one double-DQN learner (each lifted option's, or the baseline's): its
+    networks, its update, its replay buffer.
 
     Target network: ``target <- target + tau * (online - target)`` every
     ``target_update_every`` updates; ``tau`` 1 is a hard copy. The default is Polyak averaging

@@ -2,7 +2,7 @@
 
 A run folder holds
 
-    config.json          the TrainConfig, all of it
+    config.json          the TrainConfig: every flag of hdreprel train, one key each
     metrics.csv          one row per evaluation, environment steps on the x-axis
     tb/                  TensorBoard events (when tensorboard is installed)
     checkpoints/         latest.pt (everything to resume exactly), step_<N>.pt (networks),
