@@ -2,7 +2,7 @@
 
 A run folder holds
 
-    config.json          the TrainConfig, all of it
+    config.json          the TrainConfig: every flag of hdreprel train, one key each
     metrics.csv          one row per evaluation, environment steps on the x-axis
     tb/                  TensorBoard events (when tensorboard is installed)
     checkpoints/         latest.pt (everything to resume exactly), step_<N>.pt (networks),
@@ -44,7 +44,14 @@ import gymnasium
 import numpy as np
 import torch
 
-from hdreprel.agents import DQNAgent, HDRePReLAgent, Step, greedy_actions, make_grounder
+from hdreprel.agents import (
+    Controller,
+    DQNAgent,
+    HDRePReLAgent,
+    Step,
+    greedy_actions,
+    make_grounder,
+)
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig
 from hdreprel.domains import DeclarationError, Resize, load_declaration
 from hdreprel.dqn import Mask, configure_torch
@@ -97,33 +104,35 @@ class Timers:
 
 def make_env(config: TrainConfig, **overrides: Any) -> gymnasium.Env[Any, Any]:
     """The training environment of a config (``overrides`` change its arguments)."""
-    return make_task(config.domain, config.task, **overrides)
+    return make_task(config.run.domain, config.run.task, **overrides)
 
 
 def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
-    """The agent a config asks for, shaped for ``env``'s observations."""
+    """The agent a config asks for, shaped for ``env``'s observations and actions."""
     space = env.observation_space
     assert isinstance(space, gymnasium.spaces.Dict)
     image_space, vector_space = space["image"], space["objects"]
     assert image_space.shape is not None and vector_space.shape is not None
     image_shape = tuple(image_space.shape)
     vector_dim = int(vector_space.shape[0])
-    if config.agent == "dqn":
+    assert isinstance(env.action_space, gymnasium.spaces.Discrete)
+    n_actions = int(env.action_space.n)
+    if config.run.agent == "dqn":
         grounder = None
-        if config.ground_latents:  # the baseline reads the domain file for this alone
-            grounder = make_grounder(config, load_domain(config.domain), image_shape)  # type: ignore[arg-type]
-        return DQNAgent(config, image_shape, vector_dim, grounder)  # type: ignore[arg-type]
-    domain = load_domain(config.domain)
-    declaration = load_declaration(config.domain)
-    goal = declaration.task(config.task).goal
+        if config.agent.ground_latents:  # the baseline reads the domain file for this alone
+            grounder = make_grounder(config, load_domain(config.run.domain), image_shape)  # type: ignore[arg-type]
+        return DQNAgent(config, image_shape, vector_dim, n_actions, grounder)  # type: ignore[arg-type]
+    domain = load_domain(config.run.domain)
+    declaration = load_declaration(config.run.domain)
+    goal = declaration.task(config.run.task).goal
     if goal not in domain.tasks:
         raise DeclarationError(
             declaration.file,
-            f"tasks.{config.task}.goal",
+            f"tasks.{config.run.task}.goal",
             f"{goal!r} is not a task of {domain.file} (its tasks: {', '.join(domain.tasks)})",
         )
     slots = int(getattr(env.unwrapped, "slots", domain.default_slots))
-    return HDRePReLAgent(config, domain, goal, slots, image_shape)  # type: ignore[arg-type]
+    return HDRePReLAgent(config, domain, goal, slots, image_shape, n_actions)  # type: ignore[arg-type]
 
 
 def seed_everything(seed: int) -> np.random.Generator:
@@ -151,49 +160,67 @@ def evaluate(
     counts as a failure.
     """
     controllers = [agent.greedy() for _ in envs]
-    obs, masks, returns, lengths = [], [], [0.0] * len(envs), [0] * len(envs)
-    successes = [False] * len(envs)
-    for i, (env, controller) in enumerate(zip(envs, controllers, strict=True)):
-        o, info = env.reset(seed=seed_base + i)
-        controller.reset(o, info)
-        obs.append(o)
-        masks.append(action_mask(info, mask_noops))
-    active = [i for i in range(len(envs)) if not controllers[i].gave_up]
+    episodes = [
+        _EvalEpisode.start(env, controller, seed_base + i, mask_noops)
+        for i, (env, controller) in enumerate(zip(envs, controllers, strict=True))
+    ]
+    active = [e for e in episodes if not e.controller.gave_up]
     while active:
-        groups: dict[int, tuple[Any, list[int], list[Any], list[Any], list[Any]]] = {}
-        for i in active:
-            dqn, image, vector = controllers[i].policy_input(obs[i])
-            group = groups.setdefault(id(dqn), (dqn, [], [], [], []))
-            group[1].append(i)
-            group[2].append(image)
-            group[3].append(vector)
-            group[4].append(masks[i])
-        still = []
-        for dqn, members, images, vectors, group_masks in groups.values():
-            actions = greedy_actions(dqn, images, vectors, group_masks)
-            for i, action in zip(members, actions, strict=True):
-                next_obs, reward, terminated, truncated, info = envs[i].step(int(action))
-                step = Step(
-                    obs[i], int(action), float(reward), next_obs, info, terminated, truncated
-                )
-                controllers[i].observe(step)
-                obs[i] = next_obs
-                masks[i] = action_mask(info, mask_noops)
-                returns[i] += float(reward)
-                lengths[i] += 1
-                if terminated:
-                    successes[i] = True
-                elif not (truncated or controllers[i].gave_up):
-                    still.append(i)
-        active = sorted(still)
-    no_plan = sum(c.gave_up and not ok for c, ok in zip(controllers, successes, strict=True))
+        inputs = [e.controller.policy_input(e.obs) for e in active]
+        by_learner: dict[int, list[int]] = {}  # the active episodes each learner acts in
+        for k, (dqn, _, _) in enumerate(inputs):
+            by_learner.setdefault(id(dqn), []).append(k)
+        for members in by_learner.values():
+            dqn = inputs[members[0]][0]
+            images = [inputs[k][1] for k in members]
+            vectors = [inputs[k][2] for k in members]
+            actions = greedy_actions(dqn, images, vectors, [active[k].mask for k in members])
+            for k, action in zip(members, actions, strict=True):
+                active[k].step(int(action))
+        active = [e for e in active if e.running]
     return EvalResult(
         len(envs),
-        float(np.mean(returns)),
-        float(np.mean(successes)),
-        float(np.mean(lengths)),
-        no_plan,
+        float(np.mean([e.episode_return for e in episodes])),
+        float(np.mean([e.success for e in episodes])),
+        float(np.mean([e.length for e in episodes])),
+        sum(e.controller.gave_up and not e.success for e in episodes),
     )
+
+
+@dataclass
+class _EvalEpisode:
+    """One greedy evaluation episode: its environment, its policy, where it stands."""
+
+    env: gymnasium.Env[Any, Any]
+    controller: Controller
+    obs: Any
+    mask: Mask | None
+    mask_noops: bool
+    episode_return: float = 0.0
+    length: int = 0
+    success: bool = False
+    running: bool = True
+
+    @classmethod
+    def start(
+        cls, env: gymnasium.Env[Any, Any], controller: Controller, seed: int, mask_noops: bool
+    ) -> _EvalEpisode:
+        obs, info = env.reset(seed=seed)
+        controller.reset(obs, info)
+        return cls(env, controller, obs, action_mask(info, mask_noops), mask_noops)
+
+    def step(self, action: int) -> None:
+        """Take ``action``; the episode runs on unless it ended or the planner gave up."""
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        self.controller.observe(
+            Step(self.obs, action, float(reward), next_obs, info, terminated, truncated)
+        )
+        self.obs = next_obs
+        self.mask = action_mask(info, self.mask_noops)
+        self.episode_return += float(reward)
+        self.length += 1
+        self.success = self.success or bool(terminated)
+        self.running = not (terminated or truncated or self.controller.gave_up)
 
 
 def action_mask(info: dict[str, Any], wanted: bool) -> Mask | None:
@@ -576,180 +603,284 @@ def _train(
     progress: bool,
     stopped: Callable[[], int | None],
 ) -> EvalResult:
-    configure_torch(config.threads)
-    folder = RunFolder(out)
-    rng = seed_everything(config.seed)  # before any network exists (a resume restores later)
+    run = _build_run(config, out)
+    if transfer is not None:  # checked against this config before anything is written
+        _start_from(transfer, config, run.agent)
+    with run.folder.locked():
+        checkpoint = _resumable(run.folder, config) if resume else None
+        at = _start(run, create=not resume) if checkpoint is None else _restore(run, checkpoint)
+        return _loop(run, at, _open_log(run, at, progress), stopped)
+
+
+@dataclass
+class _Run:
+    """The parts of a training run, built once: its config, folder, agent, environments (one
+    to train in, one per evaluation episode) and random generator."""
+
+    config: TrainConfig
+    folder: RunFolder
+    agent: Agent
+    env: gymnasium.Env[Any, Any]
+    eval_envs: list[gymnasium.Env[Any, Any]]
+    rng: np.random.Generator
+    columns: tuple[str, ...]
+    """the columns of metrics.csv"""
+    timers: Timers = field(default_factory=Timers)
+
+
+@dataclass
+class _Position:
+    """Where the loop stands: the training episode's observation, the counters, what the
+    episodes and updates since the last evaluation gave, and the metrics rows so far."""
+
+    obs: Any
+    info: dict[str, Any]
+    step: int
+    episodes: int
+    updates: int
+    episode_return: float
+    episode_length: int
+    recent: list[tuple[float, bool]]
+    """(return, success) of each training episode since the last evaluation"""
+    losses: dict[str, list[float]]
+    """each learner's losses since the last evaluation"""
+    rows: list[dict[str, Any]]
+
+
+@dataclass
+class _Log:
+    """Where the loop reports: the learning curve, TensorBoard, the progress line (over the
+    last 20 training episodes), and the best evaluation so far (its (success, return))."""
+
+    board: _TensorBoard
+    bar: _Progress
+    title: str
+    best: tuple[float, float] | None
+    window: deque[tuple[float, bool]]
+
+
+def _build_run(config: TrainConfig, out: Path) -> _Run:
+    """The parts of a run of ``config`` in the folder ``out``, from its seed (nothing is
+    written yet)."""
+    configure_torch(config.run.threads)
+    rng = seed_everything(config.run.seed)  # before any network exists (a resume restores later)
     env = make_env(config)
-    eval_envs = [make_env(config) for _ in range(config.eval_episodes)]
+    eval_envs = [make_env(config) for _ in range(config.run.eval_episodes)]
     agent = build_agent(config, env)
     columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
     if agent.grounder is not None:
         columns += ("grounding_error",)  # training steps whose latent reading was wrong
+    return _Run(config, RunFolder(out), agent, env, eval_envs, rng, columns)
 
-    if transfer is not None:  # checked against this config before anything is written
-        _start_from(transfer, config, agent)
-    state = None
-    with folder.locked():
-        if resume:
-            state = _resumable(folder, config)
-        if state is not None:
-            agent.load_state_dict(state["agent"])
-            env = pickle.loads(state["env"])
-            obs, info = state["obs"], state["info"]
-            rng.bit_generator.state = state["rng"]["numpy"]
-            random.setstate(state["rng"]["python"])
-            torch.set_rng_state(state["rng"]["torch"])
-            step, episodes, updates = state["step"], state["episodes"], state["updates"]
-            ep_return, ep_length = state["episode_return"], state["episode_length"]
-            recent: list[tuple[float, bool]] = state["recent"]
-            losses: dict[str, list[float]] = state["losses"]
-            rows = [r for r in folder.metric_rows() if int(r["step"]) <= step]
-            folder.write_metrics(rows, columns)
-            folder.write_atomic(
-                folder.config_file, (json.dumps(config.to_json(), indent=2) + "\n").encode()
-            )
-        else:
-            if not resume:
-                folder.create(config)
-            obs, info = env.reset(seed=config.seed)
-            agent.reset(obs, info)
-            step = episodes = updates = ep_length = 0
-            ep_return = 0.0
-            recent, losses, rows = [], {n: [] for n in agent.loss_names}, []
-        # (success, return) of the best evaluation so far
-        best: tuple[float, float] | None = max(map(_score, rows), default=None)
-        window: deque[tuple[float, bool]] = deque(recent[-20:], maxlen=20)
 
-        board = _TensorBoard(out / "tb")
-        bar = _Progress(config.steps, progress)
-        title = f"{config.agent} on {config.domain} task {config.task}, seed {config.seed}"
-        timers = Timers()
+def _start(run: _Run, create: bool) -> _Position:
+    """Step 0 of a new run (``create``: its folder made and its config written first)."""
+    if create:
+        run.folder.create(run.config)
+    obs, info = run.env.reset(seed=run.config.run.seed)
+    run.agent.reset(obs, info)
+    losses: dict[str, list[float]] = {n: [] for n in run.agent.loss_names}
+    return _Position(obs, info, 0, 0, 0, 0.0, 0, [], losses, [])
 
-        def record_eval() -> EvalResult:
-            nonlocal best
-            with timers.time("eval"):
-                result = evaluate(agent, eval_envs, mask_noops=config.mask_noops)
-            row: dict[str, Any] = {
-                "step": step,
-                "episodes": episodes,
-                "eval_return": result.mean_return,
-                "eval_success": result.success_rate,
-                "eval_length": result.mean_length,
-                "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
-                "train_success": float(np.mean([s for _, s in recent])) if recent else "",
-                "epsilon": config.epsilon(step),
-                "updates": updates,
-                "replans": "" if agent.replans is None else agent.replans,
-            }
-            for name in agent.loss_names:
-                row[f"loss_{name}"] = float(np.mean(losses[name])) if losses[name] else ""
-                losses[name] = []
-            if agent.grounder is not None:
-                error = agent.grounder.error_rate()
-                row["grounding_error"] = "" if error is None else error
-            recent.clear()
-            rows.append({k: _format(v) for k, v in row.items()})
-            folder.write_metrics(rows, columns)
-            # the best is judged on the rounded figures the metrics keep, as a resume reads them
-            if _better(_score(rows[-1]), best):
-                best = _score(rows[-1])
-                folder.save_best(agent.network_states(), config, step, result)
-            plot_learning_curve(rows, out / "learning_curve.png", title)
-            board.scalars(
-                step,
-                {
-                    "eval/return": result.mean_return,
-                    "eval/success": result.success_rate,
-                    "eval/length": result.mean_length,
-                    "train/epsilon": config.epsilon(step),
-                    **{f"time/{k}": v for k, v in timers.seconds.items()},
-                },
-            )
-            return result
 
-        def checkpoint() -> None:
-            folder.save_checkpoint(
-                {
-                    "config": config.to_json(),
-                    "step": step,
-                    "episodes": episodes,
-                    "updates": updates,
-                    "episode_return": ep_return,
-                    "episode_length": ep_length,
-                    "recent": list(recent),
-                    "losses": losses,
-                    "agent": agent.state_dict(),
-                    "networks": agent.network_states(),
-                    "env": pickle.dumps(env),
-                    "obs": obs,
-                    "info": info,
-                    "rng": {
-                        "numpy": rng.bit_generator.state,
-                        "python": random.getstate(),
-                        "torch": torch.get_rng_state(),
-                    },
-                },
-                step,
-            )
+def _restore(run: _Run, checkpoint: dict[str, Any]) -> _Position:
+    """Where ``checkpoint`` (a ``latest.pt``) left the run: the agent, the environment and the
+    generators as they were; metrics.csv cut back to its step, config.json written again."""
+    run.agent.load_state_dict(checkpoint["agent"])
+    run.env = pickle.loads(checkpoint["env"])
+    run.rng.bit_generator.state = checkpoint["rng"]["numpy"]
+    random.setstate(checkpoint["rng"]["python"])
+    torch.set_rng_state(checkpoint["rng"]["torch"])
+    step = checkpoint["step"]
+    rows = [r for r in run.folder.metric_rows() if int(r["step"]) <= step]
+    folder = run.folder
+    folder.write_metrics(rows, run.columns)
+    folder.write_atomic(
+        folder.config_file, (json.dumps(run.config.to_json(), indent=2) + "\n").encode()
+    )
+    return _Position(
+        checkpoint["obs"],
+        checkpoint["info"],
+        step,
+        checkpoint["episodes"],
+        checkpoint["updates"],
+        checkpoint["episode_return"],
+        checkpoint["episode_length"],
+        checkpoint["recent"],
+        checkpoint["losses"],
+        rows,
+    )
 
-        last = EvalResult(0, float("nan"), float("nan"), float("nan"))
-        if step == 0:
-            last = record_eval()
-        bar.start(step)
-        while step < config.steps:
-            epsilon = config.epsilon(step)
-            with timers.time("act"):
-                action = agent.act(obs, epsilon, rng, action_mask(info, config.mask_noops))
-            with timers.time("env"):
-                next_obs, reward, terminated, truncated, next_info = env.step(action)
-            with timers.time("observe"):
-                agent.observe(
-                    Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
-                )
-            obs, info = next_obs, next_info
-            step += 1
-            ep_return += float(reward)
-            ep_length += 1
-            if terminated or truncated or agent.gave_up:
-                episodes += 1
-                recent.append((ep_return, bool(terminated)))
-                window.append(recent[-1])
-                obs, info = env.reset()
-                agent.reset(obs, info)
-                ep_return, ep_length = 0.0, 0
-            if step % config.collect_steps == 0 and step >= config.learning_starts:
-                with timers.time("update"):
-                    for name, values in agent.train(rng).items():
-                        if not all(map(math.isfinite, values)):
-                            error = TrainingDiverged(name, step, folder.latest)
-                            folder.finish({"status": "failed", "reason": str(error), "step": step})
-                            board.close()
-                            raise error
-                        losses[name].extend(values)
-                        if name != GROUNDING:
-                            updates += len(values)
-            if step % config.eval_every == 0 or step == config.steps:
-                last = record_eval()
-            if step % config.checkpoint_every == 0 or step in (FIRST_CHECKPOINT, config.steps):
-                checkpoint()
-            bar.update(step, epsilon, window)
-            signum = stopped()
-            if signum is not None and step < config.steps:
-                checkpoint()
-                board.close()
-                raise TrainingInterrupted(signum, step, folder.latest)
-        bar.update(step, config.epsilon(step), window, force=True)
-        folder.finish(
-            {
-                "status": "finished",
-                "step": step,
-                "episodes": episodes,
-                "final_eval": last.to_json(),
-                "seconds": timers.seconds,
-            }
+
+def _open_log(run: _Run, at: _Position, progress: bool) -> _Log:
+    """The reports of a run that stands at ``at`` (``progress``: a progress line on stderr)."""
+    r = run.config.run
+    return _Log(
+        _TensorBoard(run.folder.path / "tb"),
+        _Progress(r.steps, progress),
+        f"{r.agent} on {r.domain} task {r.task}, seed {r.seed}",
+        max(map(_score, at.rows), default=None),
+        deque(at.recent[-20:], maxlen=20),
+    )
+
+
+def _loop(run: _Run, at: _Position, log: _Log, stopped: Callable[[], int | None]) -> EvalResult:
+    """Train from ``at`` to the config's steps: each step collects, every ``collect_steps``
+    the learners train, every ``eval_every`` the greedy policy is evaluated; checkpoints, and
+    a stop at a signal, in between. Returns the last evaluation."""
+    config = run.config.run
+    last = EvalResult(0, float("nan"), float("nan"), float("nan"))
+    if at.step == 0:
+        last = _evaluate_and_log(run, at, log)
+    log.bar.start(at.step)
+    while at.step < config.steps:
+        epsilon = run.config.agent.epsilon(at.step)
+        _collect_step(run, at, log, epsilon)
+        if at.step % config.collect_steps == 0 and at.step >= config.learning_starts:
+            _train_phase(run, at, log)
+        if at.step % config.eval_every == 0 or at.step == config.steps:
+            last = _evaluate_and_log(run, at, log)
+        if at.step % config.checkpoint_every == 0 or at.step in (FIRST_CHECKPOINT, config.steps):
+            _checkpoint(run, at)
+        log.bar.update(at.step, epsilon, log.window)
+        signum = stopped()
+        if signum is not None and at.step < config.steps:
+            _checkpoint(run, at)
+            log.board.close()
+            raise TrainingInterrupted(signum, at.step, run.folder.latest)
+    log.bar.update(at.step, run.config.agent.epsilon(at.step), log.window, force=True)
+    run.folder.finish(
+        {
+            "status": "finished",
+            "step": at.step,
+            "episodes": at.episodes,
+            "final_eval": last.to_json(),
+            "seconds": run.timers.seconds,
+        }
+    )
+    log.board.close()
+    return last
+
+
+def _collect_step(run: _Run, at: _Position, log: _Log, epsilon: float) -> None:
+    """One environment step with an ``epsilon``-greedy action, which the agent observes (and
+    stores); a new episode where this one ended."""
+    agent, env, timers = run.agent, run.env, run.timers
+    with timers.time("act"):
+        mask = action_mask(at.info, run.config.agent.mask_noops)
+        action = agent.act(at.obs, epsilon, run.rng, mask)
+    with timers.time("env"):
+        next_obs, reward, terminated, truncated, next_info = env.step(action)
+    with timers.time("observe"):
+        agent.observe(
+            Step(at.obs, action, float(reward), next_obs, next_info, terminated, truncated)
         )
-        board.close()
-        return last
+    at.obs, at.info = next_obs, next_info
+    at.step += 1
+    at.episode_return += float(reward)
+    at.episode_length += 1
+    if terminated or truncated or agent.gave_up:
+        at.episodes += 1
+        at.recent.append((at.episode_return, bool(terminated)))
+        log.window.append(at.recent[-1])
+        at.obs, at.info = env.reset()
+        agent.reset(at.obs, at.info)
+        at.episode_return, at.episode_length = 0.0, 0
+
+
+def _train_phase(run: _Run, at: _Position, log: _Log) -> None:
+    """Each learner's share of the updates (and the grounding network's); a loss that is not
+    finite fails the run (TrainingDiverged, summary.json says so)."""
+    with run.timers.time("update"):
+        for name, values in run.agent.train(run.rng).items():
+            if not all(map(math.isfinite, values)):
+                error = TrainingDiverged(name, at.step, run.folder.latest)
+                run.folder.finish({"status": "failed", "reason": str(error), "step": at.step})
+                log.board.close()
+                raise error
+            at.losses[name].extend(values)
+            if name != GROUNDING:
+                at.updates += len(values)
+
+
+def _evaluate_and_log(run: _Run, at: _Position, log: _Log) -> EvalResult:
+    """Evaluate the greedy policy; its metrics row joins metrics.csv (with what training did
+    since the last one), a better one than all before keeps its networks as best.pt, and the
+    learning curve and TensorBoard follow."""
+    config, agent = run.config, run.agent
+    with run.timers.time("eval"):
+        result = evaluate(agent, run.eval_envs, mask_noops=config.agent.mask_noops)
+    at.rows.append({k: _format(v) for k, v in _metrics_row(run, at, result).items()})
+    run.folder.write_metrics(at.rows, run.columns)
+    # the best is judged on the rounded figures the metrics keep, as a resume reads them
+    if _better(_score(at.rows[-1]), log.best):
+        log.best = _score(at.rows[-1])
+        run.folder.save_best(agent.network_states(), config, at.step, result)
+    plot_learning_curve(at.rows, run.folder.path / "learning_curve.png", log.title)
+    log.board.scalars(
+        at.step,
+        {
+            "eval/return": result.mean_return,
+            "eval/success": result.success_rate,
+            "eval/length": result.mean_length,
+            "train/epsilon": config.agent.epsilon(at.step),
+            **{f"time/{k}": v for k, v in run.timers.seconds.items()},
+        },
+    )
+    return result
+
+
+def _metrics_row(run: _Run, at: _Position, result: EvalResult) -> dict[str, Any]:
+    """The metrics row of evaluation ``result`` at ``at``; the training episodes and losses
+    it sums up are cleared, for the next row to sum up what comes after."""
+    agent, recent = run.agent, at.recent
+    row: dict[str, Any] = {
+        "step": at.step,
+        "episodes": at.episodes,
+        "eval_return": result.mean_return,
+        "eval_success": result.success_rate,
+        "eval_length": result.mean_length,
+        "train_return": float(np.mean([r for r, _ in recent])) if recent else "",
+        "train_success": float(np.mean([s for _, s in recent])) if recent else "",
+        "epsilon": run.config.agent.epsilon(at.step),
+        "updates": at.updates,
+        "replans": "" if agent.replans is None else agent.replans,
+    }
+    for name in agent.loss_names:
+        row[f"loss_{name}"] = float(np.mean(at.losses[name])) if at.losses[name] else ""
+        at.losses[name] = []
+    if agent.grounder is not None:
+        error = agent.grounder.error_rate()
+        row["grounding_error"] = "" if error is None else error
+    recent.clear()
+    return row
+
+
+def _checkpoint(run: _Run, at: _Position) -> None:
+    """Save everything a resume needs (``latest.pt``) and the networks (``step_<N>.pt``)."""
+    run.folder.save_checkpoint(
+        {
+            "config": run.config.to_json(),
+            "step": at.step,
+            "episodes": at.episodes,
+            "updates": at.updates,
+            "episode_return": at.episode_return,
+            "episode_length": at.episode_length,
+            "recent": list(at.recent),
+            "losses": at.losses,
+            "agent": run.agent.state_dict(),
+            "networks": run.agent.network_states(),
+            "env": pickle.dumps(run.env),
+            "obs": at.obs,
+            "info": at.info,
+            "rng": {
+                "numpy": run.rng.bit_generator.state,
+                "python": random.getstate(),
+                "torch": torch.get_rng_state(),
+            },
+        },
+        at.step,
+    )
 
 
 def _start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
@@ -759,16 +890,17 @@ def _start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
     if not source.config_file.exists():
         raise CheckpointError(f"--from {run}: no run there (no config.json)")
     theirs = TrainConfig.load(source.config_file)
-    if theirs.domain != config.domain or theirs.agent != config.agent:
+    if theirs.run.domain != config.run.domain or theirs.run.agent != config.run.agent:
         raise CheckpointError(
-            f"--from {run}: a {theirs.agent} run on {theirs.domain} cannot "
-            f"start a {config.agent} run on {config.domain}"
+            f"--from {run}: a {theirs.run.agent} run on {theirs.run.domain} cannot "
+            f"start a {config.run.agent} run on {config.run.domain}"
         )
+    their_fields, our_fields = theirs.to_json(), config.to_json()
     for name in ("ground_latents", "argument_marks", "hidden", "channels"):  # the shapes
-        if getattr(theirs, name) != getattr(config, name):
+        if their_fields[name] != our_fields[name]:
             raise CheckpointError(
                 f"--from {run}: its networks were trained with {name}="
-                f"{getattr(theirs, name)}; this run has {name}={getattr(config, name)}"
+                f"{their_fields[name]}; this run has {name}={our_fields[name]}"
             )
     try:
         agent.transfer_from(source.load_checkpoint()["networks"])
@@ -809,11 +941,11 @@ def _resumable(folder: RunFolder, config: TrainConfig) -> dict[str, Any] | None:
             f"{folder.path} was trained with another config; only --steps may change on --resume"
         )
     done = int(checkpoint["step"])
-    if config.steps < done:
+    if config.run.steps < done:
         raise CheckpointError(
-            f"{folder.path} has trained {done} steps; --steps {config.steps} would be fewer"
+            f"{folder.path} has trained {done} steps; --steps {config.run.steps} would be fewer"
         )
-    if state == "finished" and config.steps <= done:
+    if state == "finished" and config.run.steps <= done:
         raise RunFinished(
             f"{folder.path} is finished ({why}); nothing changed (--steps N with N > {done} "
             f"extends it)"
@@ -846,7 +978,7 @@ def load_run(
     config = TrainConfig.load(folder.config_file)
     # as in training: one thread, subnormals flushed (without, a 5-episode evaluation on 2
     # passengers took 52 s instead of 8 s here, the other core busy)
-    configure_torch(config.threads)
+    configure_torch(config.run.threads)
     path = folder.checkpoint_path(checkpoint)
     if not path.exists():
         raise CheckpointError(
@@ -854,7 +986,7 @@ def load_run(
             f"{', '.join(folder.checkpoint_names()) or 'none'}"
         )
     if resize is not None:
-        env_overrides = {**load_declaration(config.domain).resized(resize), **env_overrides}
+        env_overrides = {**load_declaration(config.run.domain).resized(resize), **env_overrides}
     envs = [make_env(config, **env_overrides) for _ in range(episodes)]
     agent = build_agent(config, envs[0])
     try:
