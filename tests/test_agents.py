@@ -16,10 +16,11 @@ from hdreprel.agents.experience import (
     OtherGroundings,
     RunningGroundingOnly,
     RunningOption,
+    unseen_failure,
 )
 from hdreprel.config import DQNConfig, TrainConfig
 from hdreprel.dqn import DoubleDQN
-from hdreprel.knowledge import Option
+from hdreprel.knowledge import Option, OptionStatus
 from hdreprel.replay import ReplayBuffer
 from hdreprel.train import build_agent, make_env
 
@@ -222,6 +223,43 @@ def test_groundings_change_nothing_where_an_option_has_one() -> None:
     for name in buffers[0]:
         for key, value in buffers[0][name].items():
             np.testing.assert_array_equal(value, buffers[1][name][key], err_msg=f"{name} {key}")
+
+
+def test_a_failure_the_siblings_input_cannot_see_is_no_experience() -> None:
+    image, vector = np.zeros((1, 2, 2), np.float32), np.array([1.0, 0.0], np.float32)
+    moved = np.array([0.0, 1.0], np.float32)
+    failed, reached, going = (
+        OptionStatus(False, False),
+        OptionStatus(True, False),
+        OptionStatus(False, True),
+    )
+    assert unseen_failure(failed, (image, vector), (image.copy(), vector.copy()))
+    assert unseen_failure(failed, (None, vector), (None, vector.copy()))
+    assert not unseen_failure(failed, (image, vector), (image, moved))  # the input shows it
+    assert not unseen_failure(failed, (image, vector), (image + 1, vector))
+    assert not unseen_failure(reached, (image, vector), (image, vector))
+    assert not unseen_failure(going, (image, vector), (image, vector))
+
+
+def test_a_sibling_that_a_shared_depot_fails_is_not_taught_that_failure() -> None:
+    """p1 and p2 wait at G, the taxi on G: picking boards p1 (the lowest-numbered), which
+    ends pick(p2) with its input unchanged. Taught, that transition (9.9, terminal) would
+    share an input with pick(p2)'s own pickups there (t_R + 9.9): only p1's step is stored."""
+    config = TrainConfig.of(task="2")
+    agent, env = hdreprel_agent(config)
+    layout = {"taxi": (0, 7), "passengers": [("g", "r"), ("g", "y")]}
+    obs, info = env.reset(seed=0, options=layout)
+    agent.reset(obs, info)
+    assert agent.executor.current == Option("pick", ("p1",))
+    pick = 4
+    agent.act(obs, 0.0, np.random.default_rng(0))  # the step taken is the pick, whatever this says
+    next_obs, reward, terminated, truncated, info = env.step(pick)
+    assert "in_taxi(p1)" in info["facts"] and "at(p2,g)" in info["facts"]
+    agent.observe(Step(obs, pick, float(reward), next_obs, info, terminated, truncated))
+    buffer = agent.learners["pick/1"].buffer
+    assert len(buffer) == 1  # pick(p1)'s own: reaching its subgoal, terminal
+    assert float(buffer._rewards[0]) == pytest.approx(reward + config.agent.subgoal_reward)
+    assert bool(buffer._dones[0])
 
 
 def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went() -> None:

@@ -16,6 +16,8 @@ step therefore also stores a one-step transition for every other grounding of th
 lifted option that was applicable and not yet terminated before it; Q-learning is
 off-policy, so they are exact experience (Sutton, Precup and Singh's intra-option learning,
 applied across groundings; Kaelbling's all-goals updating). They add data, not updates.
+A sibling's failure that its own input cannot see (``unseen_failure``: a shared taxi depot)
+is left out: its input there is also where its own step succeeds.
 Where a lifted option has one grounding at a time (taxi with one passenger), nothing changes.
 Which groundings could have run is the agent's ``ApplicableGroundings`` part, which asks
 Prolog once per step for their status and the running option's (the executor uses it);
@@ -213,6 +215,12 @@ class OtherGroundings(Stateless):
         buffer = self.learners.learner(t.option).buffer
         for other in t.siblings.others:
             now = t.siblings.after[other]
+            image, vector = self.learners.abstract_state(other, t.step.obs, t.before.latent)
+            next_image, next_vector = self.learners.abstract_state(
+                other, t.step.next_obs, t.after.latent
+            )
+            if unseen_failure(now, (image, vector), (next_image, next_vector)):
+                continue
             reward, terminal = option_return(
                 t.step.reward,
                 reached=now.terminated,
@@ -220,11 +228,31 @@ class OtherGroundings(Stateless):
                 task_ended=t.step.terminated,
                 subgoal_reward=self.subgoal_reward,
             )
-            image, vector = self.learners.abstract_state(other, t.step.obs, t.before.latent)
-            next_image, next_vector = self.learners.abstract_state(
-                other, t.step.next_obs, t.after.latent
-            )
             buffer.add(image, vector, t.step.action, reward, next_image, next_vector, terminal)
+
+
+AbstractState = tuple[Image | None, Vector]
+
+
+def unseen_failure(status: OptionStatus, before: AbstractState, after: AbstractState) -> bool:
+    """Whether a step ended a sibling grounding's operator (it no longer applies, its subgoal
+    not reached) while leaving the sibling's own input unchanged: the cause lies outside what
+    the sibling's closure reads, so its input before the step cannot tell this failure from
+    the same step's success, and the transition would teach it a wrong value there.
+
+    The taxi's case: p1 and p3 wait at one depot and the taxi, running pick(p1), picks there;
+    the lowest-numbered passenger boards, so pick(p3) fails, its input (its own depot, its own
+    flag, the taxi's cell) the same before and after, and the same as where its pick boards
+    it: one input, targets t_R + 9.9 and 9.9 (docs/design.md, Learning from every grounding).
+    A failure the input shows (its argument's cell or flag changed) stays experience."""
+    if status.applicable or status.terminated:
+        return False
+    (image, vector), (next_image, next_vector) = before, after
+    if image is None or next_image is None:
+        same_image = image is next_image
+    else:
+        same_image = np.array_equal(image, next_image)
+    return same_image and np.array_equal(vector, next_vector)
 
 
 Target = tuple[tuple[str, tuple[str, ...]], slice, float | None, Drawn | None]
