@@ -1,12 +1,17 @@
 """Latency of the Prolog knowledge layer as the agents use it (``make bench``).
 
 Plan at episode start, replan from mid-episode facts, a closure cold (a Prolog call) and
-cached (a dict lookup), and the per-step termination check. Medians over many calls.
+cached (a dict lookup), and the per-step termination check: medians over many calls. And
+the command a user types, ``hdreprel plan taxi --passengers 3``, from process start to exit
+(Python, the package, the Prolog engine and files, the environment's reset, the plan): the
+target is under 0.5 s, which a torch import alone (2.3 s here) would break.
 """
 
 from __future__ import annotations
 
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -24,6 +29,16 @@ def median_us(fn: Callable[[], object], calls: int) -> float:
         fn()
         samples.append(time.perf_counter() - t0)
     return statistics.median(samples) * 1e6
+
+
+def command_seconds(argv: list[str], runs: int) -> float:
+    """Median wall time of ``argv`` as a fresh process, start to exit (one warm-up run)."""
+    samples = []
+    for _ in range(runs + 1):
+        t0 = time.perf_counter()
+        subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
+        samples.append(time.perf_counter() - t0)
+    return statistics.median(samples[1:])
 
 
 def taxi_facts(n: int) -> list[str]:
@@ -103,6 +118,9 @@ def main() -> None:
     print("Prolog knowledge layer latency (median, microseconds)")
     for name, us in rows:
         print(f"  {name:<42} {us:9.1f}")
+    plan = [sys.executable, "-m", "hdreprel.cli", "plan", "taxi", "--passengers", "3"]
+    seconds = command_seconds(plan, 9)
+    print(f"hdreprel plan taxi --passengers 3, start to exit: {seconds:.2f} s (median of 9)")
 
 
 if __name__ == "__main__":
