@@ -416,11 +416,14 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
     return lines
 
 
-def _first(row: TaskRow) -> str:
+def _first(row: TaskRow, short: bool = False) -> str:
+    """Mean steps to the first evaluation >= 95%, and how many seeds never got there
+    (``short``: "(1 never)", for the README's table)."""
     mean, censored = row.first_mean()
     never = sum(f is None for f in row.firsts)
     text = ("≥ " if censored else "") + _k(mean[0])
-    return text + (f" ({never} of {len(row.runs)} seeds never)" if never else "")
+    seeds = "" if short else f" of {len(row.runs)} seeds"
+    return text + (f" ({never}{seeds} never)" if never else "")
 
 
 def results_markdown(results: Results) -> str:
@@ -568,10 +571,7 @@ def summary_markdown(results: Results, details: str) -> list[str]:
                 cells += ["-", "-"]
                 continue
             row = TaskRow(task["name"], agent, runs)
-            mean, censored = row.first_mean()
-            never = sum(f is None for f in row.firsts)
-            first = ("≥ " if censored else "") + _k(mean[0])
-            cells += [first + (f" ({never} never)" if never else ""), _ci(row.final())]
+            cells += [_first(row, short=True), _ci(row.final())]
         p = found.get(task["name"])
         lines.append(
             f"| {task['name']} | {' + '.join(seeds)} | "
