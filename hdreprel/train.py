@@ -691,6 +691,9 @@ def _restore(run: _Run, checkpoint: dict[str, Any]) -> _Position:
     run.rng.bit_generator.state = checkpoint["rng"]["numpy"]
     random.setstate(checkpoint["rng"]["python"])
     torch.set_rng_state(checkpoint["rng"]["torch"])
+    # the seconds spent before the checkpoint, so that summary.json counts the whole run
+    # (checkpoints written before 2026-12-18 have none)
+    run.timers.seconds = dict(checkpoint.get("seconds", {}))
     step = checkpoint["step"]
     rows = [r for r in run.folder.metric_rows() if int(r["step"]) <= step]
     folder = run.folder
@@ -868,6 +871,7 @@ def _checkpoint(run: _Run, at: _Position) -> None:
             "episode_length": at.episode_length,
             "recent": list(at.recent),
             "losses": at.losses,
+            "seconds": dict(run.timers.seconds),
             "agent": run.agent.state_dict(),
             "networks": run.agent.network_states(),
             "env": pickle.dumps(run.env),

@@ -117,10 +117,14 @@ def test_resume_after_sigterm_matches_uninterrupted_run(taxi_run: Path, tmp_path
         pytest.skip("the run finished before the signal arrived")
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "--resume" in err and "Traceback" not in err
-    stopped_at = RunFolder(out).load_checkpoint()["step"]
-    assert 0 < stopped_at < 1200
+    checkpoint = RunFolder(out).load_checkpoint()
+    assert 0 < checkpoint["step"] < 1200
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     assert (out / "metrics.csv").read_text() == (taxi_run / "metrics.csv").read_text()
+    # summary.json's seconds count the run's time before the interruption too
+    before, whole = checkpoint["seconds"], json.loads((out / "summary.json").read_text())["seconds"]
+    assert before["act"] > 0 and set(before) <= set(whole)
+    assert whole["act"] > before["act"] and all(whole[k] >= before[k] for k in before)
     best = [RunFolder(r).load_checkpoint(r / "checkpoints" / "best.pt") for r in (out, taxi_run)]
     assert best[0]["step"] == best[1]["step"]
 
