@@ -12,6 +12,9 @@
     hdreprel explain RUN [--checkpoint ...] [--seed S] [--passengers N] [--steps K] [--json]
                          [--gif FILE]        (watch one greedy episode, step by step)
     hdreprel explain RUN --probe [--maps M] [--json]   (latent readings, subgoal paths)
+    hdreprel experiment experiments/paper.toml [--tasks T,...] [--address HOST:PORT]
+                         (every run of a grid on Ray; again: skips finished runs, resumes)
+    hdreprel report results/paper [--out docs] [--readme README.md]   (results.md, figures)
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one declared beside
@@ -33,7 +36,7 @@ import sys
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 from hdreprel.config import (
     EVAL_SEED_BASE,
@@ -65,6 +68,8 @@ VOCABULARY_SLOTS = 64
 """Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""
 SIZE_HELP = "run the environment with N objects of its declared size parameter ([env] size)"
 PASSENGERS_HELP = "--size N for a domain whose size parameter is passengers (taxi)"
+Commands: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+"""What ``add_subparsers`` returns: each ``_add_<name>_command`` adds its command to it."""
 TRUST_HELP = (
     "load the domain file without the sandbox: let it run directives and any goal (only for "
     "a file you wrote or trust)"
@@ -76,7 +81,21 @@ def _parser() -> argparse.ArgumentParser:
         prog="hdreprel", description="Hybrid Deep RePReL: plans, abstractions and training."
     )
     sub = parser.add_subparsers(dest="command", required=True)
+    for add in (
+        _add_plan_command,
+        _add_abstraction_command,
+        _add_train_command,
+        _add_experiment_command,
+        _add_report_command,
+        _add_eval_command,
+        _add_explain_command,
+    ):
+        add(sub)
+    return parser
 
+
+def _add_plan_command(sub: Commands) -> None:
+    """``hdreprel plan``: a plan of a task, from an environment reset or given facts."""
     plan = sub.add_parser("plan", help="plan a task from an environment's reset state")
     plan.add_argument("domain", help="bundled domain name (taxi, craftworld, ...) or a domain file")
     plan.add_argument(
@@ -102,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", action="store_true", help="print JSON")
     plan.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
 
+
+def _add_abstraction_command(sub: Commands) -> None:
+    """``hdreprel abstraction``: an option's relevant literals (its D-FOCI closure)."""
     abstraction = sub.add_parser("abstraction", help="relevant literals of an option")
     abstraction.add_argument("domain", help="bundled domain name or a domain file")
     abstraction.add_argument(
@@ -110,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     abstraction.add_argument("--json", action="store_true", help="print JSON")
     abstraction.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
 
+
+def _add_train_command(sub: Commands) -> None:
+    """``hdreprel train``: one run, with every flag of its config."""
     train = sub.add_parser("train", help="train an agent (HDRePReL or the DQN baseline)")
     train.add_argument("--out", type=_run_folder, required=True, help="the run folder")
     train.add_argument(
@@ -133,6 +158,9 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--quiet", action="store_true", help="no progress line")
     add_config_arguments(train)
 
+
+def _add_experiment_command(sub: Commands) -> None:
+    """``hdreprel experiment``: every run of a grid file, on Ray."""
     experiment = sub.add_parser(
         "experiment", help="run every (task, agent, seed) of a grid file on Ray, resumably"
     )
@@ -163,6 +191,9 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--check", action="store_true", help="check the grid file and stop")
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")
 
+
+def _add_report_command(sub: Commands) -> None:
+    """``hdreprel report``: results.md and the figures of a grid."""
     report = sub.add_parser("report", help="figures and results.md from a grid's run folders")
     report.add_argument("runs", type=Path, help="a grid's run or results folder (holds grid.json)")
     report.add_argument(
@@ -175,6 +206,9 @@ def _parser() -> argparse.ArgumentParser:
         "lines (<!-- results of the grid NAME: ... -->; make figures: README.md)",
     )
 
+
+def _add_eval_command(sub: Commands) -> None:
+    """``hdreprel eval``: a run's greedy policy, on its own task or resized."""
     evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
     evaluate.add_argument("run", type=Path, help="a run folder")
     _add_size_arguments(evaluate, " (zero-shot generalization)")
@@ -200,6 +234,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("--json", action="store_true", help="print JSON")
 
+
+def _add_explain_command(sub: Commands) -> None:
+    """``hdreprel explain``: one greedy episode traced, or the networks probed."""
     explain = sub.add_parser(
         "explain",
         help="trace one greedy episode of a run: plan, option, abstract input, latent reading, "
@@ -233,7 +270,6 @@ def _parser() -> argparse.ArgumentParser:
         "each option's shortest-path agreement, over fresh maps and every cell",
     )
     explain.add_argument("--maps", type=int, default=20, help="--probe: fresh maps (default 20)")
-    return parser
 
 
 def _add_size_arguments(parser: argparse.ArgumentParser, why: str = "") -> None:
