@@ -21,7 +21,7 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium
 import numpy as np
@@ -258,10 +258,10 @@ def _vector_size(env: gymnasium.Env[Any, Any]) -> int:
 def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) -> Trace:
     """Run one greedy episode of ``watched`` from reset seed ``seed`` (at most ``max_steps``
     steps) and trace every decision."""
-    agent, env, config = watched.agent, watched.env, watched.config
-    controller = agent.greedy()
+    env, config = watched.env, watched.config
+    watch = _watch(watched.agent)
     obs, info = env.reset(seed=seed)
-    controller.reset(obs, info)
+    watch.controller.reset(obs, info)
     header = TraceHeader(
         str(watched.run),
         config.run.domain,
@@ -277,57 +277,35 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     steps: list[TraceStep] = []
     episode_return, end = 0.0, "cut"
     while max_steps is None or len(steps) < max_steps:
-        if controller.gave_up:
+        if watch.controller.gave_up:
             end = "gave_up"
             break
         facts = frozenset(info["facts"])
-        dqn, image, vector = controller.policy_input(obs)
+        dqn, image, vector = watch.controller.policy_input(obs)
         q = q_values(dqn, [image], [vector])
         mask = action_mask(info, config.agent.mask_noops)
         action = int(masked_argmax(q, [mask])[0])
-        plan: tuple[str, ...] = ()
-        running = None
-        inputs: tuple[InputLiteral, ...] = ()
-        if isinstance(controller, GreedyHDRePReL):
-            assert isinstance(agent, HDRePReLAgent)
-            executor = controller.executor
-            option = executor.current
-            assert option is not None
-            plan, running = tuple(map(str, executor.plan)), executor.index
-            inputs, latent = option_input(agent, option, vector, facts)
-        else:
-            assert isinstance(controller, GreedyDQN)
-            latent = baseline_latent(controller, vector, facts)
+        decided = watch.before(vector, facts)
         render = str(env.render())
         next_obs, reward, terminated, truncated, next_info = env.step(action)
-        option_end = replan = new_plan = None
-        if isinstance(controller, GreedyHDRePReL):
-            # what GreedyHDRePReL.observe does, keeping the executor's account of the step
-            replans = executor.replans
-            done = executor.step(next_info["facts"], float(reward), terminated, truncated)
-            option_end = done.end.value
-            if executor.replans > replans:
-                replan, new_plan = executor.last_replan, tuple(map(str, executor.plan))
-        else:
-            controller.observe(
-                Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
-            )
+        step = Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
+        ended = watch.after(step)
         steps.append(
             TraceStep(
                 len(steps),
                 render,
                 tuple(sorted(facts)),
-                plan,
-                running,
-                inputs,
-                latent,
+                decided.plan,
+                decided.running,
+                decided.inputs,
+                decided.latent,
                 tuple(float(x) for x in q[0].tolist()),
                 None if mask is None else tuple(int(m) for m in mask),
                 action,
                 float(reward),
-                option_end,
-                replan,
-                new_plan,
+                ended.option_end,
+                ended.replan,
+                ended.new_plan,
             )
         )
         obs, info = next_obs, next_info
@@ -335,16 +313,105 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         if terminated or truncated:
             end = "done" if terminated else "truncated"
             break
-    total_replans = controller.executor.replans if isinstance(controller, GreedyHDRePReL) else None
     footer = TraceFooter(
         len(steps),
         episode_return,
         end,
-        total_replans,
+        watch.replans(),
         str(env.render()),
         tuple(sorted(info["facts"])),
     )
     return Trace(header, tuple(steps), footer)
+
+
+# --- what each agent's trace records besides the action ------------------------------------
+
+
+@dataclass(frozen=True)
+class _Decided:
+    """A step's account before it is taken: the plan and its running option (none for the
+    baseline), the option's input read back, and the grounding network's reading."""
+
+    plan: tuple[str, ...]
+    running: int | None
+    inputs: tuple[InputLiteral, ...]
+    latent: tuple[LatentReading, ...]
+
+
+@dataclass(frozen=True)
+class _Ended:
+    """A step's account after it: how it ended the option, and the replan it caused."""
+
+    option_end: str | None = None
+    replan: str | None = None
+    new_plan: tuple[str, ...] | None = None
+
+
+class _Watch(Protocol):
+    """One agent kind's part of a trace; ``trace_episode`` builds one and asks it each step."""
+
+    @property
+    def controller(self) -> GreedyHDRePReL | GreedyDQN: ...
+
+    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided: ...
+
+    def after(self, step: Step) -> _Ended: ...
+
+    def replans(self) -> int | None: ...
+
+
+@dataclass(frozen=True)
+class _OptionWatch:
+    """HDRePReL: the plan, the running option and its input; after the step, the executor's
+    own account of it (what ``GreedyHDRePReL.observe`` does, keeping the option's end)."""
+
+    agent: HDRePReLAgent
+    controller: GreedyHDRePReL
+
+    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided:
+        executor = self.controller.executor
+        option = executor.current
+        assert option is not None
+        inputs, latent = option_input(self.agent, option, vector, facts)
+        return _Decided(tuple(map(str, executor.plan)), executor.index, inputs, latent)
+
+    def after(self, step: Step) -> _Ended:
+        executor = self.controller.executor
+        replans = executor.replans
+        done = executor.step(step.info["facts"], step.reward, step.terminated, step.truncated)
+        if executor.replans == replans:
+            return _Ended(done.end.value)
+        return _Ended(done.end.value, executor.last_replan, tuple(map(str, executor.plan)))
+
+    def replans(self) -> int | None:
+        return self.controller.executor.replans
+
+
+@dataclass(frozen=True)
+class _BaselineWatch:
+    """The DQN baseline: no plan, only its grounding reading of the whole vector."""
+
+    controller: GreedyDQN
+
+    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided:
+        return _Decided((), None, (), baseline_latent(self.controller, vector, facts))
+
+    def after(self, step: Step) -> _Ended:
+        self.controller.observe(step)
+        return _Ended()
+
+    def replans(self) -> int | None:
+        return None
+
+
+def _watch(agent: Agent) -> _Watch:
+    """The trace part for ``agent``'s kind, with its greedy controller."""
+    controller = agent.greedy()
+    if isinstance(controller, GreedyHDRePReL):
+        assert isinstance(agent, HDRePReLAgent)
+        return _OptionWatch(agent, controller)
+    assert isinstance(controller, GreedyDQN)
+    return _BaselineWatch(controller)
 
 
 def option_input(

@@ -95,6 +95,22 @@ def test_trace_holds_what_the_environment_says(trace: Trace) -> None:
     assert trace.footer.steps == len(trace.steps)
 
 
+def test_an_option_that_uses_up_its_steps_is_traced_with_the_replan(watched: WatchedRun) -> None:
+    """The tiny run's pick(p1) has not learned to reach p1: each 100 steps the executor gives
+    up on it and plans again, and the trace says so where it happened."""
+    limit = watched.config.agent.option_step_limit
+    trace = trace_episode(watched, EVAL_SEED_BASE, 2 * limit + 50)
+    replanned = [step for step in trace.steps if step.replan is not None]
+    assert [step.step for step in replanned] == [limit - 1, 2 * limit - 1]
+    assert trace.footer.replans == len(replanned)
+    for step in replanned:
+        assert step.option_end == "timeout"
+        assert step.replan == f"pick(p1) used up its {limit} steps"
+        after = trace.steps[step.step + 1]
+        assert after.plan == step.new_plan == ("pick(p1)", "drop(p1)") and after.running == 0
+    assert all(step.new_plan is None for step in trace.steps if step.replan is None)
+
+
 def test_option_input_reads_back_the_literals_of_a_carried_passenger(
     watched: WatchedRun,
 ) -> None:
