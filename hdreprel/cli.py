@@ -68,12 +68,12 @@ VOCABULARY_SLOTS = 64
 """Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""
 SIZE_HELP = "run the environment with N objects of its declared size parameter ([env] size)"
 PASSENGERS_HELP = "--size N for a domain whose size parameter is passengers (taxi)"
-Commands: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
-"""What ``add_subparsers`` returns: each ``_add_<name>_command`` adds its command to it."""
 TRUST_HELP = (
     "load the domain file without the sandbox: let it run directives and any goal (only for "
     "a file you wrote or trust)"
 )
+Commands: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+"""What ``add_subparsers`` returns: each ``_add_<name>_command`` adds its command to it."""
 
 
 def _parser() -> argparse.ArgumentParser:
