@@ -137,6 +137,12 @@ class AgentConfig:
         "greedy actions only among those the environment's info['action_mask'] says change "
         "the state (no walking into walls, no pick with nothing to pick; see docs/design.md)",
     )
+    mask_targets: bool = _f(
+        False,
+        "with mask_noops, TD targets take their maximum among the actions the next state's "
+        "info['action_mask'] allows, the ones the greedy policy chooses from (Craftworld's "
+        "preset; see docs/design.md)",
+    )
     # --- exploration (the paper gives none) ---
     epsilon_start: float = _f(1.0, "initial exploration rate")
     epsilon_end: float = _f(
@@ -191,6 +197,11 @@ class AgentConfig:
                 ("grounding_lr", self.grounding_lr > 0, "positive"),
             ],
         )
+
+    @property
+    def target_masks(self) -> bool:
+        """Whether the learners' targets keep to the next state's action mask."""
+        return self.mask_noops and self.mask_targets
 
     def epsilon(self, step: int) -> float:
         """The exploration rate after ``step`` environment steps (linear decay)."""

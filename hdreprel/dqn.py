@@ -67,17 +67,26 @@ def double_dqn_targets(
     gamma: float | Tensor,
     next_q_online: Tensor,
     next_q_target: Tensor,
+    next_masks: Tensor | None = None,
 ) -> Tensor:
     """The double-DQN regression targets ``(B,)``.
 
-    ``a* = argmax_a Q_online(s', a)`` (the first maximum on ties) and
+    ``a* = argmax_a Q_online(s', a)`` (the first maximum on ties; with ``next_masks``,
+    ``(B, n_actions)`` bool, among the actions each row allows) and
     ``y = r + gamma * (1 - done) * Q_target(s', a*)``: selecting with one network and
     evaluating with the other is what removes DQN's max-operator overestimation. ``rewards``
     and ``dones`` are ``(B,)`` float (``done`` 1.0 where ``s'`` is terminal for the learner:
     an option's subgoal or the episode's end, not a time limit); the Q-values are
     ``(B, n_actions)``. ``gamma`` may be a ``(B,)`` tensor: ``gamma ** k`` for transitions
     that span k steps (n-step returns).
+
+    The masks make the target the value of the policy that acts: a greedy policy that never
+    takes a masked action gains nothing from its Q-value, and a masked action's Q-value that
+    generalisation lifts above the others would otherwise lift the value of every state that
+    leads to it (docs/design.md, Greedy actions that change the state).
     """
+    if next_masks is not None:
+        next_q_online = next_q_online.masked_fill(~next_masks, -torch.inf)
     best = next_q_online.argmax(dim=1, keepdim=True)
     next_value = next_q_target.gather(1, best).squeeze(1)
     return rewards + gamma * (1.0 - dones) * next_value
@@ -234,6 +243,7 @@ class DoubleDQN:
                 torch.pow(config.gamma, batch.steps),
                 q_both[n:],
                 target.forward_taped(next_images, vectors[n:], tape.first_patches(n))[0],
+                batch.next_masks,
             )
             if target_max is not None:
                 targets = targets.clamp(max=target_max)

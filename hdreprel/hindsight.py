@@ -145,6 +145,11 @@ class SegmentStep(NamedTuple):
     each with where its argument's first instance is in the object vector, the
     environment's reward for reaching it (None: this step's own), and how the image draws
     the argument (None: it does not)"""
+    next_mask: npt.NDArray[np.integer[Any]] | None = None
+    """the environment's action mask after the step (None in checkpoints of runs before
+    masked targets): the relabelled next state's too, but where the step ends next to the
+    argument or the goal, whose cells swap (docs/design.md, Greedy actions that change the
+    state)"""
 
 
 class Relabelled(NamedTuple):

@@ -5,6 +5,8 @@ absent for an option whose abstraction has no ``img:`` literal (``image_shape`` 
 vector may be empty (``vector_dim`` 0). Images are stored as ``uint8`` codes ``value * scale``:
 the taxi and Craftworld images only hold 0, 0.5 and 1.0, so scale 2 stores them exactly in a
 quarter of the memory, and ``add`` refuses an image the codes would not give back bit for bit.
+A buffer made with ``n_actions`` also keeps each transition's next-state action mask, for
+targets that take their maximum where the greedy policy chooses (``AgentConfig.mask_targets``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ _ARRAYS = (
     "rewards",
     "dones",
     "steps",
+    "next_masks",
 )
 
 
@@ -52,6 +55,9 @@ class Batch:
     steps: Tensor
     """``(B,)`` float32: environment steps from the state to ``next``: the target discounts
     by ``gamma ** steps`` (1 for one-step transitions, up to n for n-step returns)."""
+    next_masks: Tensor | None = None
+    """``(B, n_actions)`` bool: the actions the next state's mask allows (all of them where
+    the mask allowed none or was not given), or None when the buffer keeps no masks."""
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -64,7 +70,8 @@ class ReplayBuffer:
     exact for multiples of ``1 / scale`` in ``[0, 255 / scale]``); None stores float32 images
     as given. ``sample`` draws uniformly, with replacement, from what the buffer holds, so
     everything that decides a future sample is the filled part in storage order and the
-    caller's generator: ``state_dict`` saves exactly that.
+    caller's generator: ``state_dict`` saves exactly that. ``n_actions`` (None: no masks)
+    is the width of the next-state action masks it keeps.
     """
 
     def __init__(
@@ -74,6 +81,7 @@ class ReplayBuffer:
         vector_dim: int = 0,
         *,
         image_scale: int | None = 2,
+        n_actions: int | None = None,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be at least 1, got {capacity!r}")
@@ -83,6 +91,8 @@ class ReplayBuffer:
             raise ValueError(f"image_shape must be (C, H, W) positive, got {image_shape!r}")
         if image_scale is not None and not 1 <= image_scale <= 255:
             raise ValueError(f"image_scale must be in [1, 255] or None, got {image_scale!r}")
+        if n_actions is not None and n_actions < 1:
+            raise ValueError(f"n_actions must be at least 1 or None, got {n_actions!r}")
         self.capacity = capacity
         self.image_shape = None if image_shape is None else tuple(int(n) for n in image_shape)
         self.vector_dim = vector_dim
@@ -103,6 +113,9 @@ class ReplayBuffer:
         self._rewards = np.zeros(capacity, dtype=np.float32)
         self._dones = np.zeros(capacity, dtype=np.float32)
         self._steps = np.ones(capacity, dtype=np.float32)
+        self._next_masks: npt.NDArray[np.bool_] | None = None
+        if n_actions is not None:
+            self._next_masks = np.ones((capacity, n_actions), dtype=bool)
         # the largest reward of a terminal and of a non-terminal transition ever added
         self._reward_max = [-np.inf, -np.inf]
 
@@ -119,10 +132,12 @@ class ReplayBuffer:
         next_vector: npt.NDArray[np.float32],
         done: bool,
         steps: int = 1,
+        next_mask: npt.NDArray[np.integer[Any]] | None = None,
     ) -> None:
         """Store one transition, overwriting the oldest once the buffer is full; ``steps`` is
         how many environment steps it spans (an n-step transition's reward is the discounted
-        sum over them)."""
+        sum over them); ``next_mask`` is the next state's action mask, kept where the buffer
+        keeps masks (None, or one that allows nothing: every action)."""
         i = self._position
         if self._images is not None and self._next_images is not None:
             if image is None or next_image is None:
@@ -136,6 +151,8 @@ class ReplayBuffer:
         self._rewards[i] = reward
         self._dones[i] = done
         self._steps[i] = steps
+        if self._next_masks is not None:
+            self._next_masks[i] = _allowed(next_mask, self._next_masks.shape[1])
         k = 0 if done else 1
         self._reward_max[k] = max(self._reward_max[k], float(reward))
         self._position = (i + 1) % self.capacity
@@ -151,6 +168,7 @@ class ReplayBuffer:
         next_vectors: npt.NDArray[np.float32],
         dones: npt.NDArray[np.bool_],
         steps: npt.NDArray[np.integer[Any]] | None = None,
+        next_masks: npt.NDArray[np.integer[Any]] | None = None,
     ) -> None:
         """Store ``n`` transitions (leading axis ``n``), in order, as ``n`` calls of ``add``."""
         n = len(actions)
@@ -167,6 +185,11 @@ class ReplayBuffer:
         self._rewards[slots] = rewards[skip:]
         self._dones[slots] = dones[skip:]
         self._steps[slots] = 1 if steps is None else steps[skip:]
+        if self._next_masks is not None:
+            width = self._next_masks.shape[1]
+            self._next_masks[slots] = (
+                True if next_masks is None else [_allowed(m, width) for m in next_masks[skip:]]
+            )
         for k, chosen in enumerate((dones, ~np.asarray(dones, dtype=bool))):
             if np.any(chosen):
                 self._reward_max[k] = max(self._reward_max[k], float(np.max(rewards[chosen])))
@@ -195,6 +218,11 @@ class ReplayBuffer:
             next_vectors=torch.from_numpy(np.take(self._next_vectors, index, axis=0)),
             dones=torch.from_numpy(np.take(self._dones, index)),
             steps=torch.from_numpy(np.take(self._steps, index)),
+            next_masks=(
+                None
+                if self._next_masks is None
+                else torch.from_numpy(np.take(self._next_masks, index, axis=0))
+            ),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -236,10 +264,12 @@ class ReplayBuffer:
             raise ValueError(f"replay state has size {size} and position {position}")
         targets = self._arrays()
         for name in _ARRAYS:
-            target, saved = targets[name], state[name]
+            target, saved = targets[name], state.get(name)  # no masks before mask_targets
             if target is None:
                 continue
-            if saved is None or np.shape(saved) != (size, *target.shape[1:]):
+            if saved is None:
+                raise ValueError(f"replay state lacks field {name}")
+            if np.shape(saved) != (size, *target.shape[1:]):
                 raise ValueError(
                     f"replay state field {name} has shape {np.shape(saved)}, "
                     f"expected {(size, *target.shape[1:])}"
@@ -266,6 +296,7 @@ class ReplayBuffer:
             "rewards": self._rewards,
             "dones": self._dones,
             "steps": self._steps,
+            "next_masks": self._next_masks,
         }
 
     def _encode(self, image: npt.NDArray[np.float32]) -> npt.NDArray[Any]:
@@ -279,6 +310,17 @@ class ReplayBuffer:
         if self.image_scale is None:
             return torch.from_numpy(stored)
         return image_values(stored, self.image_scale)
+
+
+def _allowed(mask: npt.NDArray[np.integer[Any]] | None, width: int) -> npt.NDArray[np.bool_]:
+    """The actions a stored mask allows: ``mask``'s nonzero entries, or every action where
+    there is no mask or it allows none (as ``hdreprel.dqn.masked_argmax`` reads one)."""
+    if mask is None or not np.any(mask):
+        return np.ones(width, dtype=bool)
+    allowed: npt.NDArray[np.bool_] = np.asarray(mask) != 0
+    if allowed.shape != (width,):
+        raise ValueError(f"an action mask of shape {allowed.shape}, this buffer's is ({width},)")
+    return allowed
 
 
 def image_values(codes: npt.NDArray[np.uint8], image_scale: int) -> Tensor:

@@ -308,6 +308,51 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     }
 
 
+@pytest.mark.parametrize("mask_targets", [True, False])
+def test_every_source_stores_the_next_states_action_mask(mask_targets: bool) -> None:
+    """Three steps right from (0, 0) reach the axe. The running option's transitions, its
+    siblings' and the hindsight replays each keep the action mask of the state the step
+    led to (the agent's next cell tells which step that was); without masked targets the
+    buffer keeps none."""
+    config = TrainConfig.of(domain="craftworld", task="make_bread", mask_targets=mask_targets)
+    agent, env = hdreprel_agent(config)
+    obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
+    agent.reset(obs, info)
+    rng = np.random.default_rng(0)
+    masks = {}
+    for column in (1, 2, 3):
+        agent.act(obs, 0.0, rng)
+        next_obs, reward, terminated, truncated, info = env.step(RIGHT)
+        agent.observe(Step(obs, RIGHT, float(reward), next_obs, info, terminated, truncated))
+        masks[(0, column)] = info["action_mask"] != 0
+        obs = next_obs
+    assert len({m.tobytes() for m in masks.values()}) > 1  # the masks tell the steps apart
+    b = agent.learners["go_to/1"].buffer
+    assert len(b) > 3  # the own three, the siblings' and the replayed ones
+    if not mask_targets:
+        assert b._next_masks is None
+        return
+    assert b._next_masks is not None
+    for i in range(len(b)):
+        v = b._next_vectors[i]
+        next_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
+        np.testing.assert_array_equal(b._next_masks[i], masks[next_cell], err_msg=f"row {i}")
+
+
+def test_the_baseline_stores_the_next_states_action_mask() -> None:
+    config = TrainConfig.of(
+        domain="craftworld", task="make_bread", agent="dqn", n_step=1, mask_targets=True
+    )
+    env = make_env(config)
+    agent = build_agent(config, env)
+    obs, info = env.reset(seed=0, options=CRAFT_LAYOUT)
+    agent.reset(obs, info)
+    next_obs, reward, terminated, truncated, info = env.step(RIGHT)
+    agent.observe(Step(obs, RIGHT, float(reward), next_obs, info, terminated, truncated))
+    assert agent.learner.buffer._next_masks is not None
+    np.testing.assert_array_equal(agent.learner.buffer._next_masks[0], info["action_mask"] != 0)
+
+
 def walk_right_to_the_end(agent: HDRePReLAgent, env: Any, obs: Any) -> None:
     """Step right until the task is done, greedily stored as the agent's experience."""
     rng = np.random.default_rng(0)
@@ -414,8 +459,9 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
     agent went. Every one-step go_to(rock) transition stored, real or replayed, is then
     checked against the environment: set up the state it says (agent, objects, held tool),
     compare the image and the vector, take its action, compare reward (t_R more on the
-    subgoal), end and the next observation (a broken rock is gone)."""
-    config = TrainConfig.of(domain="craftworld", task="break_rock")
+    subgoal), end and the next observation (a broken rock is gone) and, where it goes on,
+    the next state's action mask (with the hammer in hand, the rock blocks no move)."""
+    config = TrainConfig.of(domain="craftworld", task="break_rock", mask_targets=True)
     agent, env = hdreprel_agent(config)
     rng = np.random.default_rng(1)
     layout = {
@@ -476,6 +522,8 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
             np.testing.assert_array_equal(
                 o2["objects"][entries], b._next_vectors[i][26 : 26 + len(entries)]
             )
+            assert b._next_masks is not None
+            np.testing.assert_array_equal(b._next_masks[i], info2["action_mask"] != 0)
         checked += 1
         reached += terminated
     assert replayed > 0 and reached > broken  # replayed ones reach the moved rock too

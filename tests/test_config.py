@@ -26,9 +26,9 @@ CONFIG_JSON_KEYS = [
     "domain", "task", "agent", "steps", "seed", "lr", "gamma", "batch_size", "buffer_size",
     "hidden", "channels", "huber_delta", "target_tau", "grad_clip", "subgoal_reward", "n_step",
     "bound_targets", "update_dtype", "collect_steps", "updates_per_step", "learning_starts",
-    "mask_noops", "epsilon_start", "epsilon_end", "epsilon_decay_steps", "option_step_limit",
-    "all_groundings", "argument_marks", "hindsight", "ground_latents", "grounding_every",
-    "grounding_lr", "eval_every", "eval_episodes", "checkpoint_every", "threads",
+    "mask_noops", "mask_targets", "epsilon_start", "epsilon_end", "epsilon_decay_steps",
+    "option_step_limit", "all_groundings", "argument_marks", "hindsight", "ground_latents",
+    "grounding_every", "grounding_lr", "eval_every", "eval_episodes", "checkpoint_every", "threads",
 ]  # fmt: skip
 """The keys of config.json (and the flags of hdreprel train) when the config was one flat
 dataclass, in its field order: every run folder written before holds these."""
@@ -39,9 +39,9 @@ OWNERS = {
         "learning_starts", "eval_every", "eval_episodes", "checkpoint_every", "threads",
     },
     "agent": {
-        "subgoal_reward", "mask_noops", "epsilon_start", "epsilon_end", "epsilon_decay_steps",
-        "option_step_limit", "all_groundings", "argument_marks", "hindsight", "ground_latents",
-        "grounding_every", "grounding_lr",
+        "subgoal_reward", "mask_noops", "mask_targets", "epsilon_start", "epsilon_end",
+        "epsilon_decay_steps", "option_step_limit", "all_groundings", "argument_marks",
+        "hindsight", "ground_latents", "grounding_every", "grounding_lr",
     },
     "learner": {
         "lr", "gamma", "batch_size", "buffer_size", "hidden", "channels", "huber_delta",

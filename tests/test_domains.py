@@ -30,6 +30,12 @@ BEFORE = json.loads(
 )
 """Configs that ``hdreprel train`` built before the domains' presets moved into their
 declarations (written by the code of commit 6c70963, update dtype given)."""
+SINCE = {
+    "taxi": {"mask_targets": False},
+    "craftworld": {"mask_targets": True, "buffer_size": 400_000},
+}
+"""What changed in them since, by domain: a field that came later, and Craftworld's preset
+after make_bread's decline (docs/experiments.md)."""
 
 
 def parsed(*argv: str) -> TrainConfig:
@@ -78,7 +84,8 @@ def test_the_list_of_domains_follows_the_folder(
 @pytest.mark.parametrize("argv", list(BEFORE), ids=list(BEFORE))
 def test_a_config_built_today_is_the_one_built_before_declarations(argv: str) -> None:
     config = parsed(*argv.split(), "--update-dtype", "float32")
-    assert json.loads(json.dumps(config.to_json())) == BEFORE[argv]
+    since = SINCE[config.run.domain]
+    assert json.loads(json.dumps(config.to_json())) == {**BEFORE[argv], **since}
 
 
 def test_the_paper_grid_and_its_finished_runs_are_unchanged() -> None:
@@ -100,7 +107,12 @@ def test_the_paper_grid_and_its_finished_runs_are_unchanged() -> None:
 
 
 def test_presets_come_from_the_declaration_and_flags_override_them() -> None:
-    assert dict(load_declaration("craftworld").train) == {"bound_targets": True, "gamma": 0.95}
+    assert dict(load_declaration("craftworld").train) == {
+        "bound_targets": True,
+        "gamma": 0.95,
+        "buffer_size": 400_000,
+        "mask_targets": True,
+    }
     assert parsed("--domain", "craftworld").learner.gamma == 0.95
     assert parsed("--domain", "craftworld", "--gamma", "0.9").learner.gamma == 0.9
     assert parsed("--domain", "taxi").learner.gamma == 0.99

@@ -68,6 +68,21 @@ def test_double_dqn_targets_by_hand() -> None:
     torch.testing.assert_close(targets, torch.tensor([2.5, 2.9, 30.0]))
 
 
+def test_masked_targets_bootstrap_from_the_best_allowed_action() -> None:
+    """The masks take the online network's choice among the allowed actions: the value of
+    the policy that acts, not of a masked action it never takes."""
+    rewards, dones = torch.tensor([-1.0, -1.0]), torch.tensor([0.0, 0.0])
+    next_q_online = torch.tensor([[21.0, 17.4, 16.6], [21.0, 17.4, 16.6]])
+    next_q_target = torch.tensor([[20.0, 18.0, 16.0], [20.0, 18.0, 16.0]])
+    masks = torch.tensor([[False, True, True], [True, True, True]])
+    # row 0: action 0 is masked, the online choice among 1 and 2 is 1: -1 + 0.5 * 18 = 8
+    # row 1: everything allowed, as without masks: -1 + 0.5 * 20 = 9
+    targets = double_dqn_targets(rewards, dones, 0.5, next_q_online, next_q_target, masks)
+    torch.testing.assert_close(targets, torch.tensor([8.0, 9.0]))
+    unmasked = double_dqn_targets(rewards, dones, 0.5, next_q_online, next_q_target)
+    torch.testing.assert_close(unmasked, torch.tensor([9.0, 9.0]))
+
+
 # --- networks -------------------------------------------------------------------------------
 
 
@@ -219,8 +234,47 @@ def test_replay_sample_shapes_and_dtypes(
         torch.testing.assert_close(batch.next_vectors[:, 0], number.float() + 0.5)
 
 
+def test_replay_keeps_the_next_states_action_masks() -> None:
+    """A buffer made with ``n_actions`` keeps each transition's next mask as the actions it
+    allows: no mask, or one that allows nothing, allows every action (as greedy acting
+    reads one); a buffer made without keeps none."""
+    buffer = ReplayBuffer(8, None, 1, n_actions=3)
+    masks = [np.array([0, 1, 1], np.int8), None, np.zeros(3, np.int8), np.array([1, 0, 0])]
+    for i, mask in enumerate(masks):
+        vector = np.array([i], np.float32)
+        buffer.add(None, vector, i, 0.0, None, vector, False, next_mask=mask)
+    batch = buffer.sample(32, np.random.default_rng(0))
+    assert batch.next_masks is not None and batch.next_masks.dtype == torch.bool
+    expected = torch.tensor([[0, 1, 1], [1, 1, 1], [1, 1, 1], [1, 0, 0]], dtype=torch.bool)
+    assert torch.equal(batch.next_masks, expected[batch.actions])  # row i stored with mask i
+    with pytest.raises(ValueError, match=r"action mask of shape \(6,\), this buffer's is \(3,\)"):
+        buffer.add(None, vector, 0, 0.0, None, vector, False, next_mask=np.ones(6, np.int8))
+    plain = ReplayBuffer(8, None, 1)
+    plain.add(None, vector, 0, 0.0, None, vector, False, next_mask=masks[0])
+    assert plain.sample(4, np.random.default_rng(0)).next_masks is None
+    # a checkpoint's buffer keeps them, and one from before masks loads into a plain buffer
+    resumed = ReplayBuffer(8, None, 1, n_actions=3)
+    resumed.load_state_dict(buffer.state_dict())
+    assert _batches_equal(
+        buffer.sample(16, np.random.default_rng(1)), resumed.sample(16, np.random.default_rng(1))
+    )
+    old = {k: v for k, v in plain.state_dict().items() if k != "next_masks"}
+    ReplayBuffer(8, None, 1).load_state_dict(old)
+    with pytest.raises(ValueError, match="replay state lacks field next_masks"):
+        ReplayBuffer(8, None, 1, n_actions=3).load_state_dict(old)
+
+
 def _batches_equal(a: Batch, b: Batch) -> bool:
-    fields = ("images", "vectors", "actions", "rewards", "next_images", "next_vectors", "dones")
+    fields = (
+        "images",
+        "vectors",
+        "actions",
+        "rewards",
+        "next_images",
+        "next_vectors",
+        "dones",
+        "next_masks",
+    )
     for name in fields:
         x, y = getattr(a, name), getattr(b, name)
         if (x is None) != (y is None) or (x is not None and not torch.equal(x, y)):
@@ -250,16 +304,17 @@ def test_replay_state_round_trip_gives_identical_future_samples(filled: int) -> 
 
 @pytest.mark.parametrize("n", [4, 9, 25])
 def test_replay_add_batch_is_repeated_add(n: int) -> None:
-    one_by_one = ReplayBuffer(10, TAXI_IMAGE, 2)
-    batched = ReplayBuffer(10, TAXI_IMAGE, 2)
+    one_by_one = ReplayBuffer(10, TAXI_IMAGE, 2, n_actions=N_ACTIONS)
+    batched = ReplayBuffer(10, TAXI_IMAGE, 2, n_actions=N_ACTIONS)
     for i in range(3):  # start mid-ring
         one_by_one.add(*_transition(i, TAXI_IMAGE, 2))
         batched.add(*_transition(i, TAXI_IMAGE, 2))
     rows = [_transition(i, TAXI_IMAGE, 2) for i in range(3, 3 + n)]
-    for row in rows:
-        one_by_one.add(*row)
+    masks = np.random.default_rng(n).integers(0, 2, (n, N_ACTIONS)).astype(np.int8)
+    for row, mask in zip(rows, masks, strict=True):
+        one_by_one.add(*row, next_mask=mask)
     columns = [np.stack([row[f] for row in rows]) for f in range(7)]
-    batched.add_batch(*columns)
+    batched.add_batch(*columns, next_masks=masks)
     a, b = one_by_one.state_dict(), batched.state_dict()
     assert a.keys() == b.keys()
     for key, value in a.items():
@@ -596,6 +651,7 @@ class _AutogradUpdate:
                 config.gamma**batch.steps,
                 self.q(self.online, batch.next_images, batch.next_vectors),
                 self.q(self.target, batch.next_images, batch.next_vectors),
+                batch.next_masks,
             )
         loss = torch.nn.functional.huber_loss(q_taken, targets, delta=config.huber_delta)
         self.optimizer.zero_grad()
@@ -625,7 +681,9 @@ def test_update_is_the_autograd_update(
 ) -> None:
     batches = _random_batches(4, image_shape, vector_dim)
     n_step = torch.tensor([1.0, 3.0]).repeat(16)  # n-step transitions discount by gamma**3
-    batches = [dataclasses.replace(b, steps=n_step) for b in batches]
+    masks = torch.rand(32, N_ACTIONS, generator=torch.Generator().manual_seed(0)) < 0.7
+    masks[::4] = True  # targets both with and without masked actions
+    batches = [dataclasses.replace(b, steps=n_step, next_masks=masks) for b in batches]
     dqn = DoubleDQN(config, image_shape, vector_dim, N_ACTIONS, seed=0)
     reference = _AutogradUpdate(dqn)
     for i, batch in enumerate(batches):

@@ -169,14 +169,20 @@ def test_switched_off_gives_the_papers_inputs() -> None:
 def test_saved_configs_without_a_later_field_load_as_trained() -> None:
     """Fields added after a run was saved load with the value the run was trained with."""
     data = TrainConfig().to_json()
-    names = ("ground_latents", "hindsight", "mask_noops", "argument_marks", "update_dtype")
+    names = (
+        "ground_latents",
+        "hindsight",
+        "mask_noops",
+        "mask_targets",
+        "argument_marks",
+        "update_dtype",
+    )
     for name in names:
         del data[name]
     config = TrainConfig.from_json(data)
     agent, learner = config.agent, config.learner
-    assert (agent.ground_latents, agent.hindsight, agent.mask_noops, agent.argument_marks) == (
-        (False, 0, False, False)
-    )
+    assert (agent.ground_latents, agent.hindsight, agent.argument_marks) == (False, 0, False)
+    assert (agent.mask_noops, agent.mask_targets, agent.target_masks) == (False, False, False)
     assert learner.update_dtype == "float32"
 
 

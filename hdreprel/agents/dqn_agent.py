@@ -12,7 +12,6 @@ from hdreprel.agents.learners import Learner
 from hdreprel.config import TrainConfig
 from hdreprel.dqn import DoubleDQN, Mask
 from hdreprel.grounding import GROUNDING, LatentGrounder
-from hdreprel.replay import ReplayBuffer
 
 
 def joined(latent: Vector, obs: Observation) -> Vector:
@@ -66,9 +65,7 @@ class DQNAgent(GreedyDQN):
         dim = vector_dim + latents.dim
         dqn = DoubleDQN(config.learner, image_shape, dim, n_actions)
         super().__init__(dqn, latents)
-        self.learner = Learner(
-            dqn, ReplayBuffer(config.learner.buffer_size, image_shape, dim), True
-        )
+        self.learner = Learner.build(config, dqn, image_shape, dim)
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -98,6 +95,7 @@ class DQNAgent(GreedyDQN):
             joined(next_latent, step.next_obs),
             step.terminated,
             step.terminated or step.truncated,
+            step.info.get("action_mask"),
         )
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:

@@ -199,6 +199,7 @@ class RunningOption(Stateless):
             after.vector,
             t.outcome.terminal,
             t.ends,
+            t.step.info.get("action_mask"),
         )
 
 
@@ -228,7 +229,16 @@ class OtherGroundings(Stateless):
                 task_ended=t.step.terminated,
                 subgoal_reward=self.subgoal_reward,
             )
-            buffer.add(image, vector, t.step.action, reward, next_image, next_vector, terminal)
+            buffer.add(
+                image,
+                vector,
+                t.step.action,
+                reward,
+                next_image,
+                next_vector,
+                terminal,
+                next_mask=t.step.info.get("action_mask"),
+            )
 
 
 AbstractState = tuple[Image | None, Vector]
@@ -304,6 +314,7 @@ class HindsightSubgoals:
                     cells(self.facts)[rule.cell],
                     cells(step.info["facts"])[rule.cell],
                     self._targets(t, rule),
+                    step.info.get("action_mask"),
                 )
             )
         if t.ends:
@@ -349,7 +360,16 @@ class HindsightSubgoals:
             next_vector = inputs.select(grounding, r.next_objects, step.next_latent)
             image = step.image if r.image is None else r.image
             next_image = step.next_image if r.next_image is None else r.next_image
-            buffer.add(image, vector, step.action, r.reward, next_image, next_vector, r.done)
+            buffer.add(
+                image,
+                vector,
+                step.action,
+                r.reward,
+                next_image,
+                next_vector,
+                r.done,
+                next_mask=step.next_mask,
+            )
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -50,6 +50,22 @@ class Learner:
     update_credit: float = 0.0
     window: list[tuple[Image | None, Vector, int, float]] = field(default_factory=list)
 
+    @classmethod
+    def build(
+        cls,
+        config: TrainConfig,
+        dqn: DoubleDQN,
+        image_shape: tuple[int, int, int] | None,
+        vector_dim: int,
+    ) -> Learner:
+        """A learner of ``dqn`` with an empty buffer of the run's size, which keeps the next
+        states' action masks where the targets use them (``AgentConfig.target_masks``)."""
+        n_actions = dqn.n_actions if config.agent.target_masks else None
+        buffer = ReplayBuffer(
+            config.learner.buffer_size, image_shape, vector_dim, n_actions=n_actions
+        )
+        return cls(dqn, buffer, image_shape is not None)
+
     def store(
         self,
         image: Image | None,
@@ -60,27 +76,41 @@ class Learner:
         next_vector: Vector,
         terminal: bool,
         ends: bool,
+        next_mask: Mask | None = None,
     ) -> None:
         """Add one step of this learner's trajectory. Steps become n-step transitions (reward
         the discounted sum over up to n steps, bootstrapped by gamma**k): a full window
         yields its oldest step; a trajectory that ends (``terminal``, or cut off: ``ends``)
         yields all of them. Only these count towards the update budget; other experience
-        goes straight to ``buffer``."""
+        goes straight to ``buffer``. ``next_mask``: the next state's action mask."""
         self.window.append((image, vector, action, reward))
         gamma = self.dqn.config.gamma
+        next_state = (next_image, next_vector, next_mask)
         if terminal or ends:
             while self.window:
-                self._emit(gamma, next_image, next_vector, terminal)
+                self._emit(gamma, next_state, terminal)
         elif len(self.window) == self.dqn.config.n_step:
-            self._emit(gamma, next_image, next_vector, False)
+            self._emit(gamma, next_state, False)
 
     def _emit(
-        self, gamma: float, next_image: Image | None, next_vector: Vector, terminal: bool
+        self,
+        gamma: float,
+        next_state: tuple[Image | None, Vector, Mask | None],
+        terminal: bool,
     ) -> None:
         image, vector, action, _ = self.window[0]
+        next_image, next_vector, next_mask = next_state
         ret = sum(gamma**i * r for i, (_, _, _, r) in enumerate(self.window))
         self.buffer.add(
-            image, vector, action, ret, next_image, next_vector, terminal, steps=len(self.window)
+            image,
+            vector,
+            action,
+            ret,
+            next_image,
+            next_vector,
+            terminal,
+            steps=len(self.window),
+            next_mask=next_mask,
         )
         self.window.pop(0)
         self.new_transitions += 1
@@ -141,14 +171,12 @@ class OptionLearners:
         if lifted not in self.learners:
             spec = self.inputs.spec(option)
             image = self.image_shape if spec.uses_image else None
-            config = self.config.learner
-            dqn = DoubleDQN(config, image, spec.vector_dim, self.n_actions)
+            dqn = DoubleDQN(self.config.learner, image, spec.vector_dim, self.n_actions)
             if lifted in self._transfer:
                 dqn.load_networks_from(self._transfer[lifted])
             elif self._transfer:
                 self.untrained.add(lifted)
-            buffer = ReplayBuffer(config.buffer_size, image, spec.vector_dim)
-            self.learners[lifted] = Learner(dqn, buffer, spec.uses_image)
+            self.learners[lifted] = Learner.build(self.config, dqn, image, spec.vector_dim)
             self.groundings[lifted] = option
         return self.learners[lifted]
 
