@@ -147,8 +147,8 @@ class SegmentStep(NamedTuple):
     the argument (None: it does not)"""
     next_mask: npt.NDArray[np.integer[Any]] | None = None
     """the environment's action mask after the step (None in checkpoints of runs before
-    masked targets): the relabelled next state's too, but where the step ends next to the
-    argument or the goal, whose cells swap (docs/design.md, Greedy actions that change the
+    masked targets), kept for the relabelled next state too: its own mask can differ only
+    at or beside the argument's two cells (docs/design.md, Greedy actions that change the
     state)"""
 
 
