@@ -237,6 +237,8 @@ class ReplayBuffer:
         state: dict[str, Any] = {
             name: None if array is None else array[:size].copy() for name, array in arrays.items()
         }
+        if self._next_masks is None:
+            del state["next_masks"]  # as buffers saved themselves before they kept masks
         state.update(
             capacity=self.capacity,
             image_shape=self.image_shape,

@@ -93,6 +93,11 @@ def test_an_old_checkpoint_loads_whole(old_run: Path) -> None:
         assert old.items() <= new.items(), lifted
         assert new.keys() - old.keys() == {"buffer_size", "n_step", "bound_targets"}
         learner["dqn"]["config"] = new
+    # A hindsight step has since gained the next state's action mask, None where not kept.
+    old_steps = [tuple(s[:-1]) for s in again["hindsight"]["steps"]]
+    assert same(old_steps, state["hindsight"]["steps"]) == []
+    assert {s[-1] for s in again["hindsight"]["steps"]} == {None}
+    state["hindsight"]["steps"] = again["hindsight"]["steps"]
     assert same(state, again) == []
 
 
