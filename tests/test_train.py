@@ -343,7 +343,12 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     def config(*argv: str, base: TrainConfig | None = None) -> TrainConfig:
         return config_from_arguments(parser.parse_args(list(argv)), base)
 
-    assert domain_presets("craftworld") == {"bound_targets": True, "gamma": 0.95}
+    assert domain_presets("craftworld") == {
+        "bound_targets": True,
+        "gamma": 0.95,
+        "buffer_size": 400_000,
+        "mask_targets": True,
+    }
     assert domain_presets("taxi") == {}
     assert config("--domain", "craftworld").learner.gamma == 0.95
     assert config("--domain", "craftworld", "--gamma", "0.9").learner.gamma == 0.9
@@ -354,8 +359,12 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
     assert (
         not config("--domain", "taxi").learner.bound_targets and not config().learner.bound_targets
     )
+    assert config("--domain", "craftworld").agent.target_masks
+    assert not config("--domain", "craftworld", "--no-mask-targets").agent.target_masks
+    assert not config("--domain", "taxi").agent.target_masks
     saved = TrainConfig.of(domain="craftworld", task="make_bread")  # e.g. a run being resumed
     assert not config("--steps", "5", base=saved).learner.bound_targets
+    assert not config("--steps", "5", base=saved).agent.mask_targets
 
 
 @pytest.mark.parametrize(("native", "dtype"), [(True, "bfloat16"), (False, "float32")])
