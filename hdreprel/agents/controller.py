@@ -29,6 +29,12 @@ class Step:
     terminated: bool
     truncated: bool
 
+    @property
+    def next_mask(self) -> Mask | None:
+        """The next state's action mask (None where the environment gives none)."""
+        mask: Mask | None = self.info.get("action_mask")
+        return mask
+
 
 class Controller(Protocol):
     """Whatever drives one episode: the training agent, or a greedy copy for evaluation."""

@@ -95,7 +95,7 @@ class DQNAgent(GreedyDQN):
             joined(next_latent, step.next_obs),
             step.terminated,
             step.terminated or step.truncated,
-            step.info.get("action_mask"),
+            step.next_mask,
         )
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:

@@ -199,7 +199,7 @@ class RunningOption(Stateless):
             after.vector,
             t.outcome.terminal,
             t.ends,
-            t.step.info.get("action_mask"),
+            t.step.next_mask,
         )
 
 
@@ -237,7 +237,7 @@ class OtherGroundings(Stateless):
                 next_image,
                 next_vector,
                 terminal,
-                next_mask=t.step.info.get("action_mask"),
+                next_mask=t.step.next_mask,
             )
 
 
@@ -314,7 +314,7 @@ class HindsightSubgoals:
                     cells(self.facts)[rule.cell],
                     cells(step.info["facts"])[rule.cell],
                     self._targets(t, rule),
-                    step.info.get("action_mask"),
+                    step.next_mask,
                 )
             )
         if t.ends:
