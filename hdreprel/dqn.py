@@ -26,7 +26,7 @@ from torch import Tensor
 
 from hdreprel.config import DQNConfig
 from hdreprel.nets import ImageShape, QNetwork
-from hdreprel.replay import Batch
+from hdreprel.replay import Batch, allowed_actions
 
 
 def configure_torch(threads: int) -> None:
@@ -53,10 +53,7 @@ def masked_argmax(q: Tensor, masks: Sequence[Mask | None] | None = None) -> npt.
     if masks is None or all(m is None for m in masks):
         plain: npt.NDArray[np.int64] = values.argmax(axis=1)
         return plain
-    allowed = np.ones(values.shape, dtype=bool)
-    for i, m in enumerate(masks):
-        if m is not None and np.any(m):
-            allowed[i] = np.asarray(m) != 0
+    allowed = np.stack([allowed_actions(m, values.shape[1]) for m in masks])
     best: npt.NDArray[np.int64] = np.where(allowed, values, -np.inf).argmax(axis=1)
     return best
 

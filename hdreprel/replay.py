@@ -152,7 +152,7 @@ class ReplayBuffer:
         self._dones[i] = done
         self._steps[i] = steps
         if self._next_masks is not None:
-            self._next_masks[i] = _allowed(next_mask, self._next_masks.shape[1])
+            self._next_masks[i] = allowed_actions(next_mask, self._next_masks.shape[1])
         k = 0 if done else 1
         self._reward_max[k] = max(self._reward_max[k], float(reward))
         self._position = (i + 1) % self.capacity
@@ -188,7 +188,9 @@ class ReplayBuffer:
         if self._next_masks is not None:
             width = self._next_masks.shape[1]
             self._next_masks[slots] = (
-                True if next_masks is None else [_allowed(m, width) for m in next_masks[skip:]]
+                True
+                if next_masks is None
+                else [allowed_actions(m, width) for m in next_masks[skip:]]
             )
         for k, chosen in enumerate((dones, ~np.asarray(dones, dtype=bool))):
             if np.any(chosen):
@@ -314,9 +316,9 @@ class ReplayBuffer:
         return image_values(stored, self.image_scale)
 
 
-def _allowed(mask: npt.NDArray[np.integer[Any]] | None, width: int) -> npt.NDArray[np.bool_]:
-    """The actions a stored mask allows: ``mask``'s nonzero entries, or every action where
-    there is no mask or it allows none (as ``hdreprel.dqn.masked_argmax`` reads one)."""
+def allowed_actions(mask: npt.NDArray[np.integer[Any]] | None, width: int) -> npt.NDArray[np.bool_]:
+    """The actions ``mask`` allows, as greedy choices and stored targets read it: its nonzero
+    entries, or every action where there is no mask or it allows none."""
     if mask is None or not np.any(mask):
         return np.ones(width, dtype=bool)
     allowed: npt.NDArray[np.bool_] = np.asarray(mask) != 0
