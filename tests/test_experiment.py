@@ -177,6 +177,8 @@ def test_the_shipped_grids_are_valid() -> None:
     assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 8
     office = load_grid(ROOT / "experiments" / "office.toml")
     assert len(office.runs) == 20 and all(t.why for t in office.tasks)
+    slower = load_grid(ROOT / "experiments" / "craftworld-lr.toml")
+    assert len(slower.runs) == 15 and {r.config.learner.lr for r in slower.runs} == {0.0003}
 
 
 def test_an_unreachable_cluster_is_one_clear_error(
