@@ -455,7 +455,13 @@ def results_markdown(results: Results) -> str:
             "",
         ]
     lines += _zero_shot(results)
-    lines += _answers(results, found)
+    if set(AGENT_NAMES) <= set(results.agents):
+        lines += _answers(results, found)
+    else:
+        lines.append(
+            f"The grid runs {' and '.join(map(_agent, results.agents))} only: Q1 and Q2, which "
+            "compare HDRePReL with the DQN baseline, are for grids that run both."
+        )
     if results.excluded:
         lines += ["", "Runs not counted:", ""]
         waiting: dict[str, list[str]] = {}

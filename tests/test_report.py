@@ -50,15 +50,15 @@ SUCCESS = {  # greedy success at steps 0, 500, ..., 2000
 }  # t2/dqn-*: never run
 
 
-@pytest.fixture(scope="module")
-def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp_path = tmp_path_factory.mktemp("grid")
-    (tmp_path / "grid.toml").write_text(GRID)
+def write_grid(tmp_path: Path, text: str, success: dict[str, list[float]]) -> Path:
+    """A results folder of the grid ``text`` holding the runs of ``success``, each with
+    that greedy-success curve."""
+    (tmp_path / "grid.toml").write_text(text)
     grid = load_grid(tmp_path / "grid.toml")
     root = tmp_path / "results"
     grid.save(root / "grid.json")
     for run in grid.runs:
-        if run.name not in SUCCESS:
+        if run.name not in success:
             continue
         folder = root / run.name
         folder.mkdir(parents=True)
@@ -67,7 +67,7 @@ def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
             config = config.replace(lr=0.002)
         config.save(folder / "config.json")
         rows = ["step,episodes,eval_return,eval_success"]
-        rows += [f"{500 * i},{i},{10 * s - 5},{s}" for i, s in enumerate(SUCCESS[run.name])]
+        rows += [f"{500 * i},{i},{10 * s - 5},{s}" for i, s in enumerate(success[run.name])]
         (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
         (folder / "summary.json").write_text(json.dumps({"step": 2000}))
         if run.name == "t1/hdreprel-s0":  # the greedy episode the grid records
@@ -82,6 +82,11 @@ def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
             )
             (folder / "zero_shot.json").write_text(json.dumps({"results": results}))
     return root
+
+
+@pytest.fixture(scope="module")
+def grid_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_grid(tmp_path_factory.mktemp("grid"), GRID, SUCCESS)
 
 
 @pytest.fixture(scope="module")
@@ -152,6 +157,15 @@ def test_one_seed_of_either_agent_gives_no_verdict() -> None:
     assert _verdict((0.9, 0.6, 1.0), seeds=5) == "HDRePReL ahead"
     assert _verdict((0.5, 0.2, 0.8), seeds=5) == "no clear difference"
     assert _verdict((0.1, 0.0, 0.3), seeds=5) == "the baseline ahead"
+
+
+def test_a_grid_of_one_agent_is_reported_without_a_comparison(tmp_path: Path) -> None:
+    grid = GRID.replace('agents = ["hdreprel", "dqn"]', 'agents = ["hdreprel"]')
+    success = {name: curve for name, curve in SUCCESS.items() if "hdreprel" in name}
+    text = results_markdown(read_results(write_grid(tmp_path, grid, success)))
+    assert "| t1 | HDRePReL | 3 | 1K, 1.5K, never |" in text
+    assert "Probability of improvement" not in text and "not both agents" not in text
+    assert "The grid runs HDRePReL only: Q1 and Q2" in text
 
 
 README = """# A project
