@@ -85,10 +85,12 @@ GRID ?= experiments/paper.toml
 reproduce: setup
 	$(VENV)/bin/hdreprel experiment $(GRID) $(ARGS)
 
-# The README's results tables and docs/results.md, docs/office/results.md with their figures.
+# The README's results tables and docs/results.md, docs/office/results.md and
+# docs/craftworld-lr/results.md with their figures.
 figures: setup
 	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
 	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
+	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).
