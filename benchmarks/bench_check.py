@@ -12,7 +12,7 @@ import time
 
 from machine import machine_line
 
-from hdreprel.domains import bundled_domains
+from hdreprel.declarations import bundled_domains
 from hdreprel.envs.check import DEFAULT_STEPS, PREFLIGHT_STEPS, check_domain
 
 TARGET_SECONDS = 30.0

@@ -18,11 +18,12 @@ from typing import Any
 
 from machine import machine_line, update_dtypes
 
-from hdreprel import train as training
 from hdreprel.config import TrainConfig
-from hdreprel.grounding import LatentGrounder
 from hdreprel.knowledge.engine import Engine
-from hdreprel.train import RunFolder, train
+from hdreprel.learning.grounding import LatentGrounder
+from hdreprel.runs import loop as training
+from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.loop import train
 
 STEPS = 6_000
 

@@ -34,9 +34,9 @@ from machine import machine_line, update_dtypes
 from torch import nn
 
 from hdreprel.config import DQNConfig
-from hdreprel.dqn import DoubleDQN, configure_torch
-from hdreprel.nets import ImageShape
-from hdreprel.replay import Batch, ReplayBuffer
+from hdreprel.learning.dqn import DoubleDQN, configure_torch
+from hdreprel.learning.nets import ImageShape
+from hdreprel.learning.replay import Batch, ReplayBuffer
 
 _NETWORKS: tuple[tuple[str, ImageShape, int], ...] = (
     ("taxi", (1, 8, 8), 27),

@@ -29,7 +29,7 @@ def machine_line(dtype: str) -> str:
 
 def update_dtypes() -> str:
     """What the update dtypes are here: ``auto`` resolves to bfloat16 only with AMX units."""
-    from hdreprel.dtypes import native_bfloat16
+    from hdreprel.learning.dtypes import native_bfloat16
 
     amx = native_bfloat16()
     return (

@@ -19,7 +19,7 @@
 
 DOMAIN is a bundled domain's name or the path of a domain file (an edited copy of
 domains/taxi.pl, say); the environment that supplies the facts is the one declared beside
-it (domains/taxi.toml: hdreprel.domains). ``--size N`` runs that environment with N objects
+it (domains/taxi.toml: hdreprel.declarations). ``--size N`` runs that environment with N objects
 of its declared size parameter; ``--passengers N`` does so where that parameter is
 passengers. Exit status: 0 success, 1 no plan, 2 bad input, 3 a domain file or declaration
 with problems, 4 an unusable run, run folder or checkpoint, 5 training diverged
@@ -51,7 +51,7 @@ from hdreprel.config import (
     flag_names,
     transfer_config,
 )
-from hdreprel.domains import DeclarationError, Resize, load_declaration
+from hdreprel.declarations import DeclarationError, Resize, load_declaration
 from hdreprel.envs.check import DEFAULT_STEPS, EnvironmentMismatch
 from hdreprel.errors import CheckpointError, RunFinished, TrainingDiverged, TrainingInterrupted
 from hdreprel.knowledge import (
@@ -597,7 +597,8 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from hdreprel.train import RunFolder, train
+    from hdreprel.runs.folder import RunFolder
+    from hdreprel.runs.loop import train
 
     if args.resume and args.restart:
         raise ValueError("--resume continues a run and --restart starts it again: give one")
@@ -635,7 +636,7 @@ def _train(args: argparse.Namespace) -> int:
 def _move_aside(folder: Path) -> None:
     """``--restart``: the old run keeps its files, under a new name beside it (never while
     another process trains it)."""
-    from hdreprel.train import RunFolder
+    from hdreprel.runs.folder import RunFolder
 
     if not folder.exists():
         return
@@ -647,7 +648,8 @@ def _move_aside(folder: Path) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from hdreprel.train import evaluate, load_run
+    from hdreprel.runs.evaluate import evaluate
+    from hdreprel.runs.resume import load_run
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
@@ -692,7 +694,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _explain(args: argparse.Namespace) -> int:
-    from hdreprel import explain
+    from hdreprel.watch import explain
 
     if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps must be at least 1, not {args.steps}")
@@ -720,7 +722,7 @@ def _explain(args: argparse.Namespace) -> int:
 
 
 def _probe(watched: Any, args: argparse.Namespace) -> int:
-    from hdreprel.probe import probe
+    from hdreprel.watch.probe import probe
 
     result = probe(
         watched.agent, watched.env, args.maps, args.seed, watched.config.agent.mask_noops
@@ -747,7 +749,7 @@ def _probe(watched: Any, args: argparse.Namespace) -> int:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from hdreprel.grid import load_grid
+    from hdreprel.grids.grid import load_grid
 
     grid = load_grid(args.grid)
     runs = grid.runs if args.tasks is None else grid.select(args.tasks)
@@ -759,14 +761,14 @@ def _experiment(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     from hdreprel.envs.check import preflight
-    from hdreprel.experiment import check_folders, run_grid
+    from hdreprel.grids.experiment import check_folders, run_grid
 
     out = args.out or Path("runs") / grid.name
     results = args.results or Path("results") / grid.name
     check_folders(out, results)
     for domain, task in dict.fromkeys((r.config.run.domain, r.config.run.task) for r in runs):
         preflight(domain, task)  # imports the entry point; an env at odds never trains
-    from hdreprel.train import check_memory
+    from hdreprel.runs.memory import check_memory
 
     for config in dict.fromkeys(r.config.replace(seed=0) for r in runs):  # as train will
         try:
@@ -789,7 +791,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from hdreprel.report import read_results, write_report
+    from hdreprel.grids.report import read_results, write_report
 
     results = read_results(args.runs)
     written = write_report(args.runs, args.out, args.readme, results)

@@ -6,7 +6,7 @@ dataclass that checks its own fields, composed into the TrainConfig saved with e
 - ``AgentConfig``: how the agent acts and what it learns from (exploration, t_R, the options'
   switches, the grounding network);
 - ``DQNConfig``: the hyperparameters of one double-DQN learner (networks, update, replay),
-  everything ``hdreprel.dqn.DoubleDQN`` reads.
+  everything ``hdreprel.learning.dqn.DoubleDQN`` reads.
 
 ``TrainConfig`` holds one of each (``config.run``, ``config.agent``, ``config.learner``) and
 checks only what spans two of them. To the outside a config stays flat: each flag field has a
@@ -29,14 +29,14 @@ from dataclasses import Field, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from hdreprel.domains import (
+from hdreprel.declarations import (
     DeclarationError,
     bundled_domains,
     domain_key,
     is_domain_path,
     load_declaration,
 )
-from hdreprel.dtypes import UPDATE_DTYPES, native_bfloat16
+from hdreprel.learning.dtypes import UPDATE_DTYPES, native_bfloat16
 
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""

@@ -19,10 +19,10 @@ from hdreprel.agents.experience import (
     unseen_failure,
 )
 from hdreprel.config import DQNConfig, TrainConfig
-from hdreprel.dqn import DoubleDQN
 from hdreprel.knowledge import Option, OptionStatus
-from hdreprel.replay import ReplayBuffer
-from hdreprel.train import build_agent, make_env
+from hdreprel.learning.dqn import DoubleDQN
+from hdreprel.learning.replay import ReplayBuffer
+from hdreprel.runs.build import build_agent, make_env
 
 
 def hdreprel_agent(config: TrainConfig) -> tuple[HDRePReLAgent, Any]:

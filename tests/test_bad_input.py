@@ -13,12 +13,12 @@ import pytest
 from test_report import write_grid
 from test_run_folder import TINY, one_line
 
-from hdreprel import train as train_module
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, EXIT_RUN, LINE_LIMIT, main
 from hdreprel.config import MAX_WIDTH, SEED_LIMIT, TrainConfig
-from hdreprel.domains import MAX_OBJECTS
+from hdreprel.declarations import MAX_OBJECTS
 from hdreprel.paths import domains_dir
-from hdreprel.train import format_bytes, machine_memory, memory_estimate
+from hdreprel.runs import memory as memory_module
+from hdreprel.runs.memory import format_bytes, machine_memory, memory_estimate
 
 GiB = 2**30
 BEYOND = str(2**40)
@@ -114,7 +114,7 @@ def test_replay_buffers_beyond_the_machine_are_refused_before_any_folder(
 def test_networks_beyond_the_machine_are_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(train_module, "machine_memory", lambda: 8 * GiB)  # whatever it has
+    monkeypatch.setattr(memory_module, "machine_memory", lambda: 8 * GiB)  # whatever it has
     flags = ["--hidden", "65536", "65536"]
     line = refused(capsys, ["train", "--out", str(tmp_path / "x"), *TINY, *flags], 2)
     assert "networks" in line and "hidden=(65536, 65536)" in line and "8.0 GiB" in line

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from hdreprel.cli import EXIT_DOMAIN, main
-from hdreprel.domains import DeclarationError, bundled_domains
+from hdreprel.declarations import DeclarationError, bundled_domains
 from hdreprel.envs.check import EnvironmentMismatch, check_domain, preflight
 from hdreprel.paths import domains_dir
 

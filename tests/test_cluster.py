@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 from hdreprel.config import config_arguments
-from hdreprel.experiment import Outcome, RunSpec, execute, final_networks
-from hdreprel.grid import load_grid
+from hdreprel.grids.experiment import Outcome, RunSpec, execute, final_networks
+from hdreprel.grids.grid import load_grid
 
 GRID = """
 [grid]

@@ -11,17 +11,17 @@ from pathlib import Path
 
 import pytest
 
-from hdreprel import domains
+from hdreprel import declarations
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, main
 from hdreprel.config import TrainConfig, add_config_arguments, config_from_arguments
-from hdreprel.domains import (
+from hdreprel.declarations import (
     DeclarationError,
     Resize,
     bundled_domains,
     domain_key,
     load_declaration,
 )
-from hdreprel.grid import load_grid
+from hdreprel.grids.grid import load_grid
 from hdreprel.paths import domains_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,7 +74,7 @@ def test_the_list_of_domains_follows_the_folder(
     copy_domain("taxi", tmp_path)
     (tmp_path / "craft.pl").write_text((domains_dir() / "craftworld.pl").read_text())
     (tmp_path / "craft.toml").write_text((domains_dir() / "craftworld.toml").read_text())
-    monkeypatch.setattr(domains, "domains_dir", lambda: tmp_path)
+    monkeypatch.setattr(declarations, "domains_dir", lambda: tmp_path)
     assert bundled_domains() == ("craft", "taxi")
     assert TrainConfig.of(domain="craft").run.domain == "craft"
     with pytest.raises(ValueError, match="config domain='craftworld' is out of range"):
@@ -170,7 +170,7 @@ def test_size_and_passengers_plan_the_same_taxi(capsys: pytest.CaptureFixture[st
 def test_reading_declarations_imports_no_torch_and_starts_no_prolog() -> None:
     code = (
         "import sys\n"
-        "from hdreprel.domains import bundled_domains, load_declaration\n"
+        "from hdreprel.declarations import bundled_domains, load_declaration\n"
         "from hdreprel.config import TrainConfig\n"
         "for name in bundled_domains():\n"
         "    load_declaration(name)\n"
@@ -310,7 +310,7 @@ def test_the_id_is_derived_from_the_entry_point_unless_declared(tmp_path: Path) 
 
 
 def test_a_goal_the_domain_file_lacks_is_named_where_it_is_declared(tmp_path: Path) -> None:
-    from hdreprel.train import build_agent, make_env
+    from hdreprel.runs.build import build_agent, make_env
 
     pl = copy_domain("taxi", tmp_path, TAXI.replace('goal = "deliver_all"', 'goal = "fly"', 1))
     config = TrainConfig.for_domain(str(pl), steps=10, update_dtype="float32")

@@ -14,10 +14,10 @@ import pytest
 import torch
 
 from hdreprel.config import DQNConfig
-from hdreprel.dqn import DoubleDQN, double_dqn_targets, masked_argmax
-from hdreprel.dtypes import UPDATE_DTYPES
-from hdreprel.nets import ImageEncoder, QNetwork, _linear
-from hdreprel.replay import Batch, ReplayBuffer
+from hdreprel.learning.dqn import DoubleDQN, double_dqn_targets, masked_argmax
+from hdreprel.learning.dtypes import UPDATE_DTYPES
+from hdreprel.learning.nets import ImageEncoder, QNetwork, _linear
+from hdreprel.learning.replay import Batch, ReplayBuffer
 
 TAXI_IMAGE = (1, 8, 8)
 CRAFT_IMAGE = (1, 10, 10)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hdreprel.domains import bundled_presets
+from hdreprel.declarations import bundled_presets
 from hdreprel.envs import make_task
 from hdreprel.knowledge import load_domain
 

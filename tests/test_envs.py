@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from hdreprel.domains import bundled_presets, load_declaration
+from hdreprel.declarations import bundled_presets, load_declaration
 from hdreprel.envs import CraftworldEnv, HybridTaxiEnv, make_task, register_envs
 from hdreprel.envs.craftworld import OBJECT_TYPES
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hdreprel.agents.executor import OptionEnd, OptionExecutor, option_return
+from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DOWN, LEFT, PICK, RIGHT, UP
-from hdreprel.executor import OptionEnd, OptionExecutor, option_return
 from hdreprel.knowledge import Domain, Option, load_domain
-from hdreprel.merge import AbstractionInputs
 
 
 @pytest.fixture

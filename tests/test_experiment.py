@@ -16,8 +16,8 @@ import pytest
 
 from hdreprel.cli import EXIT_BAD_INPUT, main
 from hdreprel.config import TrainConfig
-from hdreprel.experiment import check_address, copy_results
-from hdreprel.grid import GridError, load_grid
+from hdreprel.grids.experiment import check_address, copy_results
+from hdreprel.grids.grid import GridError, load_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,7 +77,7 @@ def test_a_task_subset_brings_its_sources_and_an_unknown_name_is_refused(tmp_pat
 
 
 def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path: Path) -> None:
-    from hdreprel.experiment import GridResult, _runs_to_do
+    from hdreprel.grids.experiment import GridResult, _runs_to_do
 
     grid = load_grid(write(tmp_path, GOOD))
     results = tmp_path / "results"
@@ -97,7 +97,7 @@ def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path
 
 
 def test_the_progress_bar_counts_a_run_finished_earlier_once(tmp_path: Path) -> None:
-    from hdreprel.experiment import GridResult, Outcome, _Bar
+    from hdreprel.grids.experiment import GridResult, Outcome, _Bar
 
     grid = load_grid(write(tmp_path, GOOD))
     earlier, todo = grid.runs[0], list(grid.runs[1:3])

@@ -19,10 +19,10 @@ from hdreprel.config import EVAL_SEED_BASE
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DROP, PICK
 from hdreprel.envs.taxi import DEPOT_CELLS, DEPOT_NAMES, SIZE, WALL_CELLS
-from hdreprel.explain import Trace, WatchedRun, open_run, option_input, trace_episode
 from hdreprel.knowledge import Option, load_domain
-from hdreprel.probe import option_graph, probe
-from hdreprel.train import train
+from hdreprel.runs.loop import train
+from hdreprel.watch.explain import Trace, WatchedRun, open_run, option_input, trace_episode
+from hdreprel.watch.probe import option_graph, probe
 
 STEPS = 40  # traced steps: enough for the option and its input to be checked many times
 

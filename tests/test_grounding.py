@@ -14,9 +14,10 @@ import torch.nn.functional as F
 from hdreprel.agents import DQNAgent, HDRePReLAgent, Step
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
-from hdreprel.grounding import GroundingNetwork, LatentGrounder
 from hdreprel.knowledge import Option, load_domain
-from hdreprel.train import build_agent, make_env, train
+from hdreprel.learning.grounding import GroundingNetwork, LatentGrounder
+from hdreprel.runs.build import build_agent, make_env
+from hdreprel.runs.loop import train
 
 
 def test_latent_layout_and_truth() -> None:

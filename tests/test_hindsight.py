@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdreprel.hindsight import Drawn, HindsightSegment, SegmentStep
+from hdreprel.agents.hindsight import Drawn, HindsightSegment, SegmentStep
 
 
 def cell(r: int, c: int) -> np.ndarray:

@@ -18,7 +18,7 @@ import csv
 from pathlib import Path
 
 from hdreprel.config import TrainConfig
-from hdreprel.train import train
+from hdreprel.runs.loop import train
 
 CONFIG = TrainConfig.of(
     steps=20_000,

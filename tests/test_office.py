@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from hdreprel.cli import EXIT_BAD_INPUT, main
 from hdreprel.config import TrainConfig
-from hdreprel.domains import load_declaration
+from hdreprel.declarations import load_declaration
 from hdreprel.envs import OfficeEnv, make_task
 from hdreprel.knowledge import load_domain
 from hdreprel.paths import domains_dir

@@ -19,8 +19,10 @@ import pytest
 import torch
 
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import configure_torch
-from hdreprel.train import RunFolder, build_agent, make_env, train
+from hdreprel.learning.dqn import configure_torch
+from hdreprel.runs.build import build_agent, make_env
+from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.loop import train
 
 FIXTURE = Path(__file__).parent / "data" / "old-checkpoint"
 OLD_KEYS = {

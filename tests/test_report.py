@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from hdreprel.cli import main
-from hdreprel.grid import load_grid
-from hdreprel.report import improvement, interval, read_results, results_markdown
+from hdreprel.grids.grid import load_grid
+from hdreprel.grids.report import improvement, interval, read_results, results_markdown
 
 GRID = """
 [grid]
@@ -151,7 +151,7 @@ def test_report_of_a_folder_without_a_grid(
 
 
 def test_one_seed_of_either_agent_gives_no_verdict() -> None:
-    from hdreprel.report import _verdict
+    from hdreprel.grids.report import _verdict
 
     assert _verdict((1.0, 1.0, 1.0), seeds=1) == "too few seeds to tell"
     assert _verdict((0.9, 0.6, 1.0), seeds=5) == "HDRePReL ahead"

@@ -19,10 +19,10 @@ from typing import Any
 import pytest
 import torch
 
-from hdreprel import train as train_module
 from hdreprel.agents import HDRePReLAgent
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_RUN, main
-from hdreprel.train import RunFolder
+from hdreprel.runs import loop as loop_module
+from hdreprel.runs.folder import RunFolder
 
 TINY = [
     "--steps", "600", "--collect-steps", "100", "--learning-starts", "128",
@@ -209,7 +209,7 @@ def test_a_non_finite_loss_stops_the_run_and_records_the_failure(
 def test_evaluation_counts_the_episodes_without_a_plan(
     finished: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from hdreprel.executor import OptionExecutor
+    from hdreprel.agents.executor import OptionExecutor
 
     real = OptionExecutor.reset
 
@@ -316,7 +316,7 @@ def test_ctrl_c_during_start_up(
     def interrupted(*args: Any, **kwargs: Any) -> Any:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train_module, "build_agent", interrupted)
+    monkeypatch.setattr(loop_module, "build_agent", interrupted)
     status, err = train_cli(capsys, tmp_path / "x")
     assert status == 130 and "interrupted before training started" in one_line(err)
 

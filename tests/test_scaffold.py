@@ -17,7 +17,7 @@ import pytest
 
 from hdreprel.cli import EXIT_BAD_INPUT, main
 from hdreprel.config import TrainConfig
-from hdreprel.domains import bundled_domains, load_declaration
+from hdreprel.declarations import bundled_domains, load_declaration
 from hdreprel.envs import make_task
 from hdreprel.knowledge import load_domain
 from hdreprel.scaffold import TEMPLATES, Scaffold, check_name, write_domain

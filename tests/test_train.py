@@ -24,17 +24,12 @@ from hdreprel.config import (
     config_from_arguments,
     domain_presets,
 )
-from hdreprel.train import (
-    CheckpointError,
-    RunFolder,
-    _Progress,
-    _steps_label,
-    build_agent,
-    evaluate,
-    make_env,
-    seed_everything,
-    train,
-)
+from hdreprel.errors import CheckpointError
+from hdreprel.runs.build import build_agent, make_env, seed_everything
+from hdreprel.runs.evaluate import evaluate
+from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.log import ProgressLine, steps_label
+from hdreprel.runs.loop import train
 
 # A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
 TINY = dict(
@@ -327,7 +322,7 @@ def test_masked_greedy_actions_never_leave_the_state_as_it_was(agent: str) -> No
 
 
 def test_progress_writes_the_final_line_once_to_a_log(capsys: pytest.CaptureFixture[str]) -> None:
-    progress = _Progress(10, enabled=True, every=0.0)
+    progress = ProgressLine(10, enabled=True, every=0.0)
     progress.start(0)
     progress.update(5, 0.5, [])
     progress.update(10, 0.1, [(1.0, True)])
@@ -383,7 +378,7 @@ def test_update_dtype_auto_is_resolved_for_the_machine(
 
 
 def test_learning_curve_labels_steps_in_thousands() -> None:
-    assert [_steps_label(v) for v in (0, 500, 25_000, 200_000, 1_500_000)] == [
+    assert [steps_label(v) for v in (0, 500, 25_000, 200_000, 1_500_000)] == [
         "0",
         "500",
         "25K",

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from hdreprel.domains import DeclarationError, load_declaration
+from hdreprel.declarations import DeclarationError, load_declaration
 from hdreprel.envs import make_task
-from hdreprel.experiment import runtime_env
-from hdreprel.grid import load_grid
+from hdreprel.grids.experiment import runtime_env
+from hdreprel.grids.grid import load_grid
 from hdreprel.paths import domains_dir
 
 

@@ -55,7 +55,7 @@ def test_installed_wheel_plans(wheel: Path, tmp_path: Path) -> None:
     code = (
         "import hdreprel.paths as p, hdreprel.knowledge as hp;"
         f"assert str(p.prolog_dir()).startswith({str(site)!r}), p.prolog_dir();"
-        "import hdreprel.domains as hd;"
+        "import hdreprel.declarations as hd;"
         "assert hd.load_declaration('taxi').task('2').kwargs['passengers'] == 2;"
         "d = hp.load_domain('taxi');"
         "print(d.file, [str(o) for o in d.plan(['at(p1,r)', 'dest(p1,g)'], 'deliver_all')]);"

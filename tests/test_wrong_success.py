@@ -14,8 +14,9 @@ from test_report import write_grid
 from test_run_folder import TINY, one_line, snapshot
 
 from hdreprel.cli import EXIT_RUN, main
-from hdreprel.report import read_results, results_markdown
-from hdreprel.train import CHECKPOINT_KEYS, RunFolder
+from hdreprel.grids.report import read_results, results_markdown
+from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.resume import CHECKPOINT_KEYS
 
 GRID = """
 [grid]

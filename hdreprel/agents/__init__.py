@@ -16,7 +16,7 @@ Each switch of ours is a part built once from the config, not a branch in the ag
   that turn each step into transitions: the running option's own, those of the other
   groundings that could have run, hindsight subgoals (hdreprel.agents.experience);
 - the argument marks (``AgentConfig.argument_marks``): a piece of each option's input
-  (hdreprel.merge).
+  (hdreprel.agents.inputs).
 
 Greedy actions keep to the environment's ``info["action_mask"]`` when the caller passes it
 (``AgentConfig.mask_noops``).

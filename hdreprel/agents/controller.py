@@ -9,7 +9,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.dqn import DoubleDQN, Mask
+from hdreprel.learning.dqn import DoubleDQN, Mask
 
 Observation = dict[str, npt.NDArray[np.float32]]
 Image = npt.NDArray[np.float32]

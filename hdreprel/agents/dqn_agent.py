@@ -10,8 +10,8 @@ from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, V
 from hdreprel.agents.latents import Latents, latents_for
 from hdreprel.agents.learners import Learner
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, Mask
-from hdreprel.grounding import GROUNDING, LatentGrounder
+from hdreprel.learning.dqn import DoubleDQN, Mask
+from hdreprel.learning.grounding import GROUNDING, LatentGrounder
 
 
 def joined(latent: Vector, obs: Observation) -> Vector:

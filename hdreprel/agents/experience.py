@@ -25,7 +25,7 @@ without ``all_groundings`` the part is ``RunningGroundingOnly``, and the executo
 
 ``HindsightSubgoals`` (``AgentConfig.hindsight``, ours): where the domain file allows it, a
 finished run of an option is replayed with its argument on the cells the agent reached
-(hdreprel.hindsight), for it and for the other groundings that could have run; more data,
+(hdreprel.agents.hindsight), for it and for the other groundings that could have run; more data,
 no more updates.
 
 The order of the sources is the order of their transitions in a buffer, and so what a seed
@@ -41,16 +41,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from hdreprel.agents.controller import Image, Observation, Step, Vector
-from hdreprel.agents.learners import OptionLearners
-from hdreprel.config import AgentConfig
-from hdreprel.executor import OptionEnd, OptionStep, option_return
-from hdreprel.hindsight import (
+from hdreprel.agents.executor import OptionEnd, OptionStep, option_return
+from hdreprel.agents.hindsight import (
     Drawn,
     HindsightRule,
     HindsightRules,
     HindsightSegment,
     SegmentStep,
 )
+from hdreprel.agents.learners import OptionLearners
+from hdreprel.config import AgentConfig
 from hdreprel.knowledge import Domain, Option, OptionStatus
 
 

@@ -1,7 +1,7 @@
 """HDRePReL: the planner's options, each learned by the double DQN of its lifted option.
 
 The agent is composed of parts built once from the config: the latent values of its inputs
-(hdreprel.agents.latents), the options' inputs (hdreprel.merge.AbstractionInputs), one
+(hdreprel.agents.latents), the options' inputs (hdreprel.agents.inputs.AbstractionInputs), one
 learner per lifted option (hdreprel.agents.learners), which groundings could have run, and
 the experience sources that turn each step into transitions (hdreprel.agents.experience).
 The executor (Prolog plans, terminations, replanning) decides which option acts and what
@@ -16,16 +16,16 @@ from typing import Any
 import numpy as np
 
 from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, Vector
+from hdreprel.agents.executor import OptionEnd, OptionExecutor
 from hdreprel.agents.experience import OptionTransition, OptionView, Part, experience_parts
+from hdreprel.agents.hindsight import HindsightRule, HindsightRules
+from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.agents.latents import latents_for, make_grounder
 from hdreprel.agents.learners import Learner, OptionLearners
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, Mask
-from hdreprel.executor import OptionEnd, OptionExecutor
-from hdreprel.grounding import GROUNDING, LatentGrounder
-from hdreprel.hindsight import HindsightRule, HindsightRules
 from hdreprel.knowledge import Domain, Option
-from hdreprel.merge import AbstractionInputs
+from hdreprel.learning.dqn import DoubleDQN, Mask
+from hdreprel.learning.grounding import GROUNDING, LatentGrounder
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ class HDRePReLAgent:
         return self.options.abstract_state(option, obs, latent)
 
     def hindsight_rule(self, option: Option) -> HindsightRule | None:
-        """Where ``option``'s subgoal can be relabelled in hindsight (hdreprel.hindsight),
+        """Where ``option``'s subgoal can be relabelled in hindsight (hdreprel.agents.hindsight),
         or None."""
         return self._rules(option)
 

@@ -1,12 +1,12 @@
 """An agent's latent values: the grounding network's reading of the image, or none.
 
-``AgentConfig.ground_latents`` (ours) trains a grounding network (hdreprel.grounding) on the
-latent facts of the training steps. Its reading of the image (where the taxi or the
-Craftworld agent is) joins the inputs of the options whose closure has the ``img:`` literal,
-and the front of the baseline's vector; stored transitions hold the true values, acting reads
-the image. Which of the two parts below an agent has is chosen once, when it is built
-(``latents_for``): ``GroundedLatents`` with a network, ``NoLatents`` (an empty latent
-vector) without, so the agents never ask which they have.
+``AgentConfig.ground_latents`` (ours) trains a grounding network
+(hdreprel.learning.grounding) on the latent facts of the training steps. Its reading of the
+image (where the taxi or the Craftworld agent is) joins the inputs of the options whose
+closure has the ``img:`` literal, and the front of the baseline's vector; stored transitions
+hold the true values, acting reads the image. Which of the two parts below an agent has is
+chosen once, when it is built (``latents_for``): ``GroundedLatents`` with a network,
+``NoLatents`` (an empty latent vector) without, so the agents never ask which they have.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 
 from hdreprel.agents.controller import Observation, Step, Vector
 from hdreprel.config import TrainConfig
-from hdreprel.grounding import GROUNDING, LatentGrounder
 from hdreprel.knowledge import Domain
+from hdreprel.learning.grounding import GROUNDING, LatentGrounder
 
 
 def _empty() -> Vector:

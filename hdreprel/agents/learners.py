@@ -11,11 +11,11 @@ import numpy.typing as npt
 import torch
 
 from hdreprel.agents.controller import Image, Observation, Vector
+from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.config import TrainConfig
-from hdreprel.dqn import DoubleDQN, Mask, masked_argmax
 from hdreprel.knowledge import Option
-from hdreprel.merge import AbstractionInputs
-from hdreprel.replay import ReplayBuffer
+from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax
+from hdreprel.learning.replay import ReplayBuffer
 
 
 def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:

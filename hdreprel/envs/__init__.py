@@ -7,7 +7,7 @@
   "deliver_both"``.
 
 The ids, and each domain's task presets, are declared beside its domain file
-(``domains/NAME.toml``, read by hdreprel.domains); :func:`make_task` builds a task from them.
+(``domains/NAME.toml``, read by hdreprel.declarations); :func:`make_task` builds a task from them.
 
 :class:`GridEnv` and the helpers beside it (``hdreprel.envs.base``) are public: the base of
 every grid world here, and of a domain of your own (``hdreprel new-domain`` writes one).
@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from hdreprel.domains import TaskPreset
+from hdreprel.declarations import TaskPreset
 from hdreprel.envs.base import (
     ACTION_NAMES,
     DOWN,

@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hdreprel.config import domain_presets
-from hdreprel.domains import Declaration, load_declaration
+from hdreprel.declarations import Declaration, load_declaration
 from hdreprel.envs.base import IMAGE_SCALE, image_codes
 from hdreprel.envs.presets import make_task
 from hdreprel.envs.registration import check_entry_point

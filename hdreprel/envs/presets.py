@@ -7,7 +7,7 @@ from typing import Any
 
 import gymnasium
 
-from hdreprel.domains import load_declaration
+from hdreprel.declarations import load_declaration
 from hdreprel.envs.registration import check_entry_point, register_declaration
 
 

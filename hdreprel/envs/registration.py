@@ -10,7 +10,7 @@ from typing import Any
 
 import gymnasium
 
-from hdreprel.domains import Declaration, DeclarationError, bundled_domains, load_declaration
+from hdreprel.declarations import Declaration, DeclarationError, bundled_domains, load_declaration
 
 
 def register_declaration(declaration: Declaration) -> str:

@@ -11,7 +11,6 @@
     (Option(name='pick', args=('p1',)), Option(name='drop', args=('p1',)))
 """
 
-from hdreprel.knowledge.domain import Domain, load_domain
 from hdreprel.knowledge.engine import DEFAULT_QUERY_LIMIT, set_query_time_limit
 from hdreprel.knowledge.errors import (
     DomainLoadError,
@@ -25,6 +24,7 @@ from hdreprel.knowledge.errors import (
     UnknownOptionError,
     UnknownTaskError,
 )
+from hdreprel.knowledge.handle import Domain, load_domain
 from hdreprel.knowledge.layout import Field, ObservationLayout
 from hdreprel.knowledge.values import (
     Closure,

@@ -99,7 +99,7 @@ class Statement:
 
 
 class Hindsight(NamedTuple):
-    """Where an option's subgoal lives, for hindsight relabelling (hdreprel.hindsight)."""
+    """Where an option's subgoal lives, for hindsight relabelling (hdreprel.agents.hindsight)."""
 
     latent: int
     """the latent field (of ``Domain.latent_layout``) that holds the agent's cell"""

@@ -18,7 +18,7 @@ import tempfile
 from pathlib import Path
 
 from hdreprel.config import TrainConfig
-from hdreprel.train import train
+from hdreprel.runs.loop import train
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))

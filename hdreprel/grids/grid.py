@@ -30,7 +30,7 @@ A task's ``domain`` is a bundled domain's name or the path of a domain file, rel
 grid file. ``zero_shot`` evaluates a task's finished runs on other sizes of its environment:
 its key is the size parameter that the domain's declaration names (taxi: ``passengers``).
 Every mistake is a GridError that names the file and the key, raised before any run starts.
-Reading a grid starts nothing: Ray is ``hdreprel.experiment``'s.
+Reading a grid starts nothing: Ray is ``hdreprel.grids.experiment``'s.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from hdreprel.config import AGENTS, FlagError, TrainConfig, table_flags, transfer_config
-from hdreprel.domains import Declaration, Resize, is_domain_path, load_declaration
+from hdreprel.declarations import Declaration, Resize, is_domain_path, load_declaration
 from hdreprel.errors import FileKeyError
 
 if sys.version_info >= (3, 11):

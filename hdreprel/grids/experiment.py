@@ -1,4 +1,4 @@
-"""Run an experiment grid (``hdreprel.grid``) on Ray: one Ray task of one CPU per run.
+"""Run an experiment grid (``hdreprel.grids.grid``) on Ray: one Ray task of one CPU per run.
 
 Ray Core rather than Ray Tune: a grid is a fixed list of runs, and the only scheduling it
 needs is that a +T run waits for its source, which an object ref passed as an argument says
@@ -44,9 +44,9 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from hdreprel.config import TrainConfig, config_arguments
-from hdreprel.domains import load_declaration
-from hdreprel.grid import EPISODE_STEPS, Grid, GridRun
-from hdreprel.train import LOCK_FILE, RunFolder
+from hdreprel.declarations import load_declaration
+from hdreprel.grids.grid import EPISODE_STEPS, Grid, GridRun
+from hdreprel.runs.folder import LOCK_FILE, RunFolder
 
 RESULT_FILES = (
     "config.json", "metrics.csv", "summary.json", "zero_shot.json", "episode.txt", "episode.gif",

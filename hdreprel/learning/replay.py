@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from hdreprel.envs.base import IMAGE_SCALE, image_codes
-from hdreprel.nets import ImageShape
+from hdreprel.learning.nets import ImageShape
 
 _ARRAYS = (
     "images",

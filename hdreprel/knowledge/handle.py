@@ -14,7 +14,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from hdreprel.domains import domain_file
+from hdreprel.declarations import domain_file
 from hdreprel.knowledge.engine import get_engine
 from hdreprel.knowledge.errors import (
     DomainLoadError,

@@ -29,8 +29,8 @@ from torch import Tensor, nn
 
 from hdreprel.envs.base import IMAGE_SCALE, image_codes
 from hdreprel.knowledge import ObservationLayout
-from hdreprel.nets import ImageShape, index_grids
-from hdreprel.replay import image_values
+from hdreprel.learning.nets import ImageShape, index_grids
+from hdreprel.learning.replay import image_values
 
 GROUNDING = "grounding"
 """The name of the grounding network's losses among an agent's training losses."""

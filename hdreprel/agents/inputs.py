@@ -6,9 +6,9 @@ vector entries those are follows from the domain file alone: the lifted closure 
 literals, the observation declaration says which fields encode them, role-first
 (``observation:option_input_fields/5``), so drop(p1) and drop(p3) read the same layout from
 different slots and no other passenger's entries appear. Nothing here knows a domain.
-The join itself happens in the option's network (hdreprel.nets.QNetwork).
+The join itself happens in the option's network (hdreprel.learning.nets.QNetwork).
 
-With a grounding network (hdreprel.grounding), the structured input starts with the latent
+With a grounding network (hdreprel.learning.grounding), the structured input starts with the latent
 entries that the closure's ``img:`` literals name (``observation:option_latent_fields/3``):
 the true values in stored transitions, the network's reading of the image when acting.
 
@@ -26,8 +26,8 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.grounding import LatentGrounder
 from hdreprel.knowledge import Domain, Option
+from hdreprel.learning.grounding import LatentGrounder
 
 FloatArray = npt.NDArray[np.float32]
 IntArray = npt.NDArray[np.int64]

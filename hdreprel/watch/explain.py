@@ -29,12 +29,15 @@ import numpy.typing as npt
 
 from hdreprel.agents import GreedyDQN, GreedyHDRePReL, HDRePReLAgent, Step, q_values
 from hdreprel.config import TrainConfig
-from hdreprel.domains import Resize, load_declaration
-from hdreprel.dqn import masked_argmax
+from hdreprel.declarations import Resize, load_declaration
 from hdreprel.envs.base import ACTION_NAMES
 from hdreprel.errors import CheckpointError
 from hdreprel.knowledge import Field, ObservationLayout, Option
-from hdreprel.train import Agent, RunFolder, action_mask, load_run, make_env
+from hdreprel.learning.dqn import masked_argmax
+from hdreprel.runs.build import Agent, make_env
+from hdreprel.runs.evaluate import action_mask
+from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.resume import load_run
 
 # --- the trace -------------------------------------------------------------------------------
 

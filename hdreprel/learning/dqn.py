@@ -25,8 +25,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from hdreprel.config import DQNConfig
-from hdreprel.nets import ImageShape, QNetwork
-from hdreprel.replay import Batch, allowed_actions
+from hdreprel.learning.nets import ImageShape, QNetwork
+from hdreprel.learning.replay import Batch, allowed_actions
 
 
 def configure_torch(threads: int) -> None:

@@ -33,7 +33,8 @@ import numpy as np
 from hdreprel.agents import HDRePReLAgent, greedy_actions
 from hdreprel.envs.base import Cell, GridEnv
 from hdreprel.knowledge import Domain, Option, OptionStatus
-from hdreprel.train import Agent, action_mask
+from hdreprel.runs.build import Agent
+from hdreprel.runs.evaluate import action_mask
 
 Facts = frozenset[str]
 

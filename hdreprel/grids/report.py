@@ -26,7 +26,7 @@ import numpy as np
 
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
-from hdreprel.grid import EPISODE_STEPS, ZeroShot
+from hdreprel.grids.grid import EPISODE_STEPS, ZeroShot
 
 SUCCESS = 0.95
 """The greedy success an evaluation must reach for 'steps to >= 95%'."""
@@ -127,7 +127,7 @@ def _counted_rows(folder: Path, wanted: TrainConfig) -> list[dict[str, str]]:
     """The metrics rows of the run in ``folder`` if it counts: run with the ``wanted`` config,
     finished, its metrics.csv whole and holding every evaluation up to the step its
     summary.json gives (``RunFolder.evaluations``); raises _NotCounted, saying why, if not."""
-    from hdreprel.train import RunFolder
+    from hdreprel.runs.folder import RunFolder
 
     run = RunFolder(folder)
     if not run.config_file.exists():
@@ -534,7 +534,7 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from hdreprel.train import _steps_label
+    from hdreprel.runs.log import steps_label
 
     tasks = [t for t in results.grid["tasks"] if t["figure"] == figure]
     panels = list(dict.fromkeys(t["panel"] for t in tasks))
@@ -559,7 +559,7 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
         bottom.set(xlabel="environment steps", ylabel="greedy return" if column == 0 else None)
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
-            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(steps_label))
             if not ax.lines:
                 ax.text(0.5, 0.5, "no finished runs yet", ha="center", transform=ax.transAxes)
         if top.lines:

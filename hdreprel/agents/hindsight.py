@@ -39,7 +39,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.executor import option_return
+from hdreprel.agents.executor import option_return
 from hdreprel.knowledge import Domain, Option
 
 Vector = npt.NDArray[np.float32]
