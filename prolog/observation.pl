@@ -352,7 +352,7 @@ option_latent_fields(D, Option, Fields) :-
 %   one same-step statement's other influents): go_to(wheat) has [[holding(axe)]], since
 %   walking into wheat with an axe makes bread (and ends make_bread); a relabelled step that
 %   reaches the cell where one holds must earn what the environment really pays there
-%   (hdreprel.hindsight). It fails where such a condition is not ground or empty (no state
+%   (hdreprel.agents.hindsight). It fails where such a condition is not ground or empty (no state
 %   could be relabelled safely).
 option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
     option_hindsight(D, Slots, Option, Latent, Fields, Unless, [], _).
@@ -369,7 +369,7 @@ option_hindsight(D, Slots, Option, Latent, Fields, Unless) :-
 %   moved argument then changes nothing of the step's dynamics). Drawn is `true` where the
 %   domain file declares that the image draws the argument, `drawn(Fact)` (the image of an
 %   obstacle shows it on its cell, one pixel per cell): a relabelled step then moves its
-%   pixel too (hdreprel.hindsight), else `false`. An argument that steers the agent must be
+%   pixel too (hdreprel.agents.hindsight), else `false`. An argument that steers the agent must be
 %   both passable and drawn.
 option_hindsight(D, Slots, Option, Latent, Fields, Unless, Only, Drawn) :-
     must_be(callable, Option),
