@@ -63,7 +63,8 @@ action, latent, structured, derived, static, unknown.
 :- use_module(htn).
 :- use_module(dfoci).
 :- use_module(observation).
-:- use_module(domain).
+:- use_module(domain, [load_domain/4]).
+:- use_module(source, [message_text/2]).
 
 %!  bridge_setup is det.
 %
@@ -130,8 +131,8 @@ known_request(Op, Req, Reply) :-
 
 %   Every request, loading included, is time-bounded: a rule of a domain file that never
 %   ends (a static or derived fact defined by a loop) is an error, not a hung process.
-%   The bound is the request's query_limit (seconds; hdreprel.prolog sends one) or 30 s; a
-%   plan request gets its own planner time limit on top.
+%   The bound is the request's query_limit (seconds; hdreprel/knowledge/engine.py sends
+%   one) or 30 s; a plan request gets its own planner time limit on top.
 query_limit(Op, Req, Limit) :-
     (   get_dict(query_limit, Req, L0), number(L0), L0 > 0
     ->  L1 = L0
@@ -209,16 +210,13 @@ request("terminated", Req, _{terminated: Done}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
     facts_of(Req, Facts),
-    (   option_terminated(D, Facts, Option)
-    ->  Done = true
-    ;   Done = false
-    ).
+    goal_truth(option_terminated(D, Facts, Option), Done).
 request("option_status", Req, _{terminated: Done, applicable: Fits}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
     facts_of(Req, Facts),
-    truth(option_terminated(D, Facts, Option), Done),
-    truth(option_applicable(D, Facts, Option), Fits).
+    goal_truth(option_terminated(D, Facts, Option), Done),
+    goal_truth(option_applicable(D, Facts, Option), Fits).
 request("groundings", Req, _{groundings: Gs}) :-
     domain_of(Req, D),
     facts_of(Req, Facts),
@@ -284,12 +282,6 @@ fact_kind(D, Slots, Fact, Kind) :-
         ->  Kind = structured
         ;   Kind = Kind0
         )
-    ).
-
-truth(Goal, Truth) :-
-    (   call(Goal)
-    ->  Truth = true
-    ;   Truth = false
     ).
 
 plan_reply(plan(Plan), Explain, D, Facts, Task, Seconds,

@@ -61,7 +61,7 @@ unknown until the option is grounded, so the template is kept as written.
 %   Option (`any` for every option), Influents influence each of Resultants at the same step
 %   (Timing `same`) or at the next step (Timing `next`). Raises a domain error naming a
 %   statement that fits neither form or has an unbound resultant (which would match every
-%   literal); loading reports both with their line (domain:domain_problem/2).
+%   literal); loading reports both with their line (lint:domain_problem/2).
 dfoci_statement(D, Id, Option, Influents, Resultants, Timing) :-
     findall(S, D:influence(S), Statements),
     nth1(Id, Statements, S),

@@ -1,13 +1,9 @@
 :- module(domain,
           [ load_domain/3,              % +File, -Domain, -Problems
-            load_domain/4,              % +File, -Domain, -Problems, +Options
-            domain_problem/2,           % +Domain, -Problem
-            domain_slots/2,             % +Domain, -Slots
-            domain_operator/2,          % +Domain, ?Name/Arity
-            message_text/2              % +Message, -Text
+            load_domain/4               % +File, -Domain, -Problems, +Options
           ]).
 
-/** <module> Loading a domain knowledge file safely, and checking that it is consistent
+/** <module> Loading a domain knowledge file safely
 
 A domain file is a module (`:- module(taxi, []).`) that defines
 
@@ -20,8 +16,8 @@ A domain file is a module (`:- module(taxi, []).`) that defines
 Loading is as safe as reading data. Before anything of the file is loaded, it is read
 whole, term by term, as the loader will read it (the operators its module header exports
 included), and checked (scan_file/4): a file with a term that does not read (a syntax error),
-nests deeper than 1,000 (max_term_depth/1) or holds a quasi quotation is refused, and so is
-any directive but the module header, a clause of another module's predicate and an
+nests deeper than 1,000 (source:max_term_depth/1) or holds a quasi quotation is refused, and
+so is any directive but the module header, a clause of another module's predicate and an
 expansion hook. Once loaded, every clause body and every `{Goal}` condition, in a fact or a
 rule, must only compute (state:goal_problem/3): library(sandbox)'s safe_goal/1 accepts it
 (no shell/1, no halt/0, no file access), and it neither writes nor reads, nor changes the
@@ -35,24 +31,20 @@ unloaded again.
 load_domain/3 never prints a tracer prompt and never leaves a half-loaded file unnoticed: the
 errors and warnings that loading prints (a syntax error, a singleton variable) are captured
 with their file and line, as errors (a domain file loads with no compiler warning), and then
-the loaded knowledge is checked (domain_problem/2) for what would otherwise fail silently
-later: a condition on a fact the domain does not know, an `img:` literal nobody declared
-latent, an operator without a termination condition, a call to an undefined predicate. Those
-are errors too; a warning is something that loads and is used but does not do what it seems
-to (a D-FOCI statement for one grounding of a lifted option, whose literals that option's
-network never sees). Messages write a clause's variables with the names the file gave them.
+the loaded knowledge is checked for consistency (lint:domain_problem/2), so that everything
+wrong with a file comes in one report.
 */
 
 :- use_module(library(lists)).
 :- use_module(library(apply)).
 :- use_module(library(error)).
-:- use_module(library(prolog_codewalk)).
 :- use_module(library(occurs)).
 :- use_module(library(option)).
 :- use_module(library(pairs)).
 :- use_module(state, [goal_problem/3, goal_problem/4, set_domain_safety/2]).
-:- use_module(dfoci).
-:- use_module(observation).
+:- use_module(source, [ read_source_term/3, max_term_depth/1, source_names/4, named_text/3,
+                        message_of/3, message_text/2 ]).
+:- use_module(lint, [domain_problem/2]).
 
 :- dynamic capturing/0.
 :- dynamic captured/2.
@@ -84,7 +76,7 @@ message_location(_, '', 0).
 %   handles of the replaced file then refuse to answer); a module name of the engine's is
 %   refused. Problems lists
 %   `problem(Kind, File, Line, Message)` terms, Kind `error` or `warning`, for everything
-%   loading reported and everything domain_problem/2 finds; [] for a clean domain. A
+%   loading reported and everything lint:domain_problem/2 finds; [] for a clean domain. A
 %   domain with an error is not to be used (everything loading prints is one: a syntax
 %   error, a singleton variable); one with warnings only is, and its user should see them.
 load_domain(File, Domain, Problems) :-
@@ -208,9 +200,6 @@ count_bracket(C, N0, N) :-
 %   max_file_brackets(-Max): a domain file with more opening brackets is refused unread.
 max_file_brackets(100000).
 
-%   max_term_depth(-Max): the most a term of a domain file may nest, brackets, arguments
-%   and operators counted (a list counts once, however long).
-max_term_depth(1000).
 
 % in_thread(:Goal, ?Template, +CStack): Goal, run once in a thread of its own with a C
 % stack of CStack bytes, binds Template (a copy); its exception is raised here.
@@ -320,88 +309,6 @@ read_problem(term(Line, Term, Names), Line, Message) :-
     unsafe_term_message(Term, Msg),
     named_text(Names, Msg, Message).
 
-%   read_source_term(+In, +Module, -Read) is det.
-%
-%   Read is the next term of In, read with the syntax of Module as the loader reads it:
-%   term(Line, Term, VariableNames), or, for a term that may not load, syntax(Line, Message)
-%   (In then stands after it), deep(Line) (it nests deeper than max_term_depth/1) or
-%   quasi(Line) (a quasi quotation, whose parser reading would run); failed(Line, Message)
-%   when In cannot be read on, and `end` at its end.
-read_source_term(In, Module, Read) :-
-    line_count(In, Before),
-    catch(read_term(In, Term, [ module(Module), term_position(Pos),
-                                subterm_positions(Layout), variable_names(Names),
-                                quasi_quotations(Quasi), syntax_errors(error) ]),
-          E, true),
-    (   nonvar(E)
-    ->  read_error(E, Before, Read)
-    ;   Term == end_of_file
-    ->  Read = end
-    ;   stream_position_data(line_count, Pos, Line),
-        max_term_depth(Max),
-        (   Quasi \== []
-        ->  Read = quasi(Line)
-        ;   \+ layout_within(Layout, Max)
-        ->  Read = deep(Line)
-        ;   Read = term(Line, Term, Names)
-        )
-    ).
-
-read_error(error(syntax_error(What), Context), Before, syntax(Line, Message)) :-
-    !,
-    (   (   Context = file(_, Line, LinePos, _)
-        ;   Context = stream(_, Line, LinePos, _)
-        )
-    ->  Column is LinePos + 1
-    ;   Line is Before + 1,
-        Column = 0
-    ),
-    message_text(error(syntax_error(What), _), Text),
-    (   Column > 0
-    ->  format(string(Message), "~w (column ~d)", [Text, Column])
-    ;   Message = Text
-    ).
-read_error(E, Before, failed(Line, Message)) :-
-    Line is Before + 1,
-    message_text(E, Text),
-    format(string(Message), "the file cannot be read on from here: ~w", [Text]).
-
-% layout_within(+Layout, +Max): the term whose subterm_positions are Layout nests at most
-% Max deep. Every bracket and every compound term, an operator's included, is a level; the
-% elements of a list are one level below it, however long the list.
-layout_within(_, Max) :-
-    Max < 0,
-    !,
-    fail.
-layout_within(Layout, Max) :-
-    Max1 is Max - 1,
-    (   var(Layout)
-    ->  true
-    ;   Layout = term_position(_, _, _, _, Args)
-    ->  layouts_within(Args, Max1)
-    ;   Layout = list_position(_, _, Elems, Tail)
-    ->  layouts_within(Elems, Max1),
-        (   Tail == none
-        ->  true
-        ;   layout_within(Tail, Max1)
-        )
-    ;   Layout = brace_term_position(_, _, Arg)
-    ->  layout_within(Arg, Max1)
-    ;   Layout = parentheses_term_position(_, _, Content)
-    ->  layout_within(Content, Max1)
-    ;   Layout = dict_position(_, _, _, _, KVs)
-    ->  layouts_within(KVs, Max1)
-    ;   Layout = key_value_position(_, _, _, _, _, KeyLayout, ValueLayout)
-    ->  layout_within(KeyLayout, Max),
-        layout_within(ValueLayout, Max)
-    ;   true                            % From-To, string_position/2: a leaf
-    ).
-
-layouts_within([], _).
-layouts_within([L|Ls], Max) :-
-    layout_within(L, Max),
-    layouts_within(Ls, Max).
-
 % The messages of an unsafe term, Format-Args for named_text/3.
 unsafe_term_message((:- discontiguous(_)), _) :-  % a declaration: runs nothing
     !,
@@ -441,7 +348,7 @@ expansion_hook(goal_expansion/4).
 %   database, ...): the planner and the reasoner call these.
 unsafe_goal(D, File, problem(error, File, Line, Message)) :-
     condition_goal(D, Ref, Goal, Clause),
-    goal_problem(D, Goal, allow, Why),      % domain_problem/2 names undefined predicates
+    goal_problem(D, Goal, allow, Why),      % lint.pl names undefined predicates
     (   clause_property(Ref, line_count(Line))
     ->  true
     ;   Line = 0
@@ -541,399 +448,5 @@ release_module(Module, File) :-
     ).
 
 engine_module(Module) :-
-    memberchk(Module, [htn, dfoci, bridge, state, observation, domain, hdreprel]).
-
-
-%!  domain_slots(+Domain:atom, -Slots:integer) is det.
-%
-%   Slots is the number of object slots of Domain's default observation vector.
-domain_slots(D, Slots) :-
-    (   catch(D:default_slots(Slots), _, fail), integer(Slots)
-    ->  true
-    ;   Slots = 1
-    ).
-
-%!  domain_operator(+Domain:atom, ?Indicator) is nondet.
-%
-%   Indicator (Name/Arity) is an option of Domain, in file order.
-domain_operator(D, Name/Arity) :-
-    findall(N/A, (D:operator(Op, _, _, _), functor(Op, N, A)), Ops0),
-    list_to_set(Ops0, Ops),
-    member(Name/Arity, Ops).
-
-%!  domain_problem(+Domain:atom, -Problem) is nondet.
-%
-%   Problem is `problem(Kind, File, Line, Message)` for an inconsistency in Domain, Kind
-%   `error`, or `warning` for a clause that loads and is used but does not do what it seems
-%   to: a D-FOCI statement written for some groundings of a lifted option only, which brings
-%   literals into their closures that the option's network (one for every grounding, its
-%   input from the lifted closure) never sees. A clean domain has neither.
-domain_problem(D, Problem) :-
-    module_property(D, file(File)),
-    findall(P, missing_predicate(D, File, P), Missing),
-    findall(P, undefined_problem(D, P), Undefined),
-    (   Missing \== []
-    ->  member(Problem, Missing)
-    ;   Undefined \== []
-    ->  member(Problem, Undefined)
-    ;   catch(clause_problem_at(D, Problem), E,
-              ( E == time_limit_exceeded  % the bridge's bound on the whole request
-              ->  throw(E)
-              ;   anonymous(E, E1),     % no clause to name its variables
-                  message_text(E1, Msg),
-                  Problem = problem(error, File, 0, Msg)
-              ))
-    ).
-
-% A copy of Term with every variable written `_`.
-anonymous(Term, Copy) :-
-    copy_term(Term, Copy),
-    term_variables(Copy, Vars),
-    maplist(=('$VAR'('_')), Vars).
-
-missing_predicate(D, File, problem(error, File, 0, Msg)) :-
-    required(PI),
-    \+ current_predicate(D:PI),
-    format(string(Msg), "domain ~q does not define ~q", [D, PI]).
-
-%!  message_text(+Message, -Text:string) is det.
-%
-%   Text is Message (an error term or any message term) as SWI-Prolog would print it.
-message_text(E, Text) :-
-    (   catch('$messages':translate_message(E, Lines, []), _, fail)
-    ->  with_output_to(string(T0), print_message_lines(current_output, '', Lines)),
-        split_string(T0, "", "\n ", [Text])
-    ;   format(string(Text), "~q", [E])
-    ).
-
-required(task/2).
-required(method/4).
-required(operator/4).
-required(terminates/2).
-required(influence/1).
-required(observation_field/2).
-required(default_slots/1).
-required(latent/1).
-
-clause_problem_at(D, problem(Kind, File, Line, Text)) :-
-    (   clause_problem(D, Ref, Clause, Msg),
-        Kind = error
-    ;   clause_warning(D, Ref, Clause, Msg),
-        Kind = warning
-    ),
-    clause_location(Ref, File, Line),
-    source_names(File, Line, Clause, Names),
-    named_text(Names, Msg, Text).
-
-% A message about a clause: formatted by named_text/3, once its variables have the names the
-% file gives them.
-message_of(Format-Args, Format, Args).
-
-%   named_text(+Names:list, +Message, -Text:string) is det.
-%
-%   Text is Message, Format-Args or a string, with each variable of Args that Names
-%   (read_term/2's variable_names) names written with that name, and any other as `_`: a
-%   message shows `in_txi(P)` as the file wrote it, never `in_txi(_12345)`.
-named_text(_, Text, Text) :-
-    string(Text),
-    !.
-named_text(Names, Format-Args, Text) :-
-    copy_term(Names-Args, Names1-Args1),
-    maplist(name_variable, Names1),
-    term_variables(Args1, Others),
-    maplist(=('$VAR'('_')), Others),
-    format(string(Text), Format, Args1).
-
-name_variable(Name = Var) :-
-    (   var(Var)
-    ->  Var = '$VAR'(Name)
-    ;   true
-    ).
-
-% source_names(+File, +Line, ?Clause, -Names): Names are the variable names of the term that
-% starts at Line of File, bound to the variables of Clause where the term is a variant of
-% it; [] where it is not (a clause the compiler rewrote), or for a line with no term.
-source_names(File, Line, Clause, Names) :-
-    (   Line > 0,
-        (   source_file_property(File, module(M))
-        ->  true
-        ;   M = user
-        ),
-        catch(setup_call_cleanup(open(File, read, In),
-                                 term_at(In, M, Line, Term, Names0),
-                                 close(In)),
-              _, fail),
-        Term =@= Clause
-    ->  Term = Clause,
-        Names = Names0
-    ;   Names = []
-    ).
-
-% term_at(+In, +Module, +Line, -Term, -Names): the term of In that starts at Line.
-term_at(In, M, Line, Term, Names) :-
-    read_source_term(In, M, Read),
-    (   Read = term(L, T, Ns)
-    ->  (   L == Line
-        ->  Term = T,
-            Names = Ns
-        ;   L < Line
-        ->  term_at(In, M, Line, Term, Names)
-        )
-    ;   Read \== end,
-        Read \= failed(_, _)
-    ->  term_at(In, M, Line, Term, Names)
-    ).
-
-undefined_problem(D, problem(error, File, Line, Msg)) :-
-    undefined_call(D, Callee, Ref),
-    clause_location(Ref, File, Line),
-    strip_module(Callee, _, Goal),
-    functor(Goal, Name, Arity),
-    format(string(Msg), "call to undefined predicate ~q", [Name/Arity]).
-
-clause_location(Ref, File, Line) :-
-    (   clause_property(Ref, file(File)),
-        clause_property(Ref, line_count(Line))
-    ->  true
-    ;   File = '', Line = 0
-    ).
-
-% clause_problem(+Domain, -Ref, -Clause, -Message): an error in the clause Ref of Domain,
-% Clause (as clause/3 gives it); Message is Format-Args (message_of/3) or a string.
-clause_problem(D, Ref, influence(S), Msg) :-
-    clause(D:influence(S), true, Ref),
-    statement_problem(D, S, Msg).
-clause_problem(D, Ref, operator(Op, Conds, Deletes, Adds), Msg) :-
-    clause(D:operator(Op, Conds, Deletes, Adds), true, Ref),
-    (   condition_problem(D, Conds, Msg)
-    ;   \+ clause(D:terminates(Op, _), _),
-        message_of(Msg, "option ~q has no terminates/2 clause (its termination condition)", [Op])
-    ).
-clause_problem(D, Ref, method(Task, Name, Conds, Subtasks), Msg) :-
-    clause(D:method(Task, Name, Conds, Subtasks), true, Ref),
-    condition_problem(D, Conds, Msg).
-clause_problem(D, Ref, method(Task, Name, Conds, Subtasks), Msg) :-
-    clause(D:method(Task, Name, Conds, Subtasks), true, Ref),
-    (   \+ is_list(Subtasks)
-    ->  message_of(Msg, "method ~q of ~q: subtasks must be a list, not ~q", [Name, Task, Subtasks])
-    ;   member(S, Subtasks),
-        \+ primitive(D, S),
-        \+ compound_task(D, S)
-    ->  message_of(Msg, "method ~q of ~q names ~q, which is neither an option (operator/4) \c
-               nor a task with a method", [Name, Task, S])
-    ;   Subtasks = [First|_],
-        left_reaches(D, First, Task, [])
-    ->  message_of(Msg, "method ~q of ~q can expand into ~q again before any option runs: \c
-               the planner would recurse forever", [Name, Task, Task])
-    ).
-clause_problem(D, Ref, task(Task, Description), Msg) :-
-    clause(D:task(Task, Description), true, Ref),
-    \+ compound_task(D, Task),
-    message_of(Msg, "task ~q has no method (method/4)", [Task]).
-clause_problem(D, Ref, terminates(Op, Conds), Msg) :-
-    clause(D:terminates(Op, Conds), true, Ref),
-    (   condition_problem(D, Conds, Msg)
-    ;   \+ primitive(D, Op),
-        message_of(Msg, "terminates/2 names ~q, which is not an option (no operator/4)", [Op])
-    ).
-clause_problem(D, Ref, latent_field(Codec), Msg) :-
-    current_predicate(D:latent_field/1),
-    clause(D:latent_field(Codec), true, Ref),
-    latent_field_problem(D, Codec, Msg).
-clause_problem(D, Ref, _, Msg) :-
-    once(clause(D:observation_field(_, _), _, Ref)),
-    domain_slots(D, Slots),
-    domain_operator(D, Name/Arity),
-    unequal_groundings(D, Slots, Name/Arity, G1-N1, G2-N2),
-    message_of(Msg, "observation_field/2 gives ~q ~d input entries and ~q ~d (with ~d \c
-           slots): one network serves every grounding of ~q, so each needs as many",
-           [G1, N1, G2, N2, Slots, Name/Arity]).
-clause_problem(D, Ref, default_slots(Slots), Msg) :-
-    clause(D:default_slots(Slots), _, Ref),
-    \+ ( catch(once(D:default_slots(S)), _, fail),
-         integer(S), S > 0
-       ),
-    nth_clause(D:default_slots(_), 1, Ref),
-    message_of(Msg, "default_slots(~q): the number of object slots must be a positive \c
-               integer", [Slots]).
-clause_problem(D, Ref, derived(Head, Body), Msg) :-
-    current_predicate(D:derived/2),
-    clause(D:derived(Head, Body), true, Ref),
-    condition_problem(D, Body, Msg).
-
-% clause_warning(+Domain, -Ref, -Clause, -Message): a clause of Domain that loads and is used
-% but does not do what it seems to. A statement written for some groundings of a lifted
-% option only (`go_to(door) : [at(door, L), img:agent_at(L)] -> reward`) fires in their
-% closures, but one network serves every grounding and its input comes from the lifted
-% closure (observation.pl): the literals the statement brings in reach no network. Named
-% for the groundings the statement's option names, or, written with variables
-% (`move(X, X)`), for those the layout can tell (layout_grounding/4).
-clause_warning(D, Ref, influence(S), Msg) :-
-    clause(D:influence(S), true, Ref),
-    parts(S, Option, Influents, Resultants),
-    callable(Option),
-    Option \== any,
-    \+ every_grounding(Option),
-    primitive(D, Option),
-    maplist(nonvar, Resultants),        % else an error (statement_problem/3)
-    nth_clause(D:influence(_), Id, Ref),
-    dfoci_statement(D, Id, O, I, R, _),
-    O-I-R =@= Option-Influents-Resultants,
-    functor(Option, Name, Arity),
-    domain_slots(D, Slots),
-    findall(Text, statement_unseen(D, Slots, Id, Option, Name/Arity, Text), Texts0),
-    list_to_set(Texts0, Texts),
-    Texts \== [],
-    atomic_list_concat(Texts, ', ', Unseen),
-    message_of(Msg, "statement for ~q, some groundings of ~q only: one network serves every \c
-               grounding, its input from the lifted closure, so the network of ~q will not \c
-               see ~w (write the statement for every grounding of ~q to give it these inputs)",
-               [Option, Name/Arity, Name/Arity, Unseen, Name/Arity]).
-
-% The option pattern of a statement stands for every grounding: its arguments are distinct
-% variables (go_to(X)).
-every_grounding(Option) :-
-    Option =.. [_|Args],
-    maplist(var, Args),
-    term_variables(Args, Vars),
-    same_length(Args, Vars).
-
-% Text is a literal that statement Id brings into the closure of a grounding of Option and
-% that the network of Name/Arity does not see.
-statement_unseen(D, Slots, Id, Option, Name/Arity, Text) :-
-    (   ground(Option)
-    ->  Grounding = Option
-    ;   limit(1000, layout_grounding(D, Slots, Name/Arity, Grounding)),
-        subsumes_term(Option, Grounding)
-    ),
-    statement_closure(D, Id, Grounding, Brought),
-    option_unseen_literals(D, Slots, Grounding, Unseen),
-    member(L, Unseen),
-    member(B, Brought),
-    B =@= L,
-    literal_text(L, Text).
-
-% A literal as `hdreprel abstraction` writes it: at(coffee,_).
-literal_text(L, Text) :-
-    copy_term(L, L1),
-    term_variables(L1, Vars),
-    maplist(=('$VAR'('_')), Vars),
-    format(string(Text), "~W", [L1, [quoted(true), numbervars(true)]]).
-
-latent_field_problem(D, Codec, Msg) :-
-    (   Codec = cell(V, T, S), var(V), callable(T), occurrences_of_var(V, T, 1),
-        integer(S), S > 0
-    ->  \+ (current_predicate(D:latent/1), \+ \+ D:latent(T)),
-        message_of(Msg, "latent_field/1 reads ~q, which is not declared with latent/1", [T])
-    ;   message_of(Msg, "latent_field(~q) is not cell(Var, Template, Scale): Var once in Template, Scale a positive integer", [Codec])
-    ).
-
-% Task is a compound task of D: some method/4 decomposes it.
-compound_task(D, Task) :-
-    callable(Task),
-    functor(Task, N, A),
-    functor(G, N, A),
-    \+ \+ clause(D:method(G, _, _, _), true).
-
-% Expanding Subtask leftmost-first, with no option in front, can reach Task's name/arity.
-left_reaches(D, Subtask, Task, Seen) :-
-    compound_task(D, Subtask),
-    functor(Subtask, N, A),
-    \+ memberchk(N/A, Seen),
-    (   functor(Task, N, A)
-    ->  true
-    ;   functor(G, N, A),
-        clause(D:method(G, _, _, [Next|_]), true),
-        left_reaches(D, Next, Task, [N/A|Seen])
-    ),
-    !.
-
-primitive(D, Op) :-
-    functor(Op, N, A),
-    functor(G, N, A),
-    \+ \+ clause(D:operator(G, _, _, _), true).
-
-statement_problem(_, S, Msg) :-
-    \+ parts(S, _, _, _),
-    !,
-    message_of(Msg, "~q is not a D-FOCI statement (Option : Influents +1> Resultant, or Option : Influents -> Resultant)", [S]).
-statement_problem(D, S, Msg) :-
-    parts(S, Option, Influents, Resultants),
-    (   Option \== any,
-        \+ primitive(D, Option),
-        message_of(Msg, "statement for ~q, which is not an option of the domain", [Option])
-    ;   append(Influents, Resultants, Ls),
-        member(L, Ls),
-        literal_problem(D, L, Msg)
-    ).
-
-% The parts of a statement, sharing its variables (for messages that name them); no check
-% binds any of them.
-parts(S, O, I, R) :-
-    statement_parts(S, O, I, R, _).
-
-literal_problem(D, L, Msg) :-
-    (   var(L)
-    ->  Msg = "a variable stands where a literal should be"
-    ;   L = img:Latent
-    ->  \+ (current_predicate(D:latent/1), \+ \+ D:latent(Latent)),
-        message_of(Msg, "latent literal ~q is not declared with latent/1", [L])
-    ;   domain_slots(D, Slots),
-        literal_kind(D, Slots, L, unknown),
-        message_of(Msg, "literal ~q is neither encoded by observation_field/2 nor declared derived, static or latent", [L])
-    ).
-
-condition_problem(D, Conds, Msg) :-
-    (   is_list(Conds)
-    ->  member(C, Conds),
-        condition_literal_problem(D, C, Msg)
-    ;   message_of(Msg, "conditions must be a list, not ~q", [Conds])
-    ).
-
-condition_literal_problem(D, C, Msg) :-
-    (   var(C)
-    ->  Msg = "a variable stands where a condition should be"
-    ;   C = (\+ C1)
-    ->  condition_literal_problem(D, C1, Msg)
-    ;   C = (C1, C2)
-    ->  (   condition_literal_problem(D, C1, Msg)
-        ;   condition_literal_problem(D, C2, Msg)
-        )
-    ;   is_list(C)
-    ->  member(C1, C),
-        condition_literal_problem(D, C1, Msg)
-    ;   C = {Goal}
-    ->  \+ callable_in(D, Goal),
-        message_of(Msg, "condition {~q} calls an undefined predicate", [Goal])
-    ;   domain_slots(D, Slots),
-        \+ known_fact(D, Slots, C),
-        message_of(Msg, "condition ~q is not a fact of the domain (not encoded, latent, derived or static)", [C])
-    ).
-
-callable_in(D, Goal) :-
-    callable(Goal),
-    (   predicate_property(D:Goal, defined)
-    ->  true
-    ;   predicate_property(system:Goal, defined)
-    ).
-
-undefined_call(D, Callee, Ref) :-
-    nb_setval(domain_undefined, []),
-    prolog_walk_code([ module(D),
-                       undefined(trace),
-                       on_trace(note_undefined)
-                     ]),
-    nb_getval(domain_undefined, Found),
-    nb_setval(domain_undefined, []),
-    member(Callee-Ref, Found).
-
-:- public note_undefined/3.
-note_undefined(Callee, _Caller, clause_term_position(Ref, _)) :-
-    !,
-    nb_getval(domain_undefined, L0),
-    nb_setval(domain_undefined, [Callee-Ref|L0]).
-note_undefined(Callee, _Caller, clause(Ref)) :-
-    !,
-    nb_getval(domain_undefined, L0),
-    nb_setval(domain_undefined, [Callee-Ref|L0]).
-note_undefined(_, _, _).
+    memberchk(Module, [htn, dfoci, bridge, state, observation, source, domain, lint,
+                       hdreprel]).

@@ -15,6 +15,8 @@ reasoner and the observation declaration are all imported here.
 :- reexport(htn).
 :- reexport(dfoci).
 :- reexport(observation).
+:- reexport(source, [message_text/2]).
+:- reexport(lint).
 :- reexport(domain, except([load_domain/3])).
 :- use_module(domain, [load_domain/3]).
 :- use_module(library(lists)).

@@ -3,6 +3,7 @@
             htn_solve/5,                % +Domain, +Facts, +Tasks, +TimeLimit, -Result
             htn_expansion/4,            % +Domain, +Facts, +Tasks, -Steps
             primitive_task/2,           % +Domain, +Task
+            domain_operator/2,          % +Domain, ?Name/Arity
             option_terminated/3,        % +Domain, +Facts, +Option
             option_applicable/3,        % +Domain, +Facts, +Option
             option_groundings/4         % +Domain, +Facts, +Known, -Statuses
@@ -41,7 +42,7 @@ htn_plan(D, Facts, Tasks, Plan) :-
     must_be(atom, D),
     must_be(list, Tasks),
     state_from_facts(Facts, S),
-    once(seek(D, S, Tasks, Plan, 0)).
+    once(seek(D, S, Tasks, 0, Plan, untraced)).
 
 %!  htn_solve(+Domain:atom, +Facts:list, +Tasks:list, +TimeLimit:number, -Result) is det.
 %
@@ -70,8 +71,10 @@ solve_(D, Facts, Tasks, Result) :-
 %   Steps lists, in order, how the first plan was found: `method(Task, Name)` for each
 %   decomposition and `operator(Option)` for each primitive step. For explaining a plan.
 htn_expansion(D, Facts, Tasks, Steps) :-
+    must_be(atom, D),
+    must_be(list, Tasks),
     state_from_facts(Facts, S),
-    once(seek_trace(D, S, Tasks, Steps, 0)).
+    once(seek(D, S, Tasks, 0, _, traced(Steps))).
 
 %!  primitive_task(+Domain:atom, +Task) is semidet.
 %
@@ -81,6 +84,14 @@ primitive_task(D, Task) :-
     functor(Task, Name, Arity),
     functor(Generic, Name, Arity),
     \+ \+ D:operator(Generic, _, _, _).
+
+%!  domain_operator(+Domain:atom, ?Indicator) is nondet.
+%
+%   Indicator (Name/Arity) is an option of Domain, in file order.
+domain_operator(D, Name/Arity) :-
+    findall(N/A, (D:operator(Op, _, _, _), functor(Op, N, A)), Ops0),
+    list_to_set(Ops0, Ops),
+    member(Name/Arity, Ops).
 
 %!  option_terminated(+Domain:atom, +Facts:list, +Option) is semidet.
 %
@@ -125,43 +136,40 @@ option_groundings(D, Facts, Known, Statuses) :-
     maplist(grounding_status(D, S), Options, Statuses).
 
 grounding_status(D, S, O, status(O, Done, Fits)) :-
-    truth(terminated_in(D, S, O), Done),
-    truth(applicable_in(D, S, O), Fits).
-
-truth(Goal, Truth) :-
-    (   call(Goal)
-    ->  Truth = true
-    ;   Truth = false
-    ).
+    goal_truth(terminated_in(D, S, O), Done),
+    goal_truth(applicable_in(D, S, O), Fits).
 
 % The expansion depth bounds recursion in a domain whose methods loop without changing the
 % state; the time limit of htn_solve/5 bounds everything else.
 max_depth(10000).
 
-seek(_, _, [], [], _).
-seek(D, S0, [Task|Tasks], Plan, Depth0) :-
+% seek(+D, +S0, +Tasks, +Depth, -Plan, ?Trace) is nondet: Plan, the ground options that
+% achieve Tasks from S0, found by expanding Tasks left to right, depth-first in file order.
+% Trace is `untraced`, or traced(Steps) to have the search record how it found Plan: Steps
+% are `method(Task, Name)` for each decomposition and `operator(Option)` for each primitive
+% step, in order (step_traced/3).
+seek(_, _, [], _, [], Trace) :-
+    trace_closed(Trace).
+seek(D, S0, [Task|Tasks], Depth0, Plan, Trace0) :-
     expand(D, S0, Task, Depth0, Expansion),
     (   Expansion = primitive(S1)
     ->  Plan = [Task|Plan1],
-        seek(D, S1, Tasks, Plan1, Depth0)
-    ;   Expansion = compound(Subtasks, _),
+        step_traced(Trace0, operator(Task), Trace),
+        seek(D, S1, Tasks, Depth0, Plan1, Trace)
+    ;   Expansion = compound(Subtasks, Name),
+        step_traced(Trace0, method(Task, Name), Trace),
         succ(Depth0, Depth),
         append(Subtasks, Tasks, Tasks1),
-        seek(D, S0, Tasks1, Plan, Depth)
+        seek(D, S0, Tasks1, Depth, Plan, Trace)
     ).
 
-seek_trace(_, _, [], [], _).
-seek_trace(D, S0, [Task|Tasks], [Step|Steps], Depth0) :-
-    expand(D, S0, Task, Depth0, Expansion),
-    (   Expansion = primitive(S1)
-    ->  Step = operator(Task),
-        seek_trace(D, S1, Tasks, Steps, Depth0)
-    ;   Expansion = compound(Subtasks, Name),
-        Step = method(Task, Name),
-        succ(Depth0, Depth),
-        append(Subtasks, Tasks, Tasks1),
-        seek_trace(D, S0, Tasks1, Steps, Depth)
-    ).
+% step_traced(+Trace0, +Step, -Trace): Trace0 records Step, and Trace the steps after it;
+% `untraced` records nothing.
+step_traced(untraced, _, untraced).
+step_traced(traced([Step|Steps]), Step, traced(Steps)).
+
+trace_closed(untraced).
+trace_closed(traced([])).
 
 % expand(+D, +S0, +Task, +Depth, -Expansion) is nondet: one way to make progress on Task.
 expand(_, _, Task, _, _) :-

@@ -1,5 +1,6 @@
 :- module(observation,
           [ observation_layout/3,       % +Domain, +Slots, -Fields
+            domain_slots/2,             % +Domain, -Slots
             field_literals/2,           % +Codec, -Literals
             literal_kind/4,             % +Domain, +Slots, +Literal, -Kind
             option_input_fields/5,      % +Domain, +Slots, +Option, -Fields, -Templates
@@ -75,6 +76,16 @@ codec_width(one_hot(_, Values, _), W) :- !, length(Values, W).
 codec_width(cell(_, _, _, _), 2) :- !.
 codec_width(cell(_, _, _), 2) :- !.
 codec_width(Codec, _) :- domain_error(observation_codec, Codec).
+
+%!  domain_slots(+Domain:atom, -Slots:integer) is det.
+%
+%   Slots is the number of object slots of Domain's default observation vector: its
+%   default_slots/1, or 1 where that gives no integer (loading reports it, lint.pl).
+domain_slots(D, Slots) :-
+    (   catch(D:default_slots(Slots), _, fail), integer(Slots)
+    ->  true
+    ;   Slots = 1
+    ).
 
 %!  field_literals(+Codec, -Literals:list) is det.
 %
@@ -169,12 +180,19 @@ option_argument_marks(D, Slots, Option, Marks) :-
 %   pick(office) is none, even where the office has a field. No solution where no template
 %   of the lifted closure mentions an argument.
 layout_grounding(D, Slots, Name/Arity, Option) :-
+    role_literals(D, Slots, Name/Arity, Layout, Markers, RoleLiterals),
+    layout_grounding_(D, Layout, Name, Markers, RoleLiterals, Option).
+
+% role_literals(+D, +Slots, +Name/Arity, -Layout, -Markers, -RoleLiterals) is semidet:
+% Layout is the layout of D with Slots slots, Markers the role markers of the lifted option
+% Name/Arity, and RoleLiterals the templates of its lifted closure that mention one of them;
+% fails where none does.
+role_literals(D, Slots, Name/Arity, Layout, Markers, RoleLiterals) :-
     observation_layout(D, Slots, Layout),
     lifted_option_closure(D, Name/Arity, Lifted, Literals),
     Lifted =.. [_|Markers],
     include(mentions_role, Literals, RoleLiterals),
-    RoleLiterals \== [],
-    layout_grounding_(D, Layout, Name, Markers, RoleLiterals, Option).
+    RoleLiterals \== [].
 
 layout_grounding_(D, Layout, Name, Markers, RoleLiterals, Option) :-
     maplist(argument_values(Layout, Markers, RoleLiterals), Markers, Values),
@@ -188,7 +206,7 @@ static_conditions_hold(D, Option) :-
             (   is_list(Conds)
             ->  include(static_condition(D), Conds, Statics),
                 maplist(static_fact(D), Statics)
-            ;   true                    % domain_problem/2 reports the conditions
+            ;   true                    % lint.pl reports the conditions
             )
           ).
 
@@ -211,11 +229,7 @@ static_fact(D, L) :-
 %   (layout_grounding/4, at most 1000): a grounding its operator's static conditions rule
 %   out never needs a network input. Fails where every grounding reads as many.
 unequal_groundings(D, Slots, Name/Arity, G1-N1, G2-N2) :-
-    observation_layout(D, Slots, Layout),
-    lifted_option_closure(D, Name/Arity, Lifted, Literals),
-    Lifted =.. [_|Markers],
-    include(mentions_role, Literals, RoleLiterals),
-    RoleLiterals \== [],
+    role_literals(D, Slots, Name/Arity, Layout, Markers, RoleLiterals),
     findall(G-N,
             ( limit(1000, layout_grounding_(D, Layout, Name, Markers, RoleLiterals, G)),
               G =.. [_|Args],

@@ -5,7 +5,8 @@
             domain_static/2,            % +Domain, +Literal
             goal_problem/3,             % +Domain, +Goal, -Why
             goal_problem/4,             % +Domain, +Goal, +Undefined, -Why
-            set_domain_safety/2         % +Domain, +Safety
+            set_domain_safety/2,        % +Domain, +Safety
+            goal_truth/2                % :Goal, -Truth
           ]).
 
 /** <module> States of ground facts and the condition language over them
@@ -32,6 +33,8 @@ it is called, and refused with an error. A domain loaded as trusted is not check
 :- use_module(library(ordsets)).
 :- use_module(library(error)).
 :- use_module(library(sandbox)).
+
+:- meta_predicate goal_truth(0, -).
 
 :- dynamic domain_safety/2.             % Domain, trusted | checked
 :- dynamic checked_condition/3.         % Domain, Name/Arity, Goal: a {Goal} loading checked
@@ -86,6 +89,16 @@ holds_one(_, S, L) :-
 domain_derived(D, L) :-
     current_predicate(D:derived/2),
     \+ \+ D:derived(L, _).
+
+%!  goal_truth(:Goal, -Truth:boolean) is det.
+%
+%   Truth is `true` where Goal has a solution and `false` where it has none: a test, such as
+%   "the option's termination condition holds", as the flag a reply carries.
+goal_truth(Goal, Truth) :-
+    (   call(Goal)
+    ->  Truth = true
+    ;   Truth = false
+    ).
 
 %!  domain_static(+Domain:atom, +Literal) is semidet.
 %

@@ -25,7 +25,9 @@ from hdreprel.declarations import bundled_domains
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
-ENGINE_MODULES = ("bridge", "dfoci", "domain", "hdreprel", "htn", "observation", "state")
+ENGINE_MODULES = (
+    "bridge", "dfoci", "domain", "hdreprel", "htn", "lint", "observation", "source", "state",
+)  # fmt: skip
 """The Prolog modules of prolog/: a domain's module may not take their names."""
 PROLOG_MODULES = (
     "apply", "apply_macros", "assoc", "error", "lists", "occurs", "option", "ordsets", "pairs",

@@ -27,7 +27,7 @@ load_test_domains :-
 run_knowledge_tests :-
     run_tests.
 
-% The closure as a set of written templates, for comparison with the SPEC's worked closures.
+% The closure as a sorted list of written templates, as the tests below write it.
 closure_texts(D, Option, Texts) :-
     option_relevant_literals(D, Option, Ls),
     maplist(text_of, Ls, Texts0),
