@@ -9,7 +9,16 @@ import gymnasium
 import numpy as np
 import pytest
 
-from hdreprel.agents import HDRePReLAgent, Learner, Step
+from hdreprel.agents import (
+    Agent,
+    Controller,
+    DQNAgent,
+    HDRePReLAgent,
+    Learner,
+    LiftedOption,
+    MalformedOptionError,
+    Step,
+)
 from hdreprel.agents.experience import (
     ApplicableGroundings,
     HindsightSubgoals,
@@ -19,7 +28,7 @@ from hdreprel.agents.experience import (
     unseen_failure,
 )
 from hdreprel.config import DQNConfig, TrainConfig
-from hdreprel.knowledge import Option, OptionStatus
+from hdreprel.knowledge import Option, OptionStatus, load_domain
 from hdreprel.learning.dqn import DoubleDQN
 from hdreprel.learning.replay import ReplayBuffer
 from hdreprel.runs.build import build_agent, make_env
@@ -108,6 +117,62 @@ class _Actions(gymnasium.Wrapper[Any, Any, Any, Any]):
     def __init__(self, env: gymnasium.Env[Any, Any], n: int) -> None:
         super().__init__(env)
         self.action_space = gymnasium.spaces.Discrete(n)
+
+
+def _members(protocol: type) -> set[str]:
+    return {name for name in vars(protocol) if not name.startswith("_")}
+
+
+@pytest.mark.parametrize("agent_kind", ["hdreprel", "dqn"])
+def test_both_agents_are_agents_with_a_greedy_controller(agent_kind: str) -> None:
+    """Every member of the Agent and Controller protocols, on both agents; where a part is
+    missing (the baseline's planner) its null value, and nothing asks which agent it is."""
+    config = TrainConfig.of(agent=agent_kind)
+    env = make_env(config)
+    agent = build_agent(config, env)
+    assert _members(Agent) >= {"act", "greedy", "state_dict", "untrained", "lifted_options"}
+    assert all(hasattr(agent, name) for name in _members(Agent))
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    controller = agent.greedy()
+    controller.reset(obs, info)
+    assert all(hasattr(controller, name) for name in _members(Controller))
+    assert agent.untrained == set()
+    _, _, vector = controller.policy_input(obs)
+    next_obs, reward, terminated, truncated, next_info = env.step(0)
+    step = Step(obs, 0, float(reward), next_obs, next_info, terminated, truncated)
+    if agent_kind == "dqn":
+        assert isinstance(agent, DQNAgent)
+        assert agent.domain is None and agent.lifted_options == () and agent.replans is None
+        assert controller.plan == () and controller.running is None
+        assert controller.replans is None and not controller.gave_up
+        literals, latent = controller.read_input(vector, info["facts"])
+        assert literals == () and len(latent) == int(agent.grounder is not None)
+        assert controller.observe(step) is None
+        assert agent.loss_names[0] == "q"
+    else:
+        assert isinstance(agent, HDRePReLAgent)
+        taxi = load_domain("taxi")
+        assert agent.domain is not None and agent.domain.name == "taxi"
+        assert tuple(map(str, agent.lifted_options)) == taxi.options == ("pick/1", "drop/1")
+        assert agent.loss_names[:2] == ("pick", "drop")
+        assert controller.plan == taxi.plan(info["facts"], "deliver_all")
+        assert controller.running == 0 and controller.replans == 0
+        literals, _ = controller.read_input(vector, info["facts"])
+        assert literals and all(lit.role or lit.mark is None for lit in literals)
+        outcome = controller.observe(step)
+        assert outcome is not None and outcome.option == Option("pick", ("p1",))
+
+
+def test_lifted_option_is_parsed_once_from_name_and_arity() -> None:
+    pick = LiftedOption.parse("pick/1")
+    assert pick == LiftedOption("pick", 1) == LiftedOption.of(Option("pick", ("p1",)))
+    assert str(pick) == "pick/1" == Option("pick", ("p2",)).lifted
+    assert LiftedOption.parse("go_to/2").arity == 2 and LiftedOption.parse("noop/0").arity == 0
+    for text in ("pick", "pick/", "/1", "pick/x", "pick/01", "pick/1/2", "Pick/1", " pick/1"):
+        with pytest.raises(MalformedOptionError, match="not a lifted option") as raised:
+            LiftedOption.parse(text)
+        assert raised.value.text == text and isinstance(raised.value, ValueError)
 
 
 @pytest.mark.parametrize("agent_kind", ["hdreprel", "dqn"])

@@ -40,7 +40,7 @@ def test_subgoal_reward_and_next_option(taxi: Domain) -> None:
     assert step.end is OptionEnd.SUBGOAL and step.terminal
     assert step.reward == pytest.approx(30.0 + 10.0 - 0.1)
     assert executor.current == Option("drop", ("p1",)) and executor.replans == 0
-    assert executor.last_replan is None
+    assert step.replan is None
 
 
 def test_replan_after_wrong_boarding(taxi: Domain) -> None:
@@ -54,7 +54,7 @@ def test_replan_after_wrong_boarding(taxi: Domain) -> None:
     assert step.option == Option("pick", ("p1",))
     assert step.end is OptionEnd.FAILED and step.terminal and step.reward == pytest.approx(9.9)
     assert executor.replans == 1
-    assert executor.last_replan == "pick(p1) failed: its operator no longer applies"
+    assert step.replan == "pick(p1) failed: its operator no longer applies"
     assert executor.plan == [
         Option("drop", ("p2",)),
         Option("pick", ("p1",)),
@@ -74,9 +74,7 @@ def test_option_timeout_replans_without_terminal(taxi: Domain) -> None:
     assert [s.end for s in ends] == [OptionEnd.RUNNING, OptionEnd.RUNNING, OptionEnd.TIMEOUT]
     assert not ends[-1].terminal
     assert executor.current == Option("pick", ("p1",)) and executor.option_steps == 0
-    assert executor.last_replan == "pick(p1) used up its 3 steps"
-    executor.reset(info["facts"])
-    assert executor.last_replan is None  # one episode's reason does not leak into the next
+    assert [s.replan for s in ends] == [None, None, "pick(p1) used up its 3 steps"]
 
 
 def test_task_done_completes_the_running_option() -> None:

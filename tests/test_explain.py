@@ -7,21 +7,26 @@ import json
 import re
 from collections import deque
 from pathlib import Path
+from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 from PIL import Image
 from test_train import tiny
 
 from hdreprel.agents import HDRePReLAgent, greedy_actions
+from hdreprel.agents.readback import option_input
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import EVAL_SEED_BASE
 from hdreprel.envs import make_task
 from hdreprel.envs.base import DROP, PICK
 from hdreprel.envs.taxi import DEPOT_CELLS, DEPOT_NAMES, SIZE, WALL_CELLS
 from hdreprel.knowledge import Option, load_domain
+from hdreprel.runs.build import make_env
+from hdreprel.runs.evaluate import evaluate
 from hdreprel.runs.loop import train
-from hdreprel.watch.explain import Trace, WatchedRun, open_run, option_input, trace_episode
+from hdreprel.watch.explain import Trace, WatchedRun, open_run, trace_episode
 from hdreprel.watch.probe import option_graph, probe
 
 STEPS = 40  # traced steps: enough for the option and its input to be checked many times
@@ -120,9 +125,36 @@ def test_option_input_reads_back_the_literals_of_a_carried_passenger(
     obs, info = env.reset(seed=0, options={"taxi": (3, 2), "passengers": [("taxi", "g")]})
     drop = Option("drop", ("p1",))
     _, vector = agent.abstract_state(drop, obs)
-    inputs, latent = option_input(agent, drop, vector, info["facts"])
+    inputs, latent = option_input(agent.inputs, drop, vector, info["facts"])
     assert [str(i) for i in inputs] == ["at(p1,_)=0", "dest(p1,g)", "in_taxi(p1)"]
     assert [(r.truth, r.literal) for r in latent] == [("taxi_at(cell(3,2))", "img:taxi_at(_)")]
+
+
+class _Actions(gymnasium.Wrapper[Any, Any, Any, Any]):
+    """Records the actions an episode takes."""
+
+    def __init__(self, env: gymnasium.Env[Any, Any]) -> None:
+        super().__init__(env)
+        self.actions: list[int] = []
+
+    def step(self, action: Any) -> tuple[Any, ...]:
+        self.actions.append(int(action))
+        return self.env.step(action)
+
+
+@pytest.mark.parametrize("run", ["taxi_run", "dqn_run"])
+def test_explain_traces_the_episode_that_eval_runs(
+    run: str, request: pytest.FixtureRequest
+) -> None:
+    """One stepper: the traced episode is evaluation's on that seed, action for action."""
+    watched = open_run(request.getfixturevalue(run))
+    trace = trace_episode(watched, EVAL_SEED_BASE)
+    env = _Actions(make_env(watched.config))
+    result = evaluate(watched.agent, [env], EVAL_SEED_BASE, watched.config.agent.mask_noops)
+    assert env.actions == [s.action for s in trace.steps]
+    assert result.mean_length == trace.footer.steps
+    assert result.mean_return == pytest.approx(trace.footer.episode_return)
+    assert result.success_rate == float(trace.footer.end == "done")
 
 
 def test_json_lines_round_trip(

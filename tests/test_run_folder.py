@@ -21,8 +21,10 @@ import torch
 
 from hdreprel.agents import HDRePReLAgent
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_RUN, main
+from hdreprel.config import TrainConfig
 from hdreprel.runs import loop as loop_module
-from hdreprel.runs.folder import RunFolder
+from hdreprel.runs.folder import PROGRESS_FILE, RunFolder
+from hdreprel.runs.log import last_progress
 
 TINY = [
     "--steps", "600", "--collect-steps", "100", "--learning-starts", "128",
@@ -74,6 +76,21 @@ def test_a_folder_with_files_no_run_wrote_is_refused(
     assert status == EXIT_RUN
     assert "holds files that are not a run (checkpoints, metrics.csv)" in one_line(err)
     assert snapshot(out) == before and not (out / ".lock").exists()
+
+
+def test_a_progress_file_is_no_foreign_file(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """progress.jsonl, which a run appends to as it trains (--quiet or not), counts as no
+    result: a folder holding only a stale one is new, and a new run there starts afresh."""
+    record = last_progress(finished / PROGRESS_FILE)
+    assert record is not None and (record.step, record.total) == (600, 600)
+    out = tmp_path / "stale"
+    out.mkdir()
+    (out / PROGRESS_FILE).write_text('{"step": 5, "total": 9, "steps_per_second": 1.0')
+    assert RunFolder(out).state() == ("new", "")
+    RunFolder(out).create(TrainConfig.load(finished / "config.json"))
+    assert not (out / PROGRESS_FILE).exists() and RunFolder(out).state() == ("interrupted", "")
 
 
 def test_a_finished_run_is_not_trained_over(

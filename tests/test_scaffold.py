@@ -18,7 +18,7 @@ import pytest
 from hdreprel.cli import EXIT_BAD_INPUT, main
 from hdreprel.config import TrainConfig
 from hdreprel.declarations import bundled_domains, load_declaration
-from hdreprel.envs import make_task
+from hdreprel.envs import LEFT, PICK, make_task
 from hdreprel.knowledge import load_domain
 from hdreprel.scaffold import TEMPLATES, Scaffold, check_name, write_domain
 
@@ -186,8 +186,8 @@ def test_the_pictures_and_the_agent_s_cells(tmp_path: Path) -> None:
     pl = write_domain(NAME, tmp_path)[0]
     env = make_task(pl, "fetch_both", render_mode="ansi")
     env.reset(seed=0, options={"agent": (3, 3), "objects": {"key": (3, 2)}})
-    env.step(2)  # left, onto the key
-    _, _, terminated, _, info = env.step(4)
+    env.step(LEFT)  # onto the key
+    _, _, terminated, _, info = env.step(PICK)
     assert "holding(key)" in info["facts"] and not terminated
     text = str(env.render())
     assert "carrying key" in text and "|..@....|" in text

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import gymnasium
 import numpy as np
@@ -17,19 +18,14 @@ import pytest
 
 from hdreprel import config as config_module
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
-from hdreprel.config import (
-    TrainConfig,
-    add_config_arguments,
-    config_arguments,
-    config_from_arguments,
-    domain_presets,
-)
+from hdreprel.config import TrainConfig, domain_presets
 from hdreprel.errors import CheckpointError
 from hdreprel.runs.build import build_agent, make_env, seed_everything
 from hdreprel.runs.evaluate import evaluate
 from hdreprel.runs.folder import RunFolder
-from hdreprel.runs.log import ProgressLine, steps_label
+from hdreprel.runs.log import ProgressLine, ProgressRecord, last_progress, steps_label
 from hdreprel.runs.loop import train
+from hdreprel.train_flags import add_config_arguments, config_arguments, config_from_arguments
 
 # A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
 TINY = dict(
@@ -331,6 +327,48 @@ def test_progress_writes_the_final_line_once_to_a_log(capsys: pytest.CaptureFixt
     assert [line.split("|")[0].split() for line in lines] == [["step", "5/10"], ["step", "10/10"]]
 
 
+def test_progress_records_go_to_their_file_with_or_without_the_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "progress.jsonl"
+    progress = ProgressLine(10, enabled=False, every=0.0, file=path)
+    progress.start(0)
+    progress.update(5, 0.5, [])
+    progress.update(10, 0.1, [(1.0, True)])
+    progress.update(10, 0.1, [(1.0, True)], force=True)  # the end of a run: no second record
+    assert capsys.readouterr().err == ""
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [(r["step"], r["total"], r["epsilon"]) for r in records] == [(5, 10, 0.5), (10, 10, 0.1)]
+    assert set(records[0]) == {"step", "total", "steps_per_second", "epsilon", "time"}
+    assert last_progress(path) == ProgressRecord(**records[-1])
+
+
+def test_a_progress_file_cut_mid_line_still_reads(tmp_path: Path) -> None:
+    path = tmp_path / "progress.jsonl"
+    assert last_progress(path) is None  # no file yet
+    whole = [ProgressRecord(s, 90, 50.0, 0.5, 1e9 + s).to_json() for s in (30, 60)]
+    path.write_text("".join(json.dumps(r) + "\n" for r in whole) + '{"step": 90, "to')
+    assert last_progress(path) == ProgressRecord(**whole[-1])
+    progress = ProgressLine(90, enabled=False, every=0.0, file=path)  # a resumed run's
+    progress.update(90, 0.1, [])
+    lines = path.read_text().splitlines()
+    assert len(lines) == 4 and lines[2] == '{"step": 90, "to'  # ended, not run together
+    record = last_progress(path)
+    assert record is not None and record.step == 90
+    path.write_text('{"step": 5}\n[]\n')
+    assert last_progress(path) is None
+
+
+def test_the_grid_bar_reads_a_run_s_progress_file(taxi_run: Path) -> None:
+    from hdreprel.grids.experiment import _Bar
+
+    record = last_progress(taxi_run / "progress.jsonl")  # written with progress=False too
+    assert record is not None and (record.step, record.total) == (1200, 1200)
+    longer = SimpleNamespace(name=taxi_run.name, config=tiny(steps=2400))  # not finished yet
+    bar = _Bar(1, [longer], taxi_run.parent, enabled=False)  # type: ignore[list-item]
+    assert bar.initial == 1200
+
+
 def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None:
     parser = argparse.ArgumentParser()
     add_config_arguments(parser)
@@ -343,6 +381,7 @@ def test_domain_presets_apply_to_new_runs_unless_a_flag_says_otherwise() -> None
         "gamma": 0.95,
         "buffer_size": 400_000,
         "mask_targets": True,
+        "lr": 3e-4,
     }
     assert domain_presets("taxi") == {}
     assert config("--domain", "craftworld").learner.gamma == 0.95

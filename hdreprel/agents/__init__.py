@@ -1,11 +1,14 @@
 """The two agents that the training loop runs: HDRePReL and the end-to-end DQN baseline.
 
-Both act on the raw hybrid observation ``{"image", "objects"}`` and the facts in ``info``,
-store their own transitions (``observe`` takes each environment ``Step``), and train in
-batch mode when the loop asks. HDRePReL keeps one double DQN per *lifted* option (taxi:
-pick/1, drop/1), each with its own replay buffer, and feeds it the option's abstract state;
-the executor (Prolog plans, terminations, replanning) decides which option acts and what
-reward it earns (paper Def. 2). The baseline is one double DQN on the image and the whole
+Both are an ``Agent`` (hdreprel.agents.protocol): the one interface the run loop,
+evaluation, checkpoints and the watching tools use, whose ``greedy`` policy is a
+``Controller``. Both act on the raw hybrid observation ``{"image", "objects"}`` and the
+facts in ``info``, store their own transitions (``observe`` takes each environment
+``Step``), and train in batch mode when the loop asks. A *learner* is a double DQN with its
+replay buffer (hdreprel.agents.learners). HDRePReL keeps one learner per *lifted* option
+(a ``LiftedOption``; taxi: pick/1, drop/1) and feeds it the option's abstract state; the
+executor (Prolog plans, terminations, replanning) decides which option acts and what
+reward it earns (paper Def. 2). The baseline is one learner on the image and the whole
 object vector, with the environment's reward.
 
 Each switch of ours is a part built once from the config, not a branch in the agent:
@@ -22,21 +25,26 @@ Greedy actions keep to the environment's ``info["action_mask"]`` when the caller
 (``AgentConfig.mask_noops``).
 """
 
-from hdreprel.agents.controller import Controller, GreedyPolicy, Observation, Step
+from hdreprel.agents.controller import Controller, Observation, PolicyInput, Step
 from hdreprel.agents.dqn_agent import DQNAgent, GreedyDQN
 from hdreprel.agents.hdreprel_agent import GreedyHDRePReL, HDRePReLAgent
 from hdreprel.agents.latents import make_grounder
 from hdreprel.agents.learners import Learner, greedy_actions, q_values
+from hdreprel.agents.options import LiftedOption, MalformedOptionError
+from hdreprel.agents.protocol import Agent
 
 __all__ = [
+    "Agent",
     "Controller",
     "DQNAgent",
     "GreedyDQN",
     "GreedyHDRePReL",
-    "GreedyPolicy",
     "HDRePReLAgent",
     "Learner",
+    "LiftedOption",
+    "MalformedOptionError",
     "Observation",
+    "PolicyInput",
     "Step",
     "greedy_actions",
     "make_grounder",

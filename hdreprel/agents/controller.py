@@ -1,19 +1,26 @@
 """What the training loop and evaluation talk to: one environment step as a value, and the
-interface of whatever drives an episode."""
+interface of the greedy policy that drives an evaluation episode."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
+from hdreprel.agents.executor import OptionStep
+from hdreprel.agents.readback import InputReading
+from hdreprel.knowledge import Option
 from hdreprel.learning.dqn import DoubleDQN, Mask
 
 Observation = dict[str, npt.NDArray[np.float32]]
 Image = npt.NDArray[np.float32]
 Vector = npt.NDArray[np.float32]
+PolicyInput = tuple[DoubleDQN, Image | None, Vector]
+"""The network that acts (a learner's double DQN) and its input: the image (None where the
+network sees none) and the vector."""
 
 
 @dataclass(frozen=True)
@@ -37,46 +44,48 @@ class Step:
 
 
 class Controller(Protocol):
-    """Whatever drives one episode: the training agent, or a greedy copy for evaluation."""
+    """The greedy policy of an agent, driving one episode (``Agent.greedy``): evaluation,
+    ``hdreprel explain`` and ``hdreprel probe`` step it (hdreprel.runs.evaluate.GreedyEpisode).
 
-    def reset(self, obs: Observation, info: dict[str, Any]) -> None: ...
+    It shares the agent's networks and keeps its own episode state (HDRePReL: its own
+    executor). An agent without a planner answers the plan members with an empty plan."""
 
-    def act(
-        self,
-        obs: Observation,
-        epsilon: float,
-        rng: np.random.Generator,
-        mask: Mask | None = None,
-    ) -> int:
-        """An epsilon-greedy action; the greedy one among those ``mask`` allows."""
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        """Start an episode at its first observation and ``info``."""
         ...
 
-    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        """The learner that acts now and its input, so evaluation can batch many episodes."""
+    def policy_input(self, obs: Observation) -> PolicyInput:
+        """The network that acts on ``obs`` now and its input, so evaluation can batch many
+        episodes into one forward pass per network."""
         ...
 
-    def observe(self, step: Step) -> None:
-        """Account for the step the last ``act`` chose."""
+    def observe(self, step: Step) -> OptionStep | None:
+        """Account for a step taken; what it meant for the running option (None: the agent
+        runs no options)."""
         ...
 
     @property
     def gave_up(self) -> bool:
-        """No plan reaches the goal from here: the episode should end."""
+        """No plan reaches the goal from here: the episode should end (never, without a
+        planner)."""
         ...
 
+    @property
+    def plan(self) -> tuple[Option, ...]:
+        """The plan followed now (empty without a planner, or where no plan exists)."""
+        ...
 
-class GreedyPolicy:
-    """A policy that acts as ``policy_input`` says: that learner, on that input."""
+    @property
+    def running(self) -> int | None:
+        """The index in ``plan`` of the running option (None where none runs)."""
+        ...
 
-    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
-        raise NotImplementedError
+    @property
+    def replans(self) -> int | None:
+        """Plans repaired in this episode (None without a planner)."""
+        ...
 
-    def act(
-        self,
-        obs: Observation,
-        epsilon: float,
-        rng: np.random.Generator,
-        mask: Mask | None = None,
-    ) -> int:
-        dqn, image, vector = self.policy_input(obs)
-        return dqn.act(image, vector, epsilon, rng, mask)
+    def read_input(self, vector: Vector, facts: Iterable[str]) -> InputReading:
+        """The input ``vector`` of ``policy_input`` read back as the literals it stands for,
+        beside the ``facts`` of the state (hdreprel.agents.readback)."""
+        ...

@@ -1,15 +1,21 @@
-"""The paper's baseline: one double DQN on the image and the whole object vector."""
+"""The paper's baseline: one learner (a double DQN and its replay buffer) on the image and
+the whole object vector."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
-from hdreprel.agents.controller import GreedyPolicy, Image, Observation, Step, Vector
+from hdreprel.agents.controller import Observation, PolicyInput, Step, Vector
+from hdreprel.agents.executor import OptionStep
 from hdreprel.agents.latents import Latents, latents_for
 from hdreprel.agents.learners import Learner
+from hdreprel.agents.options import LiftedOption
+from hdreprel.agents.readback import InputReading, baseline_latent
 from hdreprel.config import TrainConfig
+from hdreprel.knowledge import Option
 from hdreprel.learning.dqn import DoubleDQN, Mask
 from hdreprel.learning.grounding import GROUNDING, LatentGrounder
 
@@ -20,10 +26,14 @@ def joined(latent: Vector, obs: Observation) -> Vector:
     return np.concatenate((latent, obs["objects"]))
 
 
-class GreedyDQN(GreedyPolicy):
-    """The baseline's policy for evaluation: acts with the network, stores nothing."""
+class GreedyDQN:
+    """The baseline's greedy policy (a ``Controller``): acts with the network, stores
+    nothing, follows no plan."""
 
     gave_up = False
+    plan: tuple[Option, ...] = ()
+    running = None
+    replans = None  # no planner
 
     def __init__(self, dqn: DoubleDQN, latents: Latents) -> None:
         self.dqn = dqn
@@ -36,21 +46,27 @@ class GreedyDQN(GreedyPolicy):
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         pass
 
-    def policy_input(self, obs: Observation) -> tuple[DoubleDQN, Image | None, Vector]:
+    def policy_input(self, obs: Observation) -> PolicyInput:
         return self.dqn, obs["image"], joined(self.latents.read(obs), obs)
 
-    def observe(self, step: Step) -> None:
-        pass
+    def observe(self, step: Step) -> OptionStep | None:
+        return None
+
+    def read_input(self, vector: Vector, facts: Iterable[str]) -> InputReading:
+        """No structured literals (its objects are not an option's); the latent front."""
+        return (), baseline_latent(self.grounder, vector, facts)
 
 
 class DQNAgent(GreedyDQN):
-    """The paper's baseline: one double DQN on the CNN embedding of the image joined with
-    the whole object vector, the same network sizes, the environment's reward. It acts as
-    its greedy policy does (with epsilon) and also stores what it sees. With a grounding
-    network, the vector starts with the whole latent vector (true values when stored, the
-    network's reading when acting)."""
+    """The paper's baseline (an ``Agent``): one learner whose double DQN reads the CNN
+    embedding of the image joined with the whole object vector, the same network sizes, the
+    environment's reward. It acts as its greedy policy does (with epsilon) and also stores
+    what it sees. With a grounding network, the vector starts with the whole latent vector
+    (true values when stored, the network's reading when acting)."""
 
-    replans = None  # no planner
+    domain = None  # no planner: no plans, no lifted options
+    lifted_options: tuple[LiftedOption, ...] = ()
+    untrained: frozenset[str] = frozenset()
 
     def __init__(
         self,
@@ -84,7 +100,7 @@ class DQNAgent(GreedyDQN):
         vector = joined(self.latents.read_counted(obs), obs)
         return self.dqn.act(obs["image"], vector, epsilon, rng, mask)
 
-    def observe(self, step: Step) -> None:
+    def observe(self, step: Step) -> OptionStep | None:
         latent, next_latent = self.latents.observe(step)
         self.learner.store(
             step.obs["image"],
@@ -97,6 +113,7 @@ class DQNAgent(GreedyDQN):
             step.terminated or step.truncated,
             step.next_mask,
         )
+        return None
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
         losses = {"q": self.learner.train(self.config.run.updates_per_step, rng)}

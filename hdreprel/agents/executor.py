@@ -60,6 +60,8 @@ class OptionStep:
     reward: float
     terminal: bool
     end: OptionEnd
+    replan: str | None = None
+    """Why the executor repaired the plan after this step (None: it did not)."""
 
 
 @dataclass
@@ -76,8 +78,6 @@ class OptionExecutor:
     option_steps: int = 0
     replans: int = 0
     stuck: bool = False
-    last_replan: str | None = None
-    """Why the executor last replanned in this episode (None before the first replan)."""
 
     @property
     def current(self) -> Option | None:
@@ -87,7 +87,6 @@ class OptionExecutor:
     def reset(self, facts: Iterable[str]) -> Option | None:
         """Plan from an episode's first facts; returns the first option."""
         self.replans = 0
-        self.last_replan = None
         self._replan(list(facts), count=False)
         return self.current
 
@@ -132,9 +131,10 @@ class OptionExecutor:
             terminated,
             self.subgoal_reward,
         )
+        replan = None
         if end is not OptionEnd.RUNNING and not (terminated or truncated):
-            self._advance(facts, end)
-        return OptionStep(option, reward_o, terminal, end)
+            replan = self._advance(facts, end)
+        return OptionStep(option, reward_o, terminal, end, replan)
 
     def state_dict(self) -> dict[str, Any]:
         """Where the executor is in its plan (a checkpoint's ``executor``)."""
@@ -153,14 +153,15 @@ class OptionExecutor:
         self.replans = state["replans"]
         self.stuck = state["stuck"]
 
-    def _advance(self, facts: list[str], end: OptionEnd) -> None:
+    def _advance(self, facts: list[str], end: OptionEnd) -> str | None:
+        """Move to the next option, or repair the plan; why it was repaired (None: not)."""
         option = self.plan[self.index]
         if end is OptionEnd.SUBGOAL and self.index + 1 < len(self.plan):
             nxt = self.plan[self.index + 1]
             if self.domain.option_status(nxt, facts).applicable:
                 self.index += 1
                 self.option_steps = 0
-                return
+                return None
             reason = f"{option} reached its subgoal, but the next option {nxt} does not apply"
         elif end is OptionEnd.SUBGOAL:
             reason = f"{option} reached its subgoal at the plan's end, but the task is not done"
@@ -168,8 +169,8 @@ class OptionExecutor:
             reason = f"{option} failed: its operator no longer applies"
         else:
             reason = f"{option} used up its {self.option_step_limit} steps"
-        self.last_replan = reason
         self._replan(facts)
+        return reason
 
     def _replan(self, facts: list[str], count: bool = True) -> None:
         self.replans += int(count)

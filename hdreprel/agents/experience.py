@@ -133,9 +133,8 @@ class ApplicableGroundings:
         return {"statuses": [(o.name, o.args, tuple(st)) for o, st in self.statuses.items()]}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.statuses = {  # absent from checkpoints of runs before all_groundings existed
-            Option(name, tuple(args)): OptionStatus(*st)
-            for name, args, st in state.get("statuses", [])
+        self.statuses = {  # an older checkpoint gains them in hdreprel.runs.checkpoints
+            Option(name, tuple(args)): OptionStatus(*st) for name, args, st in state["statuses"]
         }
 
 
@@ -253,7 +252,8 @@ def unseen_failure(status: OptionStatus, before: AbstractState, after: AbstractS
     The taxi's case: p1 and p3 wait at one depot and the taxi, running pick(p1), picks there;
     the lowest-numbered passenger boards, so pick(p3) fails, its input (its own depot, its own
     flag, the taxi's cell) the same before and after, and the same as where its pick boards
-    it: one input, targets t_R + 9.9 and 9.9 (docs/design.md, Learning from every grounding).
+    it: one input, targets t_R + 9.9 and 9.9
+    (docs/design.md#a-siblings-failure-that-its-input-cannot-see-is-left-out).
     A failure the input shows (its argument's cell or flag changed) stays experience."""
     if status.applicable or status.terminated:
         return False
@@ -381,8 +381,7 @@ class HindsightSubgoals:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        if "hindsight" not in state:  # a checkpoint of a run before hindsight existed
-            return
+        # a checkpoint from before hindsight gains these in hdreprel.runs.checkpoints
         self.segment.load_state_dict(state["hindsight"])
         self.facts = frozenset(state["facts"])
         self.reach_rewards = {

@@ -3,10 +3,10 @@
 
 Craftworld's go_to(X) earns t_R only on the step that reaches X; a random walk on a 10x10 map
 does so on well under 1% of its steps, and the subgoal transitions were too rare for the
-network ever to learn them (docs/history.md). Where the domain file allows it
-(``observation:option_hindsight/6``: beta pairs the agent's latent cell with the option
-argument's cell, and the argument's cell steers nothing), a finished run of the option is
-replayed with the argument moved: for step t and a later step j of the run, the argument's
+network ever to learn them (docs/history.md#how-make_bread-got-there). Where the domain
+file allows it (``observation:option_hindsight/6``: beta pairs the agent's latent cell with
+the option argument's cell, and the argument's cell steers nothing), a finished run of the
+option is replayed with the argument moved: for step t and a later step j of the run, the argument's
 first instance is put on the cell the agent reached at step j, in the observations before
 and after step t. The step earns t_R + R and ends the option if it reaches that cell, R
 otherwise (Andrychowicz et al. 2017, hindsight experience replay, "future" goals). The image
@@ -17,9 +17,8 @@ Where reaching the cell does more (``HindsightRule.unless``: walking into wheat 
 makes bread and ends make_bread), a relabelled step that reaches it earns what the
 environment paid the last time the option really reached its subgoal under that condition
 (the environments are deterministic: -1 + 30, always); until the option has done so once,
-such states are not replayed for it. Paying t_R + R there instead taught the option two
-values for one input; replaying only the steps that miss the cell left the values next to it
-anchored by nothing, and a run diverged (docs/history.md).
+such states are not replayed for it: the other ways tried taught wrong values there
+(docs/history.md#how-make_bread-got-there).
 
 The goals come from ``per_step`` evenly spread steps of the rest of the run, the step
 itself first: no random numbers, so a run stays a function of its seed. They go in turn to
@@ -148,8 +147,8 @@ class SegmentStep(NamedTuple):
     next_mask: npt.NDArray[np.integer[Any]] | None = None
     """the environment's action mask after the step (None in checkpoints of runs before
     masked targets), kept for the relabelled next state too: its own mask can differ only
-    at or beside the argument's two cells (docs/design.md, Greedy actions that change the
-    state)"""
+    at or beside the argument's two cells
+    (docs/design.md#greedy-actions-that-change-the-state)"""
 
 
 class Relabelled(NamedTuple):

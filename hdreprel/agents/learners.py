@@ -1,5 +1,8 @@
-"""The learners: a double DQN with its replay buffer and its share of the update budget, and
-HDRePReL's pool of them, one per lifted option."""
+"""The learners, and HDRePReL's pool of them, one per lifted option.
+
+A *learner* is one double DQN (hdreprel.learning.dqn.DoubleDQN: the networks and the update)
+with its replay buffer, its n-step window and its share of the update budget: the baseline
+has one, HDRePReL one per lifted option (``pick/1``), made when a grounding first runs."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import torch
 
 from hdreprel.agents.controller import Image, Observation, Vector
 from hdreprel.agents.inputs import AbstractionInputs
+from hdreprel.agents.options import LiftedOption
 from hdreprel.config import TrainConfig
 from hdreprel.knowledge import Option
 from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax
@@ -19,8 +23,8 @@ from hdreprel.learning.replay import ReplayBuffer
 
 
 def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
-    """The online network's action values ``(B, actions)`` of one learner for a batch of
-    inputs (one forward pass)."""
+    """The online network's action values ``(B, actions)`` of one learner's double DQN for a
+    batch of inputs (one forward pass)."""
     with torch.inference_mode():
         image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
         q: torch.Tensor = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
@@ -33,8 +37,8 @@ def greedy_actions(
     vectors: list[Vector],
     masks: list[Mask | None] | None = None,
 ) -> npt.NDArray[np.int64]:
-    """The greedy actions of one learner for a batch of inputs (one forward pass), each
-    among the actions its mask allows (see ``masked_argmax``)."""
+    """The greedy actions of one learner's double DQN for a batch of inputs (one forward
+    pass), each among the actions its mask allows (see ``masked_argmax``)."""
     return masked_argmax(q_values(dqn, images, vectors), masks)
 
 
@@ -189,9 +193,12 @@ class OptionLearners:
         return image, self.inputs.select(option, obs["objects"], latent)
 
     def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        """Each learner's share of the updates, by lifted option name."""
+        """Each learner's share of the updates, in the order of their ``name/arity`` keys;
+        the losses by the lifted option's name (its loss column)."""
         return {
-            lifted.split("/")[0]: learner.train(self.config.run.updates_per_step, rng)
+            LiftedOption.of(self.groundings[lifted]).name: learner.train(
+                self.config.run.updates_per_step, rng
+            )
             for lifted, learner in sorted(self.learners.items())
         }
 

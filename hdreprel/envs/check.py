@@ -20,10 +20,11 @@ checks, at every step, what docs/environments.md specifies:
 - the goal: a plan exists from every reset state, and the planner has nothing left to do
   where an episode terminates (termination means success).
 
-Gymnasium's own checker runs first. Every disagreement is one :class:`Disagreement` naming
-the field or key, the fact, the seed and the step. ``hdreprel train`` and ``hdreprel
-experiment --check`` run a short check (:data:`PREFLIGHT_STEPS`) before anything is made, so
-a mismatch never trains. No torch here.
+This module is the driver: it makes the environments, steps them, pickles a twin and runs
+Gymnasium's own checker first; the per-observation checks are :mod:`hdreprel.envs.contract`'s.
+Every disagreement is one :class:`Disagreement` naming the field or key, the fact, the seed
+and the step. ``hdreprel train`` and ``hdreprel experiment --check`` run a short check
+(:data:`PREFLIGHT_STEPS`) before anything is made, so a mismatch never trains. No torch here.
 """
 
 from __future__ import annotations
@@ -31,24 +32,21 @@ from __future__ import annotations
 import pickle
 import time
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium
 import numpy as np
-from numpy.typing import NDArray
 
 from hdreprel.config import domain_presets
 from hdreprel.declarations import Declaration, load_declaration
-from hdreprel.envs.base import IMAGE_SCALE, image_codes
+from hdreprel.envs.contract import Contract, Disagreement, Findings, observation_slots
 from hdreprel.envs.presets import make_task
 from hdreprel.envs.registration import check_entry_point
 from hdreprel.errors import FileKeyError
-from hdreprel.knowledge import Domain, MalformedFactError, NoPlanError, load_domain
-from hdreprel.knowledge.errors import PlanTimeoutError
-from hdreprel.knowledge.layout import Field, ObservationLayout
+from hdreprel.knowledge import Domain, load_domain
 
 DEFAULT_STEPS = 10_000
 """Environment steps per task of a full ``hdreprel check``."""
@@ -58,33 +56,8 @@ TWIN_AT = 5
 """The step of the first episode at which the environment is pickled (a checkpoint keeps it
 that way) and its copy stepped beside it, which must then behave exactly as it does."""
 TWIN_STEPS = 20
-PLAN_SECONDS = 5.0
 DOMAIN_FILE_WHATS = ("field ", "latent_field ", "task ", "terminated")
 """What a disagreement concerns where the domain file declares it (its line names that file)."""
-"""The planner's time for each reset and terminal state the check plans from."""
-
-
-@dataclass(frozen=True)
-class Disagreement:
-    """One way an environment breaks its domain's contract, where it was first seen."""
-
-    task: str
-    seed: int | None
-    """the reset seed of the episode (None: before any episode)"""
-    step: int | None
-    """the step within that episode (0: the reset)"""
-    what: str
-    """the field or key it concerns: ``field 0 at(p1,_)``, ``info["facts"]``, ``image``, ..."""
-    message: str
-    more: int = 0
-    """how many later observations (resets and steps) showed the same disagreement"""
-
-    def __str__(self) -> str:
-        where = f"task {self.task}"
-        if self.seed is not None:
-            where += f", seed {self.seed}, step {self.step}"
-        again = f" (and at {self.more} later observations)" if self.more else ""
-        return f"{where}: {self.what}: {self.message}{again}"
 
 
 @dataclass(frozen=True)
@@ -169,48 +142,14 @@ def preflight(domain: str | Path, task: str) -> None:
         raise EnvironmentMismatch(report)
 
 
-def observation_slots(env: gymnasium.Env[Any, Any], domain: Domain) -> int:
-    """The object slots of ``env``'s vector: its ``slots`` attribute where it has one (taxi's
-    passengers), else the domain file's default_slots/1."""
-    return int(getattr(env.unwrapped, "slots", domain.default_slots))
-
-
 # --- one task ------------------------------------------------------------------------------
-
-
-class _Findings:
-    """Disagreements of one task, the first of each ``what`` kept and the rest counted."""
-
-    def __init__(self, task: str) -> None:
-        self.task = task
-        self.first: dict[tuple[str, str], Disagreement] = {}
-        self.more: dict[tuple[str, str], int] = {}
-        self.last: dict[tuple[str, str], tuple[int | None, int | None]] = {}
-        self.seed: int | None = None
-        self.step: int | None = None
-
-    def add(self, what: str, message: str, kind: str = "") -> None:
-        """Record a disagreement about ``what``; ``kind`` tells apart several about one."""
-        key = (what, kind)
-        if key not in self.first:
-            self.first[key] = Disagreement(self.task, self.seed, self.step, what, message)
-            self.last[key] = (self.seed, self.step)
-        elif self.last[key] != (self.seed, self.step):
-            self.last[key] = (self.seed, self.step)
-            self.more[key] = self.more.get(key, 0) + 1
-
-    def result(self) -> tuple[Disagreement, ...]:
-        return tuple(
-            Disagreement(d.task, d.seed, d.step, d.what, d.message, self.more.get(k, 0))
-            for k, d in self.first.items()
-        )
 
 
 def _check_task(
     domain: Domain, declaration: Declaration, task: str, steps: int, first_seed: int
 ) -> TaskCheck:
     started = time.perf_counter()
-    found = _Findings(task)
+    found = Findings(task)
     preset = declaration.task(task)
     if preset.goal not in domain.tasks:
         found.add(
@@ -222,7 +161,7 @@ def _check_task(
     env = make_task(declaration.domain, task)
     try:
         _gymnasium_checker(declaration.domain, task, found)
-        contract = _Contract(domain, env, preset.goal, found)
+        contract = Contract(domain, env, preset.goal, found)
         done, episodes, seed = 0, 0, first_seed
         seeds = []
         rng = np.random.default_rng(first_seed)
@@ -259,11 +198,11 @@ class _Twin:
     """A pickled and unpickled copy of the environment, stepped with the same actions: a
     resumed run continues from such a copy, so it must go on exactly as the original."""
 
-    def __init__(self, env: gymnasium.Env[Any, Any], found: _Findings) -> None:
+    def __init__(self, env: gymnasium.Env[Any, Any], found: Findings) -> None:
         self.env, self.found, self.left = env, found, TWIN_STEPS
 
     @classmethod
-    def of(cls, env: gymnasium.Env[Any, Any], found: _Findings) -> _Twin | None:
+    def of(cls, env: gymnasium.Env[Any, Any], found: Findings) -> _Twin | None:
         try:
             return cls(pickle.loads(pickle.dumps(env)), found)
         except Exception as e:  # whatever pickling the user's env raises
@@ -297,7 +236,7 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def _gymnasium_checker(domain: str, task: str, found: _Findings) -> None:
+def _gymnasium_checker(domain: str, task: str, found: Findings) -> None:
     """Gymnasium's env checker on a fresh env of the task: its failures and warnings."""
     from gymnasium.utils.env_checker import check_env
 
@@ -313,292 +252,6 @@ def _gymnasium_checker(domain: str, task: str, found: _Findings) -> None:
             found.add("gymnasium's env checker", str(w.message), str(w.message))
     finally:
         env.close()
-
-
-class _Contract:
-    """The checks of one task's observations, made as the episodes go."""
-
-    def __init__(
-        self, domain: Domain, env: gymnasium.Env[Any, Any], goal: str, found: _Findings
-    ) -> None:
-        self.domain, self.goal, self.found = domain, goal, found
-        self.broken = False
-        """a disagreement that makes every later step meaningless (no vector, a wrong length)"""
-        space = env.observation_space
-        self.image_shape: tuple[int, ...] | None = None
-        self.vector_shape: tuple[int, ...] | None = None
-        if not (isinstance(space, gymnasium.spaces.Dict) and {"image", "objects"} <= set(space)):
-            self._fatal(
-                "observation_space", f"must be a Dict of 'image' and 'objects', not {space}"
-            )
-        else:
-            self.image_shape = space["image"].shape
-            self.vector_shape = space["objects"].shape
-        action_space = env.action_space
-        if not isinstance(action_space, gymnasium.spaces.Discrete):
-            self._fatal("action_space", f"must be Discrete(n), not {action_space}")
-            self.actions = 1
-        else:
-            self.actions = int(action_space.n)
-        self.slots = observation_slots(env, domain)
-        self.layout: ObservationLayout = domain.layout(self.slots)
-        if self.vector_shape is not None and self.vector_shape != (self.layout.size,):
-            self._fatal(
-                "observation_space['objects']",
-                f"has shape {self.vector_shape}, but observation_field/2 of "
-                f"{domain.file.name} declares {self.layout.size} entries",
-            )
-        self.latent = domain.latent_layout()
-        if self.image_shape is not None and len(self.image_shape) == 3:
-            for f in self.latent.fields:
-                if self.image_shape[1:] != (f.scale, f.scale):
-                    self.found.add(
-                        f"latent_field {f.template}",
-                        f"names a {f.scale}x{f.scale} grid, one pixel per cell, but the image "
-                        f"is {self.image_shape[1]}x{self.image_shape[2]}",
-                    )
-        self.kinds: dict[str, str] = {}
-        self.legal: NDArray[np.int64] = np.arange(self.actions)
-        """the actions the last mask allowed, which the next random action is drawn from"""
-        self.decoded: dict[bytes, frozenset[str]] = {}
-        self.masks: dict[tuple[str, tuple[int, ...], bytes], NDArray[np.int64]] = {}
-        self.images: dict[bytes, tuple[frozenset[str], int | None, int | None]] = {}
-
-    def _fatal(self, what: str, message: str) -> None:
-        self.found.add(what, message)
-        self.broken = True
-
-    # -- what every observation must satisfy ---------------------------------------------------
-
-    def reset(self, obs: Any, info: Any) -> None:
-        facts = self._observation(obs, info)
-        if facts is not None:
-            self._goal(facts, done=False)
-
-    def step(self, obs: Any, reward: Any, terminated: Any, truncated: Any, info: Any) -> None:
-        for name, value in (("terminated", terminated), ("truncated", truncated)):
-            if not isinstance(value, (bool, np.bool_)):
-                self.found.add(name, f"must be a bool, not {value!r}")
-        try:
-            finite = np.isfinite(float(reward))
-        except (TypeError, ValueError):
-            finite = False
-        if not finite:
-            self.found.add("reward", f"must be a finite number, not {reward!r}")
-        facts = self._observation(obs, info)
-        if facts is not None and terminated:
-            self._goal(facts, done=True)
-
-    def _observation(self, obs: Any, info: Any) -> frozenset[str] | None:
-        if not isinstance(info, Mapping):
-            self._fatal("info", f"must be a dict, not {type(info).__name__}")
-            return None
-        self._mask(info.get("action_mask"))
-        image, vector = self._arrays(obs)
-        facts = self._facts(info.get("facts"))
-        if facts is None or self.broken:
-            return None
-        if vector is not None:
-            self._vector(vector, facts)
-        if image is not None:
-            self._image(image, facts)
-        return facts
-
-    def _arrays(self, obs: Any) -> tuple[NDArray[Any] | None, NDArray[Any] | None]:
-        if not isinstance(obs, Mapping) or not {"image", "objects"} <= set(obs):
-            self._fatal("observation", "must be a dict with the keys 'image' and 'objects'")
-            return None, None
-        arrays = []
-        for key, shape in (("image", self.image_shape), ("objects", self.vector_shape)):
-            value = obs[key]
-            if not isinstance(value, np.ndarray) or value.dtype != np.float32:
-                kind = getattr(value, "dtype", type(value).__name__)
-                self._fatal(f"observation['{key}']", f"must be a float32 array, not {kind}")
-                return None, None
-            if value.shape != shape:
-                self._fatal(
-                    f"observation['{key}']",
-                    f"has shape {value.shape}, observation_space says {shape}",
-                )
-                return None, None
-            arrays.append(value)
-        return arrays[0], arrays[1]
-
-    def _facts(self, facts: Any) -> frozenset[str] | None:
-        if not isinstance(facts, (frozenset, set)) or not all(isinstance(f, str) for f in facts):
-            self._fatal('info["facts"]', f"must be a frozenset of fact texts, not {facts!r}")
-            return None
-        new = [f for f in facts if f not in self.kinds]
-        if new:
-            self._learn_kinds(new)
-        for fact in sorted(facts):
-            kind = self.kinds[fact]
-            if kind == "unknown":
-                self.found.add(
-                    'info["facts"]',
-                    f"{fact} is in none of {self.domain.file.name}'s observation_field/2, "
-                    "latent/1, derived/2 or static/1",
-                    fact,
-                )
-            elif kind.startswith("malformed"):
-                self.found.add('info["facts"]', f"{fact!r} {kind}", fact)
-        return frozenset(facts)
-
-    def _learn_kinds(self, facts: list[str]) -> None:
-        try:
-            self.kinds.update(self.domain.fact_kinds(facts, self.slots))
-        except MalformedFactError:  # find the one at fault
-            for fact in facts:
-                try:
-                    self.kinds.update(self.domain.fact_kinds([fact], self.slots))
-                except MalformedFactError as e:
-                    self.kinds[fact] = f"malformed: {e}"
-
-    def _vector(self, vector: NDArray[Any], facts: frozenset[str]) -> None:
-        structured = {f for f in facts if self.kinds[f] == "structured"}
-        key = vector.tobytes()  # the vector of a random walk repeats: decode each once
-        decoded = self.decoded.get(key)
-        if decoded is None:
-            decoded = self.decoded[key] = self.layout.decode(vector)
-        for fact in sorted(decoded - structured):
-            f = _field_decoding(self.layout, vector, fact)
-            self.found.add(
-                f"field {f.index} {f.template}",
-                f'{_entries(f, vector)} decode {fact}, which info["facts"] does not give'
-                + _given_instead(self.layout, fact, structured),
-                "extra",
-            )
-        for fact in sorted(structured - decoded):
-            fields = _fields_of(self.layout, fact)
-            if not fields:
-                continue  # reported above as unknown
-            f = fields[0]
-            self.found.add(
-                f"field {f.index} {f.template}",
-                f'info["facts"] gives {fact}, but {_entries(f, vector)} do not encode it',
-                "missing",
-            )
-
-    def _image(self, image: NDArray[Any], facts: frozenset[str]) -> None:
-        try:
-            image_codes(image, IMAGE_SCALE)
-        except ValueError:
-            bad = image[np.rint(image * IMAGE_SCALE) / IMAGE_SCALE != image]
-            bad = bad if bad.size else image[(image < 0) | (image > 255 / IMAGE_SCALE)]
-            shown = ", ".join(f"{v:g}" for v in np.unique(bad)[:4])
-            self.found.add(
-                "observation['image']",
-                f"holds {shown}: image values must be multiples of 1/{IMAGE_SCALE} in "
-                f"[0, {255 / IMAGE_SCALE:g}], which the replay buffers store exactly",
-            )
-        latent = frozenset(f for f in facts if self.kinds[f] == "latent")
-        for f in self.latent.fields:
-            cells = [c for c in map(f.cell_of, latent) if c is not None]
-            if len(cells) > 1:
-                self.found.add(
-                    f"latent_field {f.template}",
-                    f'info["facts"] gives it {len(cells)} cells; a grounding network reads one',
-                )
-            for row, col in cells:
-                if not (0 <= row < f.scale and 0 <= col < f.scale):
-                    self.found.add(
-                        f"latent_field {f.template}",
-                        f"{f.cell_fact(row, col)} is off its {f.scale}x{f.scale} grid",
-                    )
-        key = image.tobytes()
-        seen = self.images.setdefault(key, (latent, self.found.seed, self.found.step))
-        if seen[0] != latent:
-            was = ", ".join(sorted(seen[0])) or "none"
-            now = ", ".join(sorted(latent)) or "none"
-            self.found.add(
-                "observation['image']",
-                f"is the very image of seed {seen[1]}, step {seen[2]}, but the latent facts "
-                f"differ ({now} here, {was} there): the image must show what latent/1 names",
-            )
-
-    def _mask(self, mask: Any) -> None:
-        if isinstance(mask, np.ndarray):
-            legal = self.masks.get((mask.dtype.str, mask.shape, mask.tobytes()))
-            if legal is not None:  # a mask seen before, and found sound
-                self.legal = legal
-                return
-        self.legal = np.arange(self.actions)  # random actions where the mask is unusable
-        if mask is None:
-            self.found.add('info["action_mask"]', "missing: an int8 array, 1 per legal action")
-            return
-        array = np.asarray(mask)
-        if array.shape != (self.actions,) or array.dtype.kind not in "iub":
-            self.found.add(
-                'info["action_mask"]',
-                f"must be an int8 array of shape ({self.actions},), not {array.dtype} "
-                f"{array.shape}",
-            )
-        elif not np.isin(array, (0, 1)).all():
-            self.found.add('info["action_mask"]', f"holds values other than 0 and 1: {array}")
-        elif not array.any():
-            self.found.add('info["action_mask"]', "allows no action")
-        else:
-            self.legal = np.flatnonzero(array)
-            self.masks[(array.dtype.str, array.shape, array.tobytes())] = self.legal
-
-    def _goal(self, facts: frozenset[str], done: bool) -> None:
-        """A reset state has a plan, and not an empty one; a terminated episode (a success)
-        leaves nothing to plan: an empty plan, or none where the domain's methods do not
-        model the finished state (Craftworld's: the wood became a house)."""
-        known = [f for f in facts if self.kinds[f] in ("structured", "latent", "static")]
-        try:
-            plan = self.domain.plan(known, self.goal, PLAN_SECONDS)
-        except NoPlanError:
-            if not done:
-                self.found.add(f"task {self.goal}", "the planner finds no plan from a reset state")
-            return
-        except PlanTimeoutError:
-            self.found.add(f"task {self.goal}", f"no plan within {PLAN_SECONDS:g} s")
-            return
-        if done and plan:
-            self.found.add(
-                "terminated",
-                f"the episode ended, but {self.goal} is not done by the domain's methods: they "
-                f"still plan {' ; '.join(map(str, plan))} (termination must mean success)",
-            )
-        elif not done and not plan:
-            self.found.add(
-                f"task {self.goal}",
-                "the planner calls it done at a reset state, but the episode goes on",
-            )
-
-
-# --- naming what disagrees -----------------------------------------------------------------
-
-
-def _fields_of(layout: ObservationLayout, fact: str) -> list[Field]:
-    """The fields that could encode ``fact``."""
-    return [
-        f
-        for f in layout.fields
-        if fact in f.entries or f.cell_of(fact) is not None or (f.held and f.held == fact)
-    ]
-
-
-def _entries(f: Field, vector: NDArray[Any]) -> str:
-    """``entries 5-8 (0, 1, 0, 0)``: a field's entries and their values in ``vector``."""
-    first, last = f.offset, f.offset + f.width - 1
-    values = ", ".join(f"{v:g}" for v in vector[first : last + 1])
-    return f"entries {first}-{last} ({values})" if last > first else f"entry {first} ({values})"
-
-
-def _field_decoding(layout: ObservationLayout, vector: NDArray[Any], fact: str) -> Field:
-    """The field whose entries decode ``fact`` in ``vector``."""
-    return next(f for f in layout.fields if fact in f.decode(vector[f.offset : f.offset + f.width]))
-
-
-def _given_instead(layout: ObservationLayout, fact: str, structured: Iterable[str]) -> str:
-    """``; it gives at(p1,r)``: what the facts say for the decoded fact's field, if anything."""
-    fields = _fields_of(layout, fact)
-    rivals = sorted(
-        s for s in structured for f in fields if s in f.entries or f.cell_of(s) is not None
-    )
-    return f"; it gives {', '.join(dict.fromkeys(rivals))}" if rivals else ""
 
 
 __all__ = [

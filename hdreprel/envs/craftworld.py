@@ -1,16 +1,19 @@
 """Craftworld: a 10x10 Minecraft-like world seen through an image (agent, rocks, trees) and an
-object vector."""
+object vector.
+
+The environment's state and dynamics; its constants, argument checks and solvability test are
+:mod:`hdreprel.envs.craftworld_maps`, its pictures :mod:`hdreprel.envs.craftworld_render`.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from hdreprel.envs import draw
 from hdreprel.envs.base import (
     DROP,
     N_ACTIONS,
@@ -19,24 +22,34 @@ from hdreprel.envs.base import (
     GridEnv,
     Observation,
     action_mask,
-    bordered,
     cell_term,
-    check_option_keys,
-    move_table,
     parse_cell,
     reward_constant,
 )
+from hdreprel.envs.craftworld_maps import (
+    AXE,
+    BREAD,
+    EMPTY,
+    HAMMER,
+    HOLDABLE,
+    HOUSE,
+    MOVES,
+    OBJECT_TYPES,
+    ROCK,
+    SIZE,
+    SLOTS_PER_TYPE,
+    TASK_NAMES,
+    TREE,
+    VECTOR_SIZE,
+    WHEAT,
+    WOOD,
+    check_task_possible,
+    parse_counts,
+    parse_layout_options,
+    solvable,
+)
+from hdreprel.envs.craftworld_render import render_ansi, render_rgb
 
-SIZE = 10
-OBJECT_TYPES = ("rock", "hammer", "tree", "axe", "bread", "wood", "house", "wheat")
-"""Object types in vector order."""
-HOLDABLE = frozenset({"axe", "hammer", "wood"})
-SLOTS_PER_TYPE = 3
-"""Instance slots per type in the vector, and the most objects of one type."""
-TASK_NAMES = ("make_bread", "build_house", "break_rock")
-VECTOR_SIZE = len(OBJECT_TYPES) * SLOTS_PER_TYPE * 2
-
-ROCK, HAMMER, TREE, AXE, BREAD, WOOD, HOUSE, WHEAT = range(len(OBJECT_TYPES))
 _HOLDABLE_TYPES = frozenset(OBJECT_TYPES.index(name) for name in HOLDABLE)
 _N_SLOTS = len(OBJECT_TYPES) * SLOTS_PER_TYPE
 # Where an object slot is, besides a flat cell index.
@@ -48,11 +61,9 @@ _NOBODY = -1
 _BLOCKED, _ENTER, _BREAK, _CHOP, _BAKE, _BUILD = range(6)
 # The transition that completes each task (break_rock: a rock removed, ...).
 _SUCCESS_OUTCOME = {"make_bread": _BAKE, "build_house": _BUILD, "break_rock": _BREAK}
-# The tool each task needs and the product each transformation creates.
-_TASK_TOOL = {"make_bread": AXE, "build_house": HAMMER, "break_rock": HAMMER}
+# The product each transformation creates.
 _PRODUCT = {_CHOP: WOOD, _BAKE: BREAD, _BUILD: HOUSE}
 
-_MOVES = move_table(SIZE, SIZE)
 _AT_FACTS = tuple(
     tuple(f"at({name},{cell_term(i // SIZE, i % SIZE)})" for i in range(SIZE * SIZE))
     for name in OBJECT_TYPES
@@ -62,24 +73,6 @@ _AGENT_AT_FACTS = tuple(f"agent_at({cell_term(i // SIZE, i % SIZE)})" for i in r
 # A cell's vector coordinates, ((row + 1) / 10, (col + 1) / 10): 0 is kept for "absent".
 _CELL_CODES = tuple(((i // SIZE + 1) / SIZE, (i % SIZE + 1) / SIZE) for i in range(SIZE * SIZE))
 _RESAMPLE_LIMIT = 10_000
-
-# rgb_array picture: 24 px cells, a status line under the grid.
-_CELL_PX = 24
-_TYPE_COLOURS: tuple[draw.Colour, ...] = (
-    (127, 127, 127),  # rock
-    (214, 39, 40),  # hammer
-    (34, 120, 50),  # tree
-    (31, 119, 180),  # axe
-    (222, 160, 80),  # bread
-    (140, 86, 45),  # wood
-    (148, 103, 189),  # house
-    (230, 200, 40),  # wheat
-)
-_TYPE_CODES = ("RO", "HA", "TR", "AX", "BR", "WO", "HO", "WH")
-_GROUND = (238, 238, 228)
-_GRID_LINE = (205, 205, 195)
-_AGENT = (20, 60, 230)
-_STATUS_PX = 16
 
 
 class CraftworldEnv(GridEnv):
@@ -187,8 +180,8 @@ class CraftworldEnv(GridEnv):
                 f"unknown Craftworld task {task!r}; known tasks: {', '.join(TASK_NAMES)}"
             )
         self.task = task
-        self.object_counts = _parse_counts(objects)
-        _check_task_possible(task, self.object_counts)
+        self.object_counts = parse_counts(objects)
+        check_task_possible(task, self.object_counts)
         self.step_cost = reward_constant("step_cost", step_cost)
         self.blocked_penalty = reward_constant("blocked_penalty", blocked_penalty)
         self.success_reward = reward_constant("success_reward", success_reward)
@@ -219,7 +212,7 @@ class CraftworldEnv(GridEnv):
     ) -> tuple[Observation, dict[str, Any]]:
         """Start an episode: a random solvable map, or the fixed layout given in ``options``."""
         super().reset(seed=seed)
-        agent, placed, holding = self._layout_from_options(options)
+        agent, placed, holding = parse_layout_options(options)
         for _ in range(_RESAMPLE_LIMIT):
             self._set_layout(*self._complete_layout(agent, placed, holding))
             if placed is not None or self._solvable():
@@ -234,7 +227,7 @@ class CraftworldEnv(GridEnv):
         reward = -self.step_cost
         terminated = False
         if 0 <= act < PICK:
-            target = _MOVES[self._agent][act]
+            target = MOVES[self._agent][act]
             outcome = self._move_outcome(target)
             if outcome == _BLOCKED:
                 reward -= self.blocked_penalty
@@ -402,7 +395,7 @@ class CraftworldEnv(GridEnv):
             self._facts = frozenset((*self._object_facts, _AGENT_AT_FACTS[self._agent]))
         bits = 0
         for act in range(PICK):
-            if self._move_outcome(_MOVES[self._agent][act]) != _BLOCKED:
+            if self._move_outcome(MOVES[self._agent][act]) != _BLOCKED:
                 bits |= 1 << act
         if self._can_pick():
             bits |= 1 << PICK
@@ -411,38 +404,6 @@ class CraftworldEnv(GridEnv):
         return {"facts": self._facts, "action_mask": action_mask(bits)}
 
     # -- layouts ----------------------------------------------------------------------------
-
-    def _layout_from_options(
-        self, options: Mapping[str, Any] | None
-    ) -> tuple[int | None, list[tuple[int, int]] | None, int]:
-        """Agent cell, ``(type, cell)`` objects in slot order, and held type (-1: none) that
-        ``options`` fixes (None where free)."""
-        if options is None:
-            return None, None, -1
-        check_option_keys(options, ("agent", "objects", "holding"))
-        holding = -1
-        if "holding" in options:
-            name = options["holding"]
-            if not isinstance(name, str) or name not in HOLDABLE:
-                raise ValueError(
-                    f"options['holding'] {name!r} is not a holdable type "
-                    f"({', '.join(sorted(HOLDABLE))})"
-                )
-            holding = OBJECT_TYPES.index(name)
-        placed = None
-        if "objects" in options:
-            placed = _parse_placed_objects(options["objects"], holding)
-        agent = None
-        if "agent" in options:
-            row, col = parse_cell(options["agent"], "options['agent']", SIZE, SIZE)
-            agent = row * SIZE + col
-            for kind, cell in placed or ():
-                if cell == agent and kind in (ROCK, TREE):
-                    raise ValueError(
-                        f"options['agent'] {(row, col)} is on a {OBJECT_TYPES[kind]}, which "
-                        "the agent can never stand on"
-                    )
-        return agent, placed, holding
 
     def _complete_layout(
         self, agent: int | None, placed: list[tuple[int, int]] | None, holding: int
@@ -484,203 +445,32 @@ class CraftworldEnv(GridEnv):
         self._objects_changed()
 
     def _solvable(self) -> bool:
-        """A sufficient test that the task can be done on the current map.
+        """A sufficient test that the task can be done on the current map (see
+        :func:`hdreprel.envs.craftworld_maps.solvable`)."""
+        return solvable(self.task, self._cell_kinds(), self._count, self._held_kind(), self._agent)
 
-        Phase 1, hands empty: the tool must be reachable without entering a rock or tree.
-        Phase 2, holding the tool: a target must be reachable from the tool without entering a
-        cell the tool would change or be stopped by (other than the target itself).
-        A held object that is not the tool can be dropped where the agent stands (empty).
-        """
-        kinds = [slot // SLOTS_PER_TYPE if slot != _NOBODY else -1 for slot in self._cell_slot]
-        tool = _TASK_TOOL[self.task]
-        obstacles = {ROCK, TREE}
-        if self.task == "break_rock" and self._count[HOUSE] + self._count[WOOD] > SLOTS_PER_TYPE:
-            obstacles.add(WOOD)  # a hammer might meet a wood it may not turn into a house
-        if self.task == "make_bread":
-            targets = {WHEAT}
-        elif self.task == "build_house":
-            targets = {WOOD} | ({TREE} if self._count[WOOD] < SLOTS_PER_TYPE else set())
-        else:
-            targets = {ROCK}
-        held = self._held // SLOTS_PER_TYPE if self._held != _NOBODY else -1
-        if held == tool:
-            starts = [self._agent]
-        else:
-            phase1 = _reachable(self._agent, [kind in (ROCK, TREE) for kind in kinds])
-            starts = [cell for cell in phase1 if kinds[cell] == tool]
-        blocked = [kind in obstacles for kind in kinds]
-        for start in starts:
-            region = _reachable(start, blocked)
-            for cell in region:
-                if kinds[cell] in targets or any(kinds[nxt] in targets for nxt in _MOVES[cell]):
-                    return True
-        return False
+    def _cell_kinds(self) -> list[int]:
+        """Each cell's object type, EMPTY where none lies."""
+        return [slot // SLOTS_PER_TYPE if slot != _NOBODY else EMPTY for slot in self._cell_slot]
+
+    def _held_kind(self) -> int:
+        return self._held // SLOTS_PER_TYPE if self._held != _NOBODY else EMPTY
 
     # -- rendering --------------------------------------------------------------------------
 
     def _render_ansi(self) -> str:
-        rows = []
-        for row in range(SIZE):
-            cells = []
-            for col in range(SIZE):
-                cell = row * SIZE + col
-                slot = self._cell_slot[cell]
-                if slot != _NOBODY:
-                    code = _TYPE_CODES[slot // SLOTS_PER_TYPE].lower()
-                    cells.append(("@" if cell == self._agent else " ") + code)
-                else:
-                    cells.append("  @" if cell == self._agent else "  .")
-            rows.append("".join(cells))
-        row, col = divmod(self._agent, SIZE)
-        held = OBJECT_TYPES[self._held // SLOTS_PER_TYPE] if self._held != _NOBODY else "nothing"
-        legend = ", ".join(
-            f"{code.lower()} {name}" for code, name in zip(_TYPE_CODES, OBJECT_TYPES, strict=True)
-        )
-        lines = [
-            *bordered(rows),
-            f"agent (@) at ({row},{col}) holding {held}; task {self.task}",
-            legend,
-        ]
-        return "\n".join(lines) + "\n"
+        return render_ansi(self._cell_kinds(), self._agent, self._held_kind(), self.task)
 
     def _render_rgb(self) -> NDArray[np.uint8]:
-        grid_px = SIZE * _CELL_PX
-        picture = draw.canvas(grid_px + _STATUS_PX, grid_px, draw.WHITE)
-        for row in range(SIZE):
-            for col in range(SIZE):
-                top, left = row * _CELL_PX, col * _CELL_PX
-                draw.fill_rect(picture, top, left, _CELL_PX, _CELL_PX, _GROUND)
-                draw.frame_rect(picture, top, left, _CELL_PX, _CELL_PX, _GRID_LINE)
-                slot = self._cell_slot[row * SIZE + col]
-                if slot != _NOBODY:
-                    self._draw_object(picture, slot // SLOTS_PER_TYPE, top, left)
-        row, col = divmod(self._agent, SIZE)
-        draw.frame_rect(picture, row * _CELL_PX, col * _CELL_PX, _CELL_PX, _CELL_PX, _AGENT, 3)
-        status_top = grid_px + 3
-        if self._held != _NOBODY:
-            kind = self._held // SLOTS_PER_TYPE
-            draw.draw_text(picture, "HOLDING", status_top, 3, draw.BLACK, 2)
-            badge_left = 3 + draw.text_width("HOLDING ", 2)
-            draw.fill_rect(picture, status_top - 2, badge_left, 14, 18, _TYPE_COLOURS[kind])
-            draw.draw_text_centred(
-                picture,
-                _TYPE_CODES[kind],
-                status_top + 5,
-                badge_left + 9,
-                draw.ink_for(_TYPE_COLOURS[kind]),
-            )
-            draw.draw_text(picture, OBJECT_TYPES[kind], status_top, badge_left + 22, draw.BLACK, 2)
-        else:
-            draw.draw_text(picture, "HANDS EMPTY", status_top, 3, draw.BLACK, 2)
-        return picture
-
-    @staticmethod
-    def _draw_object(picture: draw.Canvas, kind: int, top: int, left: int) -> None:
-        """An object as a filled square in its type colour with its two-letter code;
-        obstacles (rock, tree) fill their cell, carriable things and targets are smaller."""
-        inset = 2 if kind in (ROCK, TREE) else 5
-        colour = _TYPE_COLOURS[kind]
-        size = _CELL_PX - 2 * inset
-        draw.fill_rect(picture, top + inset, left + inset, size, size, colour)
-        draw.draw_text_centred(
-            picture,
-            _TYPE_CODES[kind],
-            top + _CELL_PX // 2,
-            left + _CELL_PX // 2,
-            draw.ink_for(colour),
-        )
+        return render_rgb(self._cell_kinds(), self._agent, self._held_kind())
 
 
-def _reachable(start: int, blocked: list[bool]) -> set[int]:
-    """Cells reachable from ``start`` by moves that never enter a ``blocked`` cell."""
-    seen = {start}
-    frontier = [start]
-    while frontier:
-        cell = frontier.pop()
-        for nxt in _MOVES[cell]:
-            if nxt not in seen and not blocked[nxt]:
-                seen.add(nxt)
-                frontier.append(nxt)
-    return seen
-
-
-def _parse_counts(objects: Mapping[str, int] | None) -> list[int]:
-    """Counts per type in vector order from the ``objects`` argument (left-out types: 1)."""
-    counts = [1] * len(OBJECT_TYPES)
-    if objects is None:
-        return counts
-    if not isinstance(objects, Mapping):
-        raise ValueError(f"objects must be a mapping of type name to count, got {objects!r}")
-    for name, count in objects.items():
-        if name not in OBJECT_TYPES:
-            raise ValueError(
-                f"objects: unknown type {name!r}; known types: {', '.join(OBJECT_TYPES)}"
-            )
-        if (
-            isinstance(count, bool)
-            or not isinstance(count, (int, np.integer))
-            or not 0 <= count <= SLOTS_PER_TYPE
-        ):
-            raise ValueError(
-                f"objects[{name!r}] must be an int from 0 to {SLOTS_PER_TYPE}, got {count!r}"
-            )
-        counts[OBJECT_TYPES.index(name)] = int(count)
-    return counts
-
-
-def _check_task_possible(task: str, counts: list[int]) -> None:
-    """Raise a ValueError when the random maps of ``counts`` could never complete ``task``."""
-    needs: list[tuple[bool, str]]
-    if task == "make_bread":
-        needs = [
-            (counts[AXE] >= 1, "an axe"),
-            (counts[WHEAT] >= 1, "a wheat"),
-            (counts[BREAD] < SLOTS_PER_TYPE, f"fewer than {SLOTS_PER_TYPE} breads"),
-        ]
-    elif task == "build_house":
-        needs = [
-            (counts[HAMMER] >= 1, "a hammer"),
-            (counts[WOOD] + counts[TREE] >= 1, "a wood or a tree"),
-            (counts[HOUSE] < SLOTS_PER_TYPE, f"fewer than {SLOTS_PER_TYPE} houses"),
-        ]
-    else:
-        needs = [(counts[HAMMER] >= 1, "a hammer"), (counts[ROCK] >= 1, "a rock")]
-    for met, what in needs:
-        if not met:
-            given = {name: count for name, count in zip(OBJECT_TYPES, counts, strict=True)}
-            raise ValueError(f"task {task!r} needs {what} on the map; objects are {given}")
-
-
-def _parse_placed_objects(given: object, holding: int) -> list[tuple[int, int]]:
-    """``(type, cell)`` pairs in slot order from ``options["objects"]``, checked."""
-    if not isinstance(given, Mapping):
-        raise ValueError(
-            f"options['objects'] must be a mapping of type name to cells, got {given!r}"
-        )
-    placed: list[tuple[int, int]] = []
-    seen: dict[int, str] = {}
-    for name, cells in given.items():
-        if name not in OBJECT_TYPES:
-            raise ValueError(
-                f"options['objects']: unknown type {name!r}; known types: {', '.join(OBJECT_TYPES)}"
-            )
-        if not isinstance(cells, Sequence) or isinstance(cells, (str, bytes)):
-            raise ValueError(f"options['objects'][{name!r}] must be a list of cells, got {cells!r}")
-        kind = OBJECT_TYPES.index(name)
-        total = len(cells) + (holding == kind)
-        if total > SLOTS_PER_TYPE:
-            raise ValueError(
-                f"options['objects'][{name!r}]: {total} objects of a type (counting a held one), "
-                f"at most {SLOTS_PER_TYPE}"
-            )
-        for index, value in enumerate(cells):
-            row, col = parse_cell(value, f"options['objects'][{name!r}][{index}]", SIZE, SIZE)
-            cell = row * SIZE + col
-            if cell in seen:
-                raise ValueError(
-                    f"options['objects']: {name} and {seen[cell]} are both on {(row, col)}; "
-                    "objects need distinct cells"
-                )
-            seen[cell] = name
-            placed.append((kind, cell))
-    return placed
+__all__ = [
+    "HOLDABLE",
+    "OBJECT_TYPES",
+    "SIZE",
+    "SLOTS_PER_TYPE",
+    "TASK_NAMES",
+    "VECTOR_SIZE",
+    "CraftworldEnv",
+]

@@ -2,12 +2,13 @@
 
 The online network picks the next action, the target network values it; the loss is Huber on
 the taken action's Q-value. One ``DoubleDQN`` owns both networks and their Adam optimizer and
-does one gradient step per ``update``. Training speed is bound by these updates (SPEC §7), so
-the update is written to do as few and as cheap tensor operations as it can while reading top
-to bottom like the algorithm: one online forward pass over ``[s; s']``, the network's
-hand-written backward (``QNetwork.gradients``) instead of autograd, one flat gradient buffer,
-and Adam's fused kernel called directly. ``benchmarks/bench_updates.py`` measures it; tests
-check it against the straightforward autograd update.
+does one gradient step per ``update``. Training speed is bound by these updates
+(docs/benchmarks.md), so the update is written to do as few and as cheap tensor operations as
+it can while reading top to bottom like the algorithm: one online forward pass over
+``[s; s']``, the network's hand-written backward (``QNetwork.gradients``) instead of autograd,
+one flat gradient buffer, and Adam's fused kernel called directly.
+``benchmarks/bench_updates.py`` measures it; tests check it against the straightforward
+autograd update.
 """
 
 from __future__ import annotations
@@ -34,9 +35,9 @@ def configure_torch(threads: int) -> None:
     flushed to zero.
 
     The flush matters: Adam's moment updates on tiny gradients produce subnormal
-    intermediates, which the CPU handles in microcode; measured on a taxi-sized network, one
-    fused Adam step took 1.28 ms with them and 0.15 ms without (the whole update: 270/s ->
-    300/s). Values below 1.2e-38 becoming 0 changes nothing a network can learn.
+    intermediates, which the CPU handles in microcode, many times slower
+    (docs/notes/update-speed.md#subnormal-floats-flushed-to-zero). Values below 1.2e-38
+    becoming 0 changes nothing a network can learn.
     """
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
@@ -80,7 +81,7 @@ def double_dqn_targets(
     The masks make the target the value of the policy that acts: a greedy policy that never
     takes a masked action gains nothing from its Q-value, and a masked action's Q-value that
     generalisation lifts above the others would otherwise lift the value of every state that
-    leads to it (docs/design.md, Greedy actions that change the state).
+    leads to it (docs/design.md#greedy-actions-that-change-the-state).
     """
     if next_masks is not None:
         next_q_online = next_q_online.masked_fill(~next_masks, -torch.inf)
@@ -123,8 +124,8 @@ class DoubleDQN:
         self.target.requires_grad_(False)
         self._online_params: list[Tensor] = list(self.online.parameters())
         # Each network's parameters are views of one flat tensor, so that one operation steps
-        # them all: Adam (measured: 143 -> 98 µs on taxi's network) and the target's step
-        # (49 -> 19 µs).
+        # them all, faster: Adam and the target's step
+        # (docs/notes/update-speed.md#one-fused-adam-call-on-flat-parameters).
         self._online_flat = _flatten_parameters(self._online_params)
         self._target_flat = _flatten_parameters(list(self.target.parameters()))
         # The gradients live in one buffer, which update overwrites (one norm and one scale
@@ -212,9 +213,8 @@ class DoubleDQN:
         products as two passes); the gradient is ``QNetwork.gradients``, the hand-written
         backward of that pass's first half; then gradient-norm clipping, Adam and the target
         network's step. It computes what the straightforward autograd update computes, up to
-        float rounding (tests compare the two). Measured, one thread, against the autograd
-        update it replaced (index-gather im2col, ``Optimizer.step``): taxi 294 -> 380
-        updates/s, Craftworld 149 -> 178.
+        float rounding (tests compare the two), and faster than the autograd update it replaced
+        (docs/notes/update-speed.md#the-hand-written-update-against-autograd).
         """
         config = self.config
         n = len(batch)
@@ -267,8 +267,8 @@ class DoubleDQN:
         """``self.optimizer.step()`` by one direct call of its fused kernel on the flat
         parameters, where the optimizer is fused and has its state, one step count for all
         parameters (else False: the caller steps it, which creates the state). It is the same
-        computation without ``Optimizer.step``'s bookkeeping and per-tensor work: measured in
-        a taxi update, 0.10 ms against 0.25 ms.
+        computation without ``Optimizer.step``'s bookkeeping and per-tensor work, in less than
+        half the time (docs/notes/update-speed.md#one-fused-adam-call-on-flat-parameters).
 
         The state stays the optimizer's, a plain ``torch.optim.Adam`` state, except that the
         parameters' moments are views of two flat tensors, and their step counts views of one

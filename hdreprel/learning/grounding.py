@@ -44,7 +44,7 @@ class GroundingNetwork(nn.Module):
     the same weights at every pixel, so it finds the taxi or the agent wherever it stands on
     whatever map. The Q-networks' CNN (Table I) flattens positions into features; trained to
     classify the cell it learned the maps it had seen rather than the pixel (measured:
-    docs/design.md, "Grounding the latent facts"). A cell field's scale must be the image's height
+    docs/design.md#grounding-the-latent-facts). A cell field's scale must be the image's height
     and width: one pixel per cell. A field's cell is classified over all pixels at once (a
     misfiring pixel then competes with the true one instead of adding to a row's or a
     column's score); "absent" has a learned logit of its own.
@@ -65,7 +65,8 @@ class GroundingNetwork(nn.Module):
         # Each pixel's 3x3 neighbourhood in the image padded by one pixel, flattened: for
         # each pixel (row-major), its entries in F.unfold's order (channel, kernel row,
         # kernel column). One index_select of these is F.unfold's result, made contiguous,
-        # and ~6x faster on these images (measured, 128 taxi images: 37 against 216 µs).
+        # and several times faster on these images
+        # (docs/notes/update-speed.md#the-grounding-networks-neighbourhoods).
         row, col, channel, dy, dx = index_grids(h, w, c, 3, 3)
         neighbourhoods = ((channel * (h + 2) + row + dy) * (w + 2) + col + dx).reshape(-1)
         self.register_buffer("_neighbourhoods", neighbourhoods, persistent=False)
@@ -98,7 +99,7 @@ class LatentGrounder:
     supported. The *latent vector* that options read has, per field, a one-hot row and a
     one-hot column (``2 * scale`` entries, all zero where the fact holds nowhere): a cell as
     an index, not as two scalars, which is what the Q-networks learn from fastest (measured:
-    docs/design.md, "Grounding the latent facts"). ``capacity`` examples are kept in a ring, images
+    docs/design.md#grounding-the-latent-facts). ``capacity`` examples are kept in a ring, images
     as the replay buffers keep them (uint8 codes ``value * image_scale``, exact or refused);
     ``update`` draws ``batch_size`` of them uniformly with the caller's generator.
     """

@@ -153,9 +153,8 @@ class _MatmulConv(nn.Module):
     A layer is a row band where ``width / kernel`` is at most ``_MAX_ROW_BAND_WASTE``; the
     first layer, whose input needs no gradient and whose im2col product has an inner dimension
     of only ``kernel**2`` with one image channel (slow for a matrix product), up to
-    ``_MAX_FIRST_ROW_BAND_WASTE``. Measured, one thread, whole updates: the first layer as a
-    row band, taxi (waste 2) +8% and Craftworld (2.5) +10%; the second layer as a row band,
-    taxi (1.25) even, Craftworld (1.75) -7%.
+    ``_MAX_FIRST_ROW_BAND_WASTE``: the thresholds at which whole updates got faster
+    (docs/notes/update-speed.md#row-bands-in-the-convolutions).
 
     The first layer reads the image, channel-major ``(n, C, H, W)``, so its patch columns are
     in (channel, row, column) order; later layers read the previous output, channels-last
@@ -391,8 +390,8 @@ class QNetwork(nn.Module):
         (the update's ``[s; s']``) costs the backward nothing, and it skips what no parameter
         needs: the image's gradient (the first conv layer's input) and the vector part of the
         features' gradient. It exists for speed: networks this small are bound by per-operation
-        overhead, and autograd's backward of the same forward pass makes a whole taxi update
-        1.5x slower (measured, one thread: 4.8 ms against 3.2 ms).
+        overhead, and autograd's backward of the same forward pass makes a whole update slower
+        (docs/notes/update-speed.md#the-hand-written-update-against-autograd).
         """
         rows = grad_q.shape[0]
         grads = iter(out)
@@ -428,9 +427,8 @@ def _linear(x: Tensor, weight: Tensor, bias: Tensor, *, relu: bool) -> Tensor:
 
     In bfloat16 it is one call of oneDNN's linear with the bias and the ReLU fused in, which
     gives the same values: torch's bfloat16 ``addmm`` first copies the bias into the output
-    and then accumulates onto it. Measured, one thread: 1280x32 @ 32x80 (taxi's first conv
-    layer) 90 -> 55 µs, 256x155 @ 155x256 80 -> 60 µs. In float32 (MKL) the fused call is no
-    faster.
+    and then accumulates onto it; the fused call is faster in bfloat16 and no faster in float32
+    (MKL), so it is used in bfloat16 only (docs/notes/update-speed.md#fused-bias-and-relu).
     """
     if x.dtype == torch.bfloat16 and _FUSED_LINEAR is not None:
         fused: Tensor = _FUSED_LINEAR(x, weight, bias, "relu" if relu else "none", [], "")

@@ -241,7 +241,7 @@ class ReplayBuffer:
             name: None if array is None else array[:size].copy() for name, array in arrays.items()
         }
         if self._next_masks is None:
-            del state["next_masks"]  # as buffers saved themselves before they kept masks
+            del state["next_masks"]  # a buffer without masks saves no mask key
         state.update(
             capacity=self.capacity,
             image_shape=self.image_shape,
@@ -254,7 +254,9 @@ class ReplayBuffer:
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what ``state_dict`` saved; the buffer's shape and codes must match."""
+        """Restore what ``state_dict`` saved; the buffer's shape and codes must match. (A
+        checkpoint's buffer of an older format is brought to this one before it gets here:
+        ``hdreprel.runs.checkpoints``.)"""
         saved_shape = state["image_shape"]
         for name, mine, theirs in (
             ("capacity", self.capacity, state["capacity"]),
@@ -269,9 +271,10 @@ class ReplayBuffer:
             raise ValueError(f"replay state has size {size} and position {position}")
         targets = self._arrays()
         for name in _ARRAYS:
-            target, saved = targets[name], state.get(name)  # no masks before mask_targets
-            if target is None:
+            target = targets[name]
+            if target is None:  # a field this buffer does not keep (masks, images)
                 continue
+            saved = state.get(name)  # None or absent: the buffer that saved it kept none
             if saved is None:
                 raise ValueError(f"replay state lacks field {name}")
             if np.shape(saved) != (size, *target.shape[1:]):
@@ -281,7 +284,7 @@ class ReplayBuffer:
                 )
             target[:size] = saved
         self._size, self._position = size, position
-        self._reward_max = list(state.get("reward_max", [-np.inf, -np.inf]))
+        self._reward_max = list(state["reward_max"])
 
     def return_bound(self) -> float | None:
         """An upper bound on every return the stored transitions can bootstrap towards: the

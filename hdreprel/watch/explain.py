@@ -8,77 +8,60 @@ the action mask and the action chosen, the reward, how the step ended the option
 reason of a replan. The baseline has no plan: its steps hold its Q-values and its grounding
 reading. A trace prints as text (``format_trace``), writes and reads back as JSON lines
 (``Trace.to_json_lines``, ``Trace.from_json_lines``: a header object, one object per step, a
-footer object), and can be drawn as a GIF (``write_gif``) from the ``rgb_array`` render.
+footer object), and can be drawn as a GIF (``episode_frames``, then hdreprel.watch.gif).
 
-The episode is the one ``hdreprel eval`` would run on that seed: the same greedy controllers,
-the same mask rule (the run's ``mask_noops``).
+The episode is the one ``hdreprel eval`` would run on that seed: the agent's greedy policy
+stepped by the same ``GreedyEpisode`` (hdreprel.runs.evaluate), with the same mask rule (the
+run's ``mask_noops``); the agent reads its own input back (``Controller.read_input``).
 """
 
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.agents import GreedyDQN, GreedyHDRePReL, HDRePReLAgent, Step, q_values
+from hdreprel.agents import Agent, Controller, q_values
+from hdreprel.agents.executor import OptionStep
+from hdreprel.agents.readback import InputLiteral, LatentReading
 from hdreprel.config import TrainConfig
 from hdreprel.declarations import Resize, load_declaration
 from hdreprel.envs.base import ACTION_NAMES
 from hdreprel.errors import CheckpointError
-from hdreprel.knowledge import Field, ObservationLayout, Option
 from hdreprel.learning.dqn import masked_argmax
-from hdreprel.runs.build import Agent, make_env
-from hdreprel.runs.evaluate import action_mask
+from hdreprel.runs.build import make_env
+from hdreprel.runs.evaluate import GreedyEpisode
 from hdreprel.runs.folder import RunFolder
 from hdreprel.runs.resume import load_run
+from hdreprel.watch.gif import check_writable, frame_captions, write_gif
+
+__all__ = [  # the GIF's parts live in hdreprel.watch.gif; ``hdreprel explain`` finds them here
+    "InputLiteral",
+    "LatentReading",
+    "Trace",
+    "TraceFooter",
+    "TraceHeader",
+    "TraceStep",
+    "WatchedRun",
+    "check_writable",
+    "episode_frames",
+    "format_footer",
+    "format_header",
+    "format_step",
+    "format_trace",
+    "frame_captions",
+    "open_run",
+    "trace_episode",
+    "write_gif",
+]
 
 # --- the trace -------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class InputLiteral:
-    """One observation field of an option's input, decoded: the literal it says holds
-    (``at(p1,r)``), or the one it says does not (``in_taxi(p1)``, ``at(p1,_)``)."""
-
-    field: int
-    literal: str
-    holds: bool
-    role: bool
-    """a field of the option's argument (the input's role-first part)"""
-    mark: int | None = None
-    """the argument mark of a field selected by an argument-free template (1: X's own)"""
-
-    def __str__(self) -> str:
-        text = self.literal if self.holds else f"{self.literal}=0"
-        return text + ("*" if self.mark else "")
-
-
-@dataclass(frozen=True)
-class LatentReading:
-    """A latent literal: what the agent's input says (the grounding network's reading; None
-    where the image goes to the Q-network's CNN unread) and what the facts say."""
-
-    literal: str
-    read: str | None
-    truth: str
-
-    @property
-    def agrees(self) -> bool:
-        return self.read is None or self.read == self.truth
-
-    def __str__(self) -> str:
-        if self.read is None:
-            return f"{self.literal}: image to the CNN, true {self.truth}"
-        if self.agrees:
-            return f"{self.literal}: read {self.read} = true"
-        return f"{self.literal}: read {self.read} != true {self.truth}  <-- MISREAD"
 
 
 @dataclass(frozen=True)
@@ -262,9 +245,8 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     """Run one greedy episode of ``watched`` from reset seed ``seed`` (at most ``max_steps``
     steps) and trace every decision."""
     env, config = watched.env, watched.config
-    watch = _watch(watched.agent)
-    obs, info = env.reset(seed=seed)
-    watch.controller.reset(obs, info)
+    episode = GreedyEpisode.start(env, watched.agent.greedy(), seed, config.agent.mask_noops)
+    controller = episode.controller
     header = TraceHeader(
         str(watched.run),
         config.run.domain,
@@ -278,228 +260,59 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         ACTION_NAMES,
     )
     steps: list[TraceStep] = []
-    episode_return, end = 0.0, "cut"
+    end = "cut"
     while max_steps is None or len(steps) < max_steps:
-        if watch.controller.gave_up:
+        if controller.gave_up:
             end = "gave_up"
             break
-        facts = frozenset(info["facts"])
-        dqn, image, vector = watch.controller.policy_input(obs)
+        facts = frozenset(episode.info["facts"])
+        dqn, image, vector = controller.policy_input(episode.obs)
         q = q_values(dqn, [image], [vector])
-        mask = action_mask(info, config.agent.mask_noops)
+        mask = episode.mask
         action = int(masked_argmax(q, [mask])[0])
-        decided = watch.before(vector, facts)
+        inputs, latent = controller.read_input(vector, facts)
+        plan, running = tuple(map(str, controller.plan)), controller.running
         render = str(env.render())
-        next_obs, reward, terminated, truncated, next_info = env.step(action)
-        step = Step(obs, action, float(reward), next_obs, next_info, terminated, truncated)
-        ended = watch.after(step)
+        step, outcome = episode.step(action)
         steps.append(
             TraceStep(
                 len(steps),
                 render,
                 tuple(sorted(facts)),
-                decided.plan,
-                decided.running,
-                decided.inputs,
-                decided.latent,
+                plan,
+                running,
+                inputs,
+                latent,
                 tuple(float(x) for x in q[0].tolist()),
                 None if mask is None else tuple(int(m) for m in mask),
                 action,
-                float(reward),
-                ended.option_end,
-                ended.replan,
-                ended.new_plan,
+                step.reward,
+                *_option_end(controller, outcome),
             )
         )
-        obs, info = next_obs, next_info
-        episode_return += float(reward)
-        if terminated or truncated:
-            end = "done" if terminated else "truncated"
+        if step.terminated or step.truncated:
+            end = "done" if step.terminated else "truncated"
             break
     footer = TraceFooter(
         len(steps),
-        episode_return,
+        episode.episode_return,
         end,
-        watch.replans(),
+        controller.replans,
         str(env.render()),
-        tuple(sorted(info["facts"])),
+        tuple(sorted(episode.info["facts"])),
     )
     return Trace(header, tuple(steps), footer)
 
 
-# --- what each agent's trace records besides the action ------------------------------------
-
-
-@dataclass(frozen=True)
-class _Decided:
-    """A step's account before it is taken: the plan and its running option (none for the
-    baseline), the option's input read back, and the grounding network's reading."""
-
-    plan: tuple[str, ...]
-    running: int | None
-    inputs: tuple[InputLiteral, ...]
-    latent: tuple[LatentReading, ...]
-
-
-@dataclass(frozen=True)
-class _Ended:
-    """A step's account after it: how it ended the option, and the replan it caused."""
-
-    option_end: str | None = None
-    replan: str | None = None
-    new_plan: tuple[str, ...] | None = None
-
-
-class _Watch(Protocol):
-    """One agent kind's part of a trace; ``trace_episode`` builds one and asks it each step."""
-
-    @property
-    def controller(self) -> GreedyHDRePReL | GreedyDQN: ...
-
-    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided: ...
-
-    def after(self, step: Step) -> _Ended: ...
-
-    def replans(self) -> int | None: ...
-
-
-@dataclass(frozen=True)
-class _OptionWatch:
-    """HDRePReL: the plan, the running option and its input; after the step, the executor's
-    own account of it (what ``GreedyHDRePReL.observe`` does, keeping the option's end)."""
-
-    agent: HDRePReLAgent
-    controller: GreedyHDRePReL
-
-    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided:
-        executor = self.controller.executor
-        option = executor.current
-        assert option is not None
-        inputs, latent = option_input(self.agent, option, vector, facts)
-        return _Decided(tuple(map(str, executor.plan)), executor.index, inputs, latent)
-
-    def after(self, step: Step) -> _Ended:
-        executor = self.controller.executor
-        replans = executor.replans
-        done = executor.step(step.info["facts"], step.reward, step.terminated, step.truncated)
-        if executor.replans == replans:
-            return _Ended(done.end.value)
-        return _Ended(done.end.value, executor.last_replan, tuple(map(str, executor.plan)))
-
-    def replans(self) -> int | None:
-        return self.controller.executor.replans
-
-
-@dataclass(frozen=True)
-class _BaselineWatch:
-    """The DQN baseline: no plan, only its grounding reading of the whole vector."""
-
-    controller: GreedyDQN
-
-    def before(self, vector: npt.NDArray[np.float32], facts: frozenset[str]) -> _Decided:
-        return _Decided((), None, (), baseline_latent(self.controller, vector, facts))
-
-    def after(self, step: Step) -> _Ended:
-        self.controller.observe(step)
-        return _Ended()
-
-    def replans(self) -> int | None:
-        return None
-
-
-def _watch(agent: Agent) -> _Watch:
-    """The trace part for ``agent``'s kind, with its greedy controller."""
-    controller = agent.greedy()
-    if isinstance(controller, GreedyHDRePReL):
-        assert isinstance(agent, HDRePReLAgent)
-        return _OptionWatch(agent, controller)
-    assert isinstance(controller, GreedyDQN)
-    return _BaselineWatch(controller)
-
-
-def option_input(
-    agent: HDRePReLAgent, option: Option, vector: npt.NDArray[np.float32], facts: Iterable[str]
-) -> tuple[tuple[InputLiteral, ...], tuple[LatentReading, ...]]:
-    """``option``'s input ``vector`` read back: its structured fields as literals (role
-    first, then the fields of argument-free templates with their marks), and its latent
-    literals (the grounding network's reading where it has one) beside the facts' values."""
-    domain, slots = agent.domain, agent.inputs.slots
-    layout = domain.layout(slots)
-    fields = domain.input_fields(option, slots)
-    role = len(fields) - len(domain.argument_marks(option, slots))
-    marks = agent.inputs.marks(option)
-    n_latent = len(agent.inputs.latent_entries(option))
-    latent = latent_readings(
-        domain.latent_layout(),
-        domain.latent_fields(option),
-        vector[:n_latent] if agent.grounder is not None else None,
-        facts,
-    )
-    literals: list[InputLiteral] = []
-    offset = n_latent
-    for k, index in enumerate(fields):
-        f = layout.fields[index]
-        mark = int(marks[k - role]) if k >= role and len(marks) else None
-        literals.extend(field_literals(f, vector[offset : offset + f.width], k < role, mark))
-        offset += f.width
-    if offset + len(marks) != len(vector):
-        raise RuntimeError(f"{option}'s input has {len(vector)} entries; its fields {offset}")
-    return tuple(literals), latent
-
-
-def baseline_latent(
-    controller: GreedyDQN, vector: npt.NDArray[np.float32], facts: Iterable[str]
-) -> tuple[LatentReading, ...]:
-    """The baseline's latent readings (the front of its vector), or none without a grounding
-    network."""
-    grounder = controller.grounder
-    if grounder is None:
-        return ()
-    fields = range(len(grounder.layout.fields))
-    return latent_readings(grounder.layout, fields, vector[: grounder.dim], facts)
-
-
-def field_literals(
-    f: Field, block: npt.NDArray[np.float32], role: bool, mark: int | None
-) -> list[InputLiteral]:
-    """The literals one observation field's entries say hold, or the one they deny."""
-    holding = sorted(f.decode(block))
-    if holding:
-        return [InputLiteral(f.index, lit, True, role, mark) for lit in holding]
-    return [InputLiteral(f.index, f.template, False, role, mark)]
-
-
-def latent_readings(
-    layout: ObservationLayout,
-    fields: Iterable[int],
-    latent: npt.NDArray[np.float32] | None,
-    facts: Iterable[str],
-) -> tuple[LatentReading, ...]:
-    """Each latent field of ``fields``: the cell the latent entries ``latent`` hold (a one-hot
-    row, then a one-hot column, per field, in the order of ``fields``; None: not read) beside
-    the one the facts give."""
-    truth = layout.encode(facts)
-    readings = []
-    offset = 0
-    for index in fields:
-        f = layout.fields[index]
-        true = f.decode(truth[f.offset : f.offset + f.width])
-        read = None
-        if latent is not None:
-            scale = f.scale
-            rows, cols = (
-                latent[offset : offset + scale],
-                latent[offset + scale : offset + 2 * scale],
-            )
-            offset += 2 * scale
-            read = (
-                f.cell_fact(int(rows.argmax()), int(cols.argmax()))
-                if rows.max() > 0.5
-                else "nowhere"
-            )
-        literal = "img:" + f.template
-        readings.append(LatentReading(literal, read, min(true) if true else "nowhere"))
-    return tuple(readings)
+def _option_end(
+    controller: Controller, outcome: OptionStep | None
+) -> tuple[str | None, str | None, tuple[str, ...] | None]:
+    """How a step ended the running option, why the plan was repaired after it, and the
+    repaired plan (all None for an agent that runs no options)."""
+    if outcome is None:
+        return None, None, None
+    new_plan = None if outcome.replan is None else tuple(map(str, controller.plan))
+    return outcome.end.value, outcome.replan, new_plan
 
 
 # --- text --------------------------------------------------------------------------------------
@@ -571,18 +384,7 @@ def format_trace(trace: Trace) -> str:
     return "\n".join(parts) + "\n"
 
 
-# --- the animation ---------------------------------------------------------------------------
-
-
-def check_writable(path: Path) -> None:
-    """Raise a ValueError now, before an episode is run, where ``path`` cannot be written."""
-    if path.is_dir():
-        raise ValueError(f"--gif {path} is a folder, not a file")
-    parent = path.parent
-    if not parent.is_dir():
-        raise ValueError(f"--gif {path}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"--gif {path}: not writable")
+# --- the animation's frames (hdreprel.watch.gif draws them) ------------------------------------
 
 
 def episode_frames(watched: WatchedRun, trace: Trace) -> list[npt.NDArray[np.uint8]]:
@@ -600,52 +402,3 @@ def episode_frames(watched: WatchedRun, trace: Trace) -> list[npt.NDArray[np.uin
         frames.append(np.asarray(env.render(), dtype=np.uint8))
     env.close()
     return frames
-
-
-def frame_captions(trace: Trace) -> list[tuple[str, str]]:
-    """Two caption lines per frame: the reset's, then each step's (running option, action,
-    reward, return so far)."""
-    first = trace.steps[0].plan if trace.steps else ()
-    captions = [("reset", "plan: " + " ; ".join(first) if first else "")]
-    total = 0.0
-    for s in trace.steps:
-        total += s.reward
-        captions.append(
-            (
-                f"step {s.step + 1}  {s.option or ''}".rstrip(),
-                f"{trace.header.actions[s.action]}  r {s.reward:+.1f}  R {total:+.1f}",
-            )
-        )
-    return captions
-
-
-def write_gif(
-    path: Path,
-    frames: Sequence[npt.NDArray[np.uint8]],
-    captions: Sequence[tuple[str, str]],
-    fps: float = 4.0,
-) -> None:
-    """An animated GIF of ``frames``, each with its two caption lines written above it."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    font = ImageFont.load_default()
-    strip = 26
-    images = []
-    for frame, (top, bottom) in zip(frames, captions, strict=True):
-        picture = Image.new("RGB", (frame.shape[1], frame.shape[0] + strip), "white")
-        picture.paste(Image.fromarray(frame), (0, strip))
-        draw = ImageDraw.Draw(picture)
-        draw.text((3, 1), top, fill="black", font=font)
-        draw.text((3, 13), bottom, fill="black", font=font)
-        images.append(picture)
-    try:
-        images[0].save(
-            path,
-            format="GIF",
-            save_all=True,
-            append_images=images[1:],
-            duration=int(1000 / fps),
-            loop=0,
-        )
-    except OSError as e:
-        raise ValueError(f"--gif {path}: {e.strerror or e}") from e

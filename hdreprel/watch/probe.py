@@ -30,11 +30,10 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from hdreprel.agents import HDRePReLAgent, greedy_actions
+from hdreprel.agents import Agent, Controller, greedy_actions
 from hdreprel.envs.base import Cell, GridEnv
 from hdreprel.knowledge import Domain, Option, OptionStatus
-from hdreprel.runs.build import Agent
-from hdreprel.runs.evaluate import action_mask
+from hdreprel.runs.evaluate import GreedyEpisode, action_mask
 
 Facts = frozenset[str]
 
@@ -202,15 +201,13 @@ def probe(
     grounder = agent.grounder
     n_fields = 0 if grounder is None else len(grounder.layout.fields)
     read = np.zeros((n_fields, 2), dtype=np.int64)
-    counts: dict[str, list[int]] = {}
-    if isinstance(agent, HDRePReLAgent):
-        counts = {lifted: [0, 0] for lifted in agent.domain.options}
+    counts = {str(lifted): [0, 0] for lifted in agent.lifted_options}
     for m in range(maps):
-        _, info = env.reset(seed=seed + m)
+        episode = GreedyEpisode.start(env, agent.greedy(), seed + m, mask_noops)
         if grounder is not None:
             read += np.asarray(grounding_accuracy(agent, base), dtype=np.int64).reshape(-1, 2)
-        if isinstance(agent, HDRePReLAgent):
-            for lifted, (pairs, agree) in _walk_plan(agent, env, base, info, mask_noops).items():
+        if agent.domain is not None:
+            for lifted, (pairs, agree) in _walk_plan(agent.domain, episode, base).items():
                 counts[lifted][0] += pairs
                 counts[lifted][1] += agree
         if progress is not None:
@@ -225,47 +222,42 @@ def probe(
     return ProbeResult(maps, seed, grounding, options)
 
 
-def _walk_plan(
-    agent: HDRePReLAgent,
-    env: gymnasium.Env[Any, Any],
-    base: GridEnv,
-    info: dict[str, Any],
-    mask_noops: bool,
-) -> dict[str, tuple[int, int]]:
-    """Walk the plan from ``env``'s reset state with the shortest-path oracle, probing each
-    option where the plan reaches it; per lifted option, (pairs, agreeing pairs)."""
-    executor = agent.new_executor()
-    executor.reset(info["facts"])
+def _walk_plan(domain: Domain, episode: GreedyEpisode, base: GridEnv) -> dict[str, tuple[int, int]]:
+    """Walk the plan of ``episode``'s greedy policy from its reset state with the
+    shortest-path oracle choosing the actions, probing each option where the plan reaches
+    it; per lifted option, (pairs, agreeing pairs)."""
+    controller = episode.controller
     probed: set[Option] = set()
     counts: dict[str, tuple[int, int]] = {}
     graph: OptionGraph | None = None
-    while (option := executor.current) is not None:
-        facts = frozenset(info["facts"])
+    while (running := controller.running) is not None:
+        option = controller.plan[running]
+        facts = frozenset(episode.info["facts"])
         if graph is None or graph.option != option or facts not in graph.facts:
-            graph = option_graph(agent.domain, base, option)
+            graph = option_graph(domain, base, option)
         if option not in probed:
             probed.add(option)
-            pairs, agree = _agreement(agent, graph, mask_noops)
+            pairs, agree = _agreement(controller, graph, episode.mask_noops)
             before = counts.get(option.lifted, (0, 0))
             counts[option.lifted] = (before[0] + pairs, before[1] + agree)
         best = graph.best.get(base.agent_cell)
         if not best:
             break  # beta(o) cannot be reached from here: the oracle cannot go on
-        _, reward, terminated, truncated, info = env.step(min(best))
-        executor.step(info["facts"], float(reward), terminated, truncated)
-        if terminated or truncated:
+        episode.step(min(best))
+        if not episode.running:
             break
     return counts
 
 
-def _agreement(agent: HDRePReLAgent, graph: OptionGraph, mask_noops: bool) -> tuple[int, int]:
-    """(pairs, pairs whose greedy action is in ``graph.best``) of one option on one map."""
+def _agreement(controller: Controller, graph: OptionGraph, mask_noops: bool) -> tuple[int, int]:
+    """(pairs, pairs whose greedy action is in ``graph.best``) of the option ``controller``
+    runs, ``graph.option``, on one map."""
     cells = graph.probed_cells()
     if not cells:
         return 0, 0
-    dqn = agent.learner(graph.option).dqn
-    inputs = [agent.abstract_state(graph.option, graph.observations[c][0]) for c in cells]
+    inputs = [controller.policy_input(graph.observations[c][0]) for c in cells]
     masks = [action_mask(graph.observations[c][1], mask_noops) for c in cells]
-    actions = greedy_actions(dqn, [i for i, _ in inputs], [v for _, v in inputs], masks)
+    dqn = inputs[0][0]  # the running option's network, the same on every cell
+    actions = greedy_actions(dqn, [i for _, i, _ in inputs], [v for _, _, v in inputs], masks)
     agree = sum(int(a) in graph.best[c] for c, a in zip(cells, actions, strict=True))
     return len(cells), agree

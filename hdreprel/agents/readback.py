@@ -1,0 +1,149 @@
+"""An input vector read back: the literals its entries stand for, the opposite of selecting it.
+
+``AbstractionInputs.select`` turns an observation into an option's input; ``option_input``
+turns that input back into what it says: each structured field as the literal it says holds
+(``at(p1,r)``) or the one it says does not (``in_taxi(p1)=0``), with the argument marks of
+the fields of argument-free templates, and each latent literal as the grounding network read
+it beside what the facts say. The baseline's input reads back as its latent front alone
+(``baseline_latent``). ``hdreprel explain`` prints these for every step it traces.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from hdreprel.agents.inputs import AbstractionInputs
+from hdreprel.knowledge import Field, ObservationLayout, Option
+from hdreprel.learning.grounding import LatentGrounder
+
+Vector = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class InputLiteral:
+    """One observation field of an option's input, decoded: the literal it says holds
+    (``at(p1,r)``), or the one it says does not (``in_taxi(p1)``, ``at(p1,_)``)."""
+
+    field: int
+    literal: str
+    holds: bool
+    role: bool
+    """a field of the option's argument (the input's role-first part)"""
+    mark: int | None = None
+    """the argument mark of a field selected by an argument-free template (1: X's own)"""
+
+    def __str__(self) -> str:
+        text = self.literal if self.holds else f"{self.literal}=0"
+        return text + ("*" if self.mark else "")
+
+
+@dataclass(frozen=True)
+class LatentReading:
+    """A latent literal: what the agent's input says (the grounding network's reading; None
+    where the image goes to the Q-network's CNN unread) and what the facts say."""
+
+    literal: str
+    read: str | None
+    truth: str
+
+    @property
+    def agrees(self) -> bool:
+        return self.read is None or self.read == self.truth
+
+    def __str__(self) -> str:
+        if self.read is None:
+            return f"{self.literal}: image to the CNN, true {self.truth}"
+        if self.agrees:
+            return f"{self.literal}: read {self.read} = true"
+        return f"{self.literal}: read {self.read} != true {self.truth}  <-- MISREAD"
+
+
+InputReading = tuple[tuple[InputLiteral, ...], tuple[LatentReading, ...]]
+"""An input read back: its structured literals, and its latent readings."""
+
+
+def option_input(
+    inputs: AbstractionInputs, option: Option, vector: Vector, facts: Iterable[str]
+) -> InputReading:
+    """``option``'s input ``vector`` (selected by ``inputs``) read back: its structured fields
+    as literals (role first, then the fields of argument-free templates with their marks),
+    and its latent literals (the grounding network's reading where it has one) beside the
+    facts' values."""
+    domain, slots = inputs.domain, inputs.slots
+    layout = domain.layout(slots)
+    fields = domain.input_fields(option, slots)
+    role = len(fields) - len(domain.argument_marks(option, slots))
+    marks = inputs.marks(option)
+    n_latent = len(inputs.latent_entries(option))
+    latent = latent_readings(
+        domain.latent_layout(),
+        domain.latent_fields(option),
+        vector[:n_latent] if inputs.grounder is not None else None,
+        facts,
+    )
+    literals: list[InputLiteral] = []
+    offset = n_latent
+    for k, index in enumerate(fields):
+        f = layout.fields[index]
+        mark = int(marks[k - role]) if k >= role and len(marks) else None
+        literals.extend(field_literals(f, vector[offset : offset + f.width], k < role, mark))
+        offset += f.width
+    if offset + len(marks) != len(vector):
+        raise RuntimeError(f"{option}'s input has {len(vector)} entries; its fields {offset}")
+    return tuple(literals), latent
+
+
+def baseline_latent(
+    grounder: LatentGrounder | None, vector: Vector, facts: Iterable[str]
+) -> tuple[LatentReading, ...]:
+    """The baseline's latent readings (the front of its vector), or none without a grounding
+    network."""
+    if grounder is None:
+        return ()
+    fields = range(len(grounder.layout.fields))
+    return latent_readings(grounder.layout, fields, vector[: grounder.dim], facts)
+
+
+def field_literals(f: Field, block: Vector, role: bool, mark: int | None) -> list[InputLiteral]:
+    """The literals one observation field's entries say hold, or the one they deny."""
+    holding = sorted(f.decode(block))
+    if holding:
+        return [InputLiteral(f.index, lit, True, role, mark) for lit in holding]
+    return [InputLiteral(f.index, f.template, False, role, mark)]
+
+
+def latent_readings(
+    layout: ObservationLayout,
+    fields: Iterable[int],
+    latent: Vector | None,
+    facts: Iterable[str],
+) -> tuple[LatentReading, ...]:
+    """Each latent field of ``fields``: the cell the latent entries ``latent`` hold (a one-hot
+    row, then a one-hot column, per field, in the order of ``fields``; None: not read) beside
+    the one the facts give."""
+    truth = layout.encode(facts)
+    readings = []
+    offset = 0
+    for index in fields:
+        f = layout.fields[index]
+        true = f.decode(truth[f.offset : f.offset + f.width])
+        read = None
+        if latent is not None:
+            scale = f.scale
+            rows, cols = (
+                latent[offset : offset + scale],
+                latent[offset + scale : offset + 2 * scale],
+            )
+            offset += 2 * scale
+            read = (
+                f.cell_fact(int(rows.argmax()), int(cols.argmax()))
+                if rows.max() > 0.5
+                else "nowhere"
+            )
+        literal = "img:" + f.template
+        readings.append(LatentReading(literal, read, min(true) if true else "nowhere"))
+    return tuple(readings)
