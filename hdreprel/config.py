@@ -19,16 +19,14 @@ module loads no torch: reading a config (``hdreprel plan``, ``hdreprel report``)
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import decimal
 import json
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import Field, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from hdreprel.config_checks import FlagError, check_ranges, check_type, check_types, table_value
 from hdreprel.declarations import (
     DeclarationError,
     bundled_domains,
@@ -36,6 +34,8 @@ from hdreprel.declarations import (
     is_domain_path,
     load_declaration,
 )
+from hdreprel.errors import ConfigError
+from hdreprel.files import read_text, write_atomic
 from hdreprel.learning.dtypes import UPDATE_DTYPES, native_bfloat16
 
 EVAL_SEED_BASE = 1_000_000
@@ -96,11 +96,11 @@ class RunConfig:
     updates_per_step: float = _f(
         1.0,
         "updates per collected transition in a training phase "
-        "(split among option agents by what each collected)",
+        "(split among the options' learners by what each collected)",
     )
     learning_starts: int = _f(
         1_000,
-        "environment steps before the first training phase; from then on each option agent "
+        "environment steps before the first training phase; from then on each option's learner "
         "trains once its buffer holds a batch (a rare option, Craftworld's pick, would "
         "otherwise wait for its own 1000 transitions)",
     )
@@ -111,10 +111,10 @@ class RunConfig:
     threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
 
     def __post_init__(self) -> None:
-        _check_types(self)
+        check_types(self)
         if is_domain_path(self.domain):  # recorded absolute, to be found from anywhere
             object.__setattr__(self, "domain", domain_key(self.domain))
-        _check_ranges(
+        check_ranges(
             self,
             [
                 (
@@ -188,8 +188,8 @@ class AgentConfig:
     grounding_lr: float = _f(3e-3, "Adam learning rate of the grounding network")
 
     def __post_init__(self) -> None:
-        _check_types(self)
-        _check_ranges(
+        check_types(self)
+        check_ranges(
             self,
             [
                 ("subgoal_reward", self.subgoal_reward >= 0, "non-negative"),
@@ -240,7 +240,7 @@ class DQNConfig:
         0.99, "discount factor (the paper's; Craftworld's preset differs: see docs/history.md)"
     )
     batch_size: int = _f(128, "minibatch size of an update")
-    buffer_size: int = _f(100_000, "replay capacity, per option agent")
+    buffer_size: int = _f(100_000, "replay capacity, per learner")
     hidden: tuple[int, ...] = _f(
         (256, 256),
         f"hidden layer sizes of the Q-network MLP (at most {MAX_LAYERS} layers of 1 to "
@@ -277,10 +277,10 @@ class DQNConfig:
     kernel: int = _fixed(4, "conv kernel size, stride 1 (paper Table I)")
 
     def __post_init__(self) -> None:
-        _check_types(self)
+        check_types(self)
         if self.update_dtype == "auto":  # resolved here, so that config.json says which
             object.__setattr__(self, "update_dtype", "bfloat16" if native_bfloat16() else "float32")
-        _check_ranges(
+        check_ranges(
             self,
             [
                 ("lr", self.lr > 0, "positive"),
@@ -326,14 +326,15 @@ class TrainConfig:
         for section, f in _section_fields():
             value = getattr(getattr(self, section), f.name)
             if f.metadata["flag"] and value is None:  # no flag, no JSON key can say None
-                _check_type(f.name, value, f.default)
+                check_type(f.name, value, f.default)
             elif not f.metadata["flag"] and value != f.default:
-                raise ValueError(
+                raise ConfigError(
+                    f.name,
                     f"config {f.name}={value!r} is out of range: expected {f.default!r} "
-                    "(a run's config.json does not record it)"
+                    "(a run's config.json does not record it)",
                 )
         # A learner alone may have any number of conv layers; a run has the paper's two.
-        _check_ranges(
+        check_ranges(
             self.learner,
             [
                 (
@@ -343,7 +344,7 @@ class TrainConfig:
                 )
             ],
         )
-        _check_ranges(
+        check_ranges(
             self.run,
             [
                 (
@@ -383,6 +384,19 @@ class TrainConfig:
         """The flag fields by name, section by section: what config.json holds."""
         return {f.name: getattr(getattr(self, section), f.name) for section, f in flag_fields()}
 
+    def differences(
+        self, other: TrainConfig, ignore: Iterable[str] = ()
+    ) -> dict[str, tuple[Any, Any]]:
+        """The flag fields, other than those of ``ignore``, in which this config and ``other``
+        differ, each with its two values (this one's first), in config.json's order; empty
+        where they are the same config (``ignore=("steps",)``: the same run, trained on)."""
+        mine, theirs, skipped = self.to_json(), other.to_json(), set(ignore)
+        return {
+            name: (mine[name], theirs[name])
+            for name in mine
+            if name not in skipped and mine[name] != theirs[name]
+        }
+
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> TrainConfig:
         if not isinstance(data, dict):
@@ -397,13 +411,14 @@ class TrainConfig:
         return cls.of(**values)
 
     def save(self, path: Path) -> None:
-        path.write_text(json.dumps(self.to_json(), indent=2) + "\n")
+        """Write config.json at ``path``, whole or not at all."""
+        write_atomic(path, json.dumps(self.to_json(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
         """The config saved at ``path``, checked as a new one is; errors name the file."""
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(read_text(path, "a run config"))
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"cannot read the run config {path}: {e}") from e
         try:
@@ -449,23 +464,6 @@ def _by_section(values: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     return parts
 
 
-def _check_types(section: Any) -> None:
-    """Each field of a section has its default's type (``_check_type``)."""
-    for f in fields(section):
-        value = getattr(section, f.name)
-        if not (value is None and f.metadata["none"]):
-            _check_type(f.name, value, f.default)
-
-
-def _check_ranges(owner: Any, checks: Iterable[tuple[str, bool, str]]) -> None:
-    """Raise for the first ``(field, ok, expected)`` of ``owner`` that is not ok."""
-    for name, ok, expected in checks:
-        if not ok:
-            raise ValueError(
-                f"config {name}={getattr(owner, name)!r} is out of range: expected {expected}"
-            )
-
-
 def _width(units: int) -> bool:
     """Whether a layer of ``units`` (a hidden layer's, a conv layer's channels) can be asked
     for: 1 to MAX_WIDTH."""
@@ -484,40 +482,6 @@ def check_seeds(flag: str, first: int, count: int = 1) -> None:
     )
 
 
-def _check_type(name: str, value: Any, default: Any) -> None:
-    """A field's value must have its default's type (an int does for a float); floats must
-    be finite (``--lr inf`` trained NaN from the first update)."""
-    kind = type(default)
-    if kind is bool:
-        ok = isinstance(value, bool)
-    elif kind is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif kind is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        if ok and not math.isfinite(value):
-            raise ValueError(f"config {name}={value!r} is out of range: expected a finite number")
-    elif kind is tuple:
-        ok = isinstance(value, tuple) and all(
-            isinstance(v, int) and not isinstance(v, bool) for v in value
-        )
-    else:
-        ok = isinstance(value, kind)
-    if not ok:
-        expected = {bool: "true or false", int: "an integer", float: "a number"}.get(
-            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
-        )
-        raise ValueError(f"config {name}={value!r} has the wrong type: expected {expected}")
-
-
-class FlagError(ValueError):
-    """A key of a table of training flags (a grid file's, a domain declaration's) that is no
-    flag, or a value of the wrong type: ``key`` is the key as written."""
-
-    def __init__(self, key: str, message: str) -> None:
-        self.key, self.message = key, message
-        super().__init__(f"{key}: {message}")
-
-
 def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
     """A TOML table of ``hdreprel train`` flags as config changes: each key a field (``-`` for
     ``_`` allowed), each value of the field's type (an int does for a float, a list of ints
@@ -528,33 +492,8 @@ def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
         name = key.replace("-", "_")
         if name not in known:
             raise FlagError(key, "unknown train flag (see hdreprel train --help)")
-        flags[name] = _table_value(key, value, known[name].default)
+        flags[name] = table_value(key, value, known[name].default)
     return flags
-
-
-def _table_value(key: str, value: Any, default: Any) -> Any:
-    kind = type(default)
-    ok: bool
-    if kind is bool:
-        ok = isinstance(value, bool)
-    elif kind is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif kind is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        value = float(value) if ok else value
-    elif kind is tuple:
-        ok = isinstance(value, list) and all(
-            isinstance(v, int) and not isinstance(v, bool) for v in value
-        )
-        value = tuple(value) if ok else value
-    else:
-        ok = isinstance(value, kind)
-    if not ok:
-        expected = {bool: "true or false", int: "an integer", float: "a finite number"}.get(
-            kind, "a list of integers" if kind is tuple else f"a {kind.__name__}"
-        )
-        raise FlagError(key, f"expected {expected}, not {value!r}")
-    return value
 
 
 def domain_presets(domain: str) -> dict[str, Any]:
@@ -572,70 +511,9 @@ def domain_presets(domain: str) -> dict[str, Any]:
         TrainConfig.of(**{"update_dtype": "float32", **flags})
     except FlagError as e:
         raise DeclarationError(declaration.file, f"train.{e.key}", e.message) from e
-    except ValueError as e:  # "config gamma=2 is out of range: ..."
-        name = str(e).split()[1].split("=")[0]
-        raise DeclarationError(declaration.file, f"train.{name}", str(e)) from e
+    except ConfigError as e:
+        raise DeclarationError(declaration.file, f"train.{e.field}", str(e)) from e
     return flags
-
-
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per flag field, with its help text and default (and the domain presets
-    that change it), in one argument group per section of TrainConfig."""
-    presets_of = {name: domain_presets(name) for name in bundled_domains()}
-    groups = {
-        section: parser.add_argument_group(
-            f"{section} settings ({kind.__name__})", (kind.__doc__ or "").split("\n\n")[0]
-        )
-        for section, kind in SECTIONS
-    }
-    for section, f in flag_fields():
-        flag = "--" + f.name.replace("_", "-")
-        kind: Any = type(f.default)
-        presets = "".join(
-            f"; {domain}: {preset[f.name]}"
-            for domain, preset in presets_of.items()
-            if f.name in preset
-        )
-        kwargs: dict[str, Any] = {
-            "help": f"{f.metadata['help']} (default {f.default}{presets})",
-            "default": None,
-            "dest": f.name,
-        }
-        if kind is tuple:
-            kwargs.update(type=integer, nargs="+")
-        elif kind is bool:
-            kwargs.update(action=argparse.BooleanOptionalAction)
-        else:
-            kwargs.update(type=integer if kind is int else kind)
-        groups[section].add_argument(flag, **kwargs)
-
-
-def integer(text: str) -> int:
-    """An integer flag's value, also as the docs write large ones: ``100_000``, ``4e5``; a
-    ValueError (argparse: "invalid integer value") for one with a fraction."""
-    try:
-        return int(text)
-    except ValueError:
-        try:
-            value = decimal.Decimal(text.replace("_", ""))
-        except decimal.InvalidOperation:
-            raise ValueError(text) from None
-        # no more digits than int() takes (sys.get_int_max_str_digits), no fraction
-        if not value.is_finite() or value.adjusted() >= 4300 or value != int(value):
-            raise ValueError(text) from None
-        return int(value)
-
-
-def config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
-    """The config of ``base`` (or, for a new run, the defaults and the domain's preset) with
-    every flag the user gave applied."""
-    changes = {
-        name: getattr(args, name) for name in flag_names() if getattr(args, name, None) is not None
-    }
-    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
-    if base is None:
-        return TrainConfig.for_domain(changes.pop("domain", RunConfig.domain), **changes)
-    return base.replace(**changes)
 
 
 def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[str]) -> TrainConfig:
@@ -645,23 +523,9 @@ def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[st
 
     Restarting at ε = 1 on fresh buffers made a transferred taxi agent that succeeds
     zero-shot fall to 0.05 within 5K steps: the curve then measured the restart, not the
-    transfer (docs/design.md, Transfer).
+    transfer (docs/design.md#transfer-t-exploration-goes-on-from-the-sources-end).
     """
     if "epsilon_start" in given:
         return config
     start = source.agent.epsilon(source.run.steps)
     return config.replace(epsilon_start=start, epsilon_end=min(config.agent.epsilon_end, start))
-
-
-def config_arguments(config: TrainConfig) -> list[str]:
-    """The ``hdreprel train`` flags that give ``config`` exactly (every field spelled out)."""
-    argv: list[str] = []
-    for name, value in config.to_json().items():
-        flag = "--" + name.replace("_", "-")
-        if isinstance(value, bool):
-            argv.append(flag if value else "--no-" + flag[2:])
-        elif isinstance(value, tuple):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, repr(value) if isinstance(value, float) else str(value)]
-    return argv

@@ -31,7 +31,6 @@ the file and the key.
 from __future__ import annotations
 
 import re
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,11 +39,7 @@ from typing import Any
 
 from hdreprel.errors import FileKeyError
 from hdreprel.paths import domains_dir
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from hdreprel.tomlcheck import TomlFile, is_int
 
 DECLARATION_KEYS = ("env", "tasks", "train")
 ENV_KEYS = ("entry_point", "id", "max_episode_steps", "size", "python_path")
@@ -227,25 +222,14 @@ def load_declaration(domain: str | Path) -> Declaration:
     file and the key) for a missing or broken declaration.
     """
     knowledge = domain_file(domain)
-    file = knowledge.with_suffix(".toml")
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DeclarationError(
-            file,
+    toml = TomlFile(knowledge.with_suffix(".toml"), DeclarationError)
+    if not toml.path.exists():
+        toml.fail(
             "",
             f"no environment declaration beside the domain file {knowledge} (copy one from "
             f"{domains_dir()}, e.g. taxi.toml, and edit it)",
-        ) from None
-    except OSError as e:
-        raise DeclarationError(file, "", f"cannot read it: {e.strerror or e}") from e
-    except UnicodeDecodeError as e:
-        raise DeclarationError(
-            file, "", f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})"
-        ) from e
-    except tomllib.TOMLDecodeError as e:
-        raise DeclarationError(file, "", f"not valid TOML: {e}") from e
-    return _declaration(file, domain_key(domain), knowledge, data)
+        )
+    return _declaration(toml, domain_key(domain), knowledge, toml.read("it"))
 
 
 def bundled_presets() -> tuple[TaskPreset, ...]:
@@ -255,89 +239,91 @@ def bundled_presets() -> tuple[TaskPreset, ...]:
     )
 
 
-def _declaration(file: Path, domain: str, knowledge: Path, data: dict[str, Any]) -> Declaration:
-    _known_keys(file, "", data, DECLARATION_KEYS)
-    env = _table(file, "env", data.get("env"))
-    _known_keys(file, "env", env, ENV_KEYS)
-    if "entry_point" not in env:
-        raise DeclarationError(
-            file, "env.entry_point", "missing: the environment as module:callable"
-        )
+def _declaration(toml: TomlFile, domain: str, knowledge: Path, data: dict[str, Any]) -> Declaration:
+    toml.keys("", data, DECLARATION_KEYS)
+    env = toml.table("env", data.get("env"))
+    toml.keys("env", env, ENV_KEYS, {"entry_point": "the environment as module:callable"})
     entry_point = env["entry_point"]
-    if not isinstance(entry_point, str) or not _ENTRY_POINT.fullmatch(entry_point):
-        raise DeclarationError(
-            file,
-            "env.entry_point",
-            f"expected module:callable (hdreprel.envs.taxi:HybridTaxiEnv), not {entry_point!r}",
-        )
+    toml.expect(
+        "env.entry_point",
+        entry_point,
+        isinstance(entry_point, str) and _ENTRY_POINT.fullmatch(entry_point) is not None,
+        "module:callable (hdreprel.envs.taxi:HybridTaxiEnv)",
+    )
     env_id = env.get("id", _derived_id(entry_point))
-    if not isinstance(env_id, str) or not _ENV_ID.fullmatch(env_id):
-        raise DeclarationError(
-            file, "env.id", f"expected a gymnasium id (namespace/Name-v0), not {env_id!r}"
-        )
+    toml.expect(
+        "env.id",
+        env_id,
+        isinstance(env_id, str) and _ENV_ID.fullmatch(env_id) is not None,
+        "a gymnasium id (namespace/Name-v0)",
+    )
     env_limit = env.get("max_episode_steps")
     if env_limit is not None:
-        _check_count(file, "env.max_episode_steps", env_limit)
+        toml.count("env.max_episode_steps", env_limit)
     size = env.get("size")
-    if size is not None and (not isinstance(size, str) or not _IDENTIFIER.fullmatch(size)):
-        raise DeclarationError(
-            file, "env.size", f"expected a constructor argument's name, not {size!r}"
-        )
-    python_path = _python_path(file, env.get("python_path", []))
-    tasks_table = _table(file, "tasks", data.get("tasks"))
+    toml.expect(
+        "env.size",
+        size,
+        size is None or (isinstance(size, str) and _IDENTIFIER.fullmatch(size) is not None),
+        "a constructor argument's name",
+    )
+    python_path = _python_path(toml, env.get("python_path", []))
+    tasks_table = toml.table("tasks", data.get("tasks"))
     if not tasks_table:
-        raise DeclarationError(file, "tasks", "the domain declares no task")
+        toml.fail("tasks", "the domain declares no task")
     tasks = {
-        name: _task(file, domain, name, spec, env_id, env_limit)
+        name: _task(toml, domain, name, spec, env_id, env_limit)
         for name, spec in tasks_table.items()
     }
     if size is not None:
         for name, preset in tasks.items():
-            _check_size(file, f"tasks.{name}.kwargs.{size}", preset.kwargs.get(size))
-    train = _table(file, "train", data.get("train", {}))
+            _check_size(toml, f"tasks.{name}.kwargs.{size}", preset.kwargs.get(size))
+    train = toml.table("train", data.get("train", {}))
     return Declaration(
-        file, domain, knowledge, entry_point, env_id, env_limit, size, python_path,
+        toml.path, domain, knowledge, entry_point, env_id, env_limit, size, python_path,
         MappingProxyType(tasks), MappingProxyType(dict(train)),
     )  # fmt: skip
 
 
 def _task(
-    file: Path, domain: str, name: str, spec: Any, env_id: str, env_limit: int | None
+    toml: TomlFile, domain: str, name: str, spec: Any, env_id: str, env_limit: int | None
 ) -> TaskPreset:
     where = f"tasks.{name}"
-    spec = _table(file, where, spec)
-    _known_keys(file, where, spec, TASK_KEYS)
-    goal = spec.get("goal")
-    if goal is None:
-        raise DeclarationError(file, f"{where}.goal", "missing: the domain file's task/2 to plan")
-    if not isinstance(goal, str) or not _IDENTIFIER.fullmatch(goal):
-        raise DeclarationError(file, f"{where}.goal", f"expected a task's name, not {goal!r}")
+    spec = toml.table(where, spec)
+    toml.keys(where, spec, TASK_KEYS, {"goal": "the domain file's task/2 to plan"})
+    goal = spec["goal"]
+    toml.expect(
+        f"{where}.goal",
+        goal,
+        isinstance(goal, str) and _IDENTIFIER.fullmatch(goal) is not None,
+        "a task's name",
+    )
     limit = spec.get("max_episode_steps", env_limit)
     if limit is None:
-        raise DeclarationError(
-            file, f"{where}.max_episode_steps", "missing, and env.max_episode_steps gives none"
-        )
-    _check_count(file, f"{where}.max_episode_steps", limit)
-    kwargs = _table(file, f"{where}.kwargs", spec.get("kwargs", {}))
+        toml.fail(f"{where}.max_episode_steps", "missing, and env.max_episode_steps gives none")
+    toml.count(f"{where}.max_episode_steps", limit)
+    kwargs = toml.table(f"{where}.kwargs", spec.get("kwargs", {}))
     for key in kwargs:
         if not _IDENTIFIER.fullmatch(key):
-            raise DeclarationError(
-                file, f"{where}.kwargs.{key}", "not a constructor argument's name"
-            )
+            toml.fail(f"{where}.kwargs.{key}", "not a constructor argument's name")
     return TaskPreset(domain, name, env_id, MappingProxyType(dict(kwargs)), int(limit), goal)
 
 
-def _python_path(file: Path, value: Any) -> tuple[Path, ...]:
+def _python_path(toml: TomlFile, value: Any) -> tuple[Path, ...]:
     """``env.python_path``: a folder or a list of folders, relative to the declaration."""
     key = "env.python_path"
     folders = [value] if isinstance(value, str) else value
-    if not isinstance(folders, list) or not all(isinstance(f, str) for f in folders):
-        raise DeclarationError(file, key, f"expected a folder or a list of folders, not {value!r}")
+    toml.expect(
+        key,
+        value,
+        isinstance(folders, list) and all(isinstance(f, str) for f in folders),
+        "a folder or a list of folders",
+    )
     paths = []
     for folder in folders:
-        path = (file.parent / folder).resolve()
+        path = (toml.path.parent / folder).resolve()
         if not path.is_dir():
-            raise DeclarationError(file, key, f"{folder!r} is no folder (looked for {path})")
+            toml.fail(key, f"{folder!r} is no folder (looked for {path})")
         paths.append(path)
     return tuple(paths)
 
@@ -349,27 +335,7 @@ def _derived_id(entry_point: str) -> str:
     return f"{module.split('.')[0]}/{name.removesuffix('Env') or name}-v0"
 
 
-def _check_size(file: Path, key: str, value: Any) -> None:
+def _check_size(toml: TomlFile, key: str, value: Any) -> None:
     """A task's number of objects of the size parameter (None: the constructor's default)."""
-    if isinstance(value, int) and not isinstance(value, bool) and not 1 <= value <= MAX_OBJECTS:
-        raise DeclarationError(file, key, f"expected 1 to {MAX_OBJECTS:,} objects, not {value}")
-
-
-def _check_count(file: Path, key: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise DeclarationError(file, key, f"expected a step count >= 1, not {value!r}")
-
-
-def _known_keys(file: Path, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
-    for key in table:
-        if key not in known:
-            full = f"{where}.{key}" if where else key
-            raise DeclarationError(file, full, f"unknown key; expected one of {', '.join(known)}")
-
-
-def _table(file: Path, key: str, value: Any) -> dict[str, Any]:
-    if value is None:
-        raise DeclarationError(file, key, "missing")
-    if not isinstance(value, dict):
-        raise DeclarationError(file, key, f"expected a table, not {value!r}")
-    return value
+    if is_int(value) and not 1 <= value <= MAX_OBJECTS:
+        toml.fail(key, f"expected 1 to {MAX_OBJECTS:,} objects, not {value}")

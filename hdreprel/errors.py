@@ -14,6 +14,15 @@ class FileKeyError(ValueError):
         super().__init__(f"{file}: {key}: {message}" if key else f"{file}: {message}")
 
 
+class ConfigError(ValueError):
+    """A config field's value out of range or of the wrong type: ``field`` names the field
+    (``lr``), so a caller can say where the value was written without reading the message."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        super().__init__(message)
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint or run folder that cannot be used."""
 

@@ -11,9 +11,9 @@ import sys
 import time
 from pathlib import Path
 
-from hdreprel.config import config_arguments
 from hdreprel.grids.experiment import Outcome, RunSpec, execute, final_networks
 from hdreprel.grids.grid import load_grid
+from hdreprel.train_flags import config_arguments
 
 GRID = """
 [grid]

@@ -18,9 +18,9 @@ from hdreprel.config import (
     DQNConfig,
     RunConfig,
     TrainConfig,
-    add_config_arguments,
     flag_names,
 )
+from hdreprel.train_flags import add_config_arguments
 
 CONFIG_JSON_KEYS = [
     "domain", "task", "agent", "steps", "seed", "lr", "gamma", "batch_size", "buffer_size",
@@ -151,3 +151,21 @@ def test_reading_a_config_loads_no_torch() -> None:
         "assert 'torch' not in sys.modules, 'torch loaded'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_config_error_carries_its_field() -> None:
+    from hdreprel.errors import ConfigError
+
+    for changes, field in (({"lr": -1.0}, "lr"), ({"seed": 1.5}, "seed"), ({"gamma": 2}, "gamma")):
+        with pytest.raises(ConfigError) as caught:
+            TrainConfig.of(**changes)
+        assert caught.value.field == field and str(caught.value).startswith(f"config {field}=")
+
+
+def test_differences_name_each_field_with_both_values() -> None:
+    a = TrainConfig.of(update_dtype="float32")
+    b = a.replace(lr=3e-4, steps=500)
+    assert a.differences(a) == {}
+    assert a.differences(b) == {"steps": (100_000, 500), "lr": (1e-3, 3e-4)}
+    assert a.differences(b, ignore=("steps",)) == {"lr": (1e-3, 3e-4)}
+    assert not a.differences(a.replace(steps=7), ignore=("steps",))

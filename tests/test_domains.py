@@ -13,7 +13,7 @@ import pytest
 
 from hdreprel import declarations
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, main
-from hdreprel.config import TrainConfig, add_config_arguments, config_from_arguments
+from hdreprel.config import TrainConfig
 from hdreprel.declarations import (
     DeclarationError,
     Resize,
@@ -23,6 +23,7 @@ from hdreprel.declarations import (
 )
 from hdreprel.grids.grid import load_grid
 from hdreprel.paths import domains_dir
+from hdreprel.train_flags import add_config_arguments, config_from_arguments
 
 ROOT = Path(__file__).resolve().parents[1]
 BEFORE = json.loads(
@@ -32,10 +33,10 @@ BEFORE = json.loads(
 declarations (written by the code of commit 6c70963, update dtype given)."""
 SINCE = {
     "taxi": {"mask_targets": False},
-    "craftworld": {"mask_targets": True, "buffer_size": 400_000},
+    "craftworld": {"mask_targets": True, "buffer_size": 400_000, "lr": 3e-4},
 }
 """What changed in them since, by domain: a field that came later, and Craftworld's preset
-after make_bread's decline (docs/experiments.md)."""
+after make_bread's decline and its learning rate study (docs/notes/)."""
 
 
 def parsed(*argv: str) -> TrainConfig:
@@ -112,6 +113,7 @@ def test_presets_come_from_the_declaration_and_flags_override_them() -> None:
         "gamma": 0.95,
         "buffer_size": 400_000,
         "mask_targets": True,
+        "lr": 3e-4,
     }
     assert parsed("--domain", "craftworld").learner.gamma == 0.95
     assert parsed("--domain", "craftworld", "--gamma", "0.9").learner.gamma == 0.9

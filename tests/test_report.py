@@ -10,7 +10,9 @@ import pytest
 
 from hdreprel.cli import main
 from hdreprel.grids.grid import load_grid
-from hdreprel.grids.report import improvement, interval, read_results, results_markdown
+from hdreprel.grids.report import results_markdown
+from hdreprel.grids.results import read_results
+from hdreprel.grids.statistics import improvement, interval
 
 GRID = """
 [grid]
@@ -97,16 +99,18 @@ def text(grid_folder: Path) -> str:
 def test_the_table_holds_each_task_and_agent(text: str) -> None:
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in text.splitlines()
             if line.startswith("| t")}  # fmt: skip
-    final = interval([1.0, 1.0, 0.9])
-    area = interval([0.75, 0.4875, 0.1125])
-    first = interval([1000, 1500, 2000])  # the seed that never gets there, at its budget
-    assert final[0] == pytest.approx(0.9667, abs=1e-4) and area[0] == pytest.approx(0.45)
-    assert first[1] <= 1500 <= first[2]
+    # Expected by hand. Three seeds: a stratified bootstrap resample draws each seed three
+    # times with probability 1/27 = 3.7%, more than 2.5%, so the 95% percentile interval of the
+    # mean runs from the smallest value to the largest; the point is the plain mean.
+    final = (0.9667, 0.9, 1.0)  # [1.0, 1.0, 0.9]
+    area = (0.45, 0.1125, 0.75)  # [0.75, 0.4875, 0.1125]
+    first = (1500, 1000, 2000)  # [1000, 1500, 2000]: the seed that never gets there, at its budget
+    for values, expected in (([1.0, 1.0, 0.9], final), ([0.75, 0.4875, 0.1125], area),
+                             ([1000, 1500, 2000], first)):  # fmt: skip
+        assert interval(values) == pytest.approx(expected, abs=1e-4)
     ours = rows[("t1", "HDRePReL")]
     assert "| 3 | 1K, 1.5K, never |" in ours
-    assert f"≥ 1.5K [{round(first[1] / 500) / 2:g}K, {round(first[2] / 500) / 2:g}K]" in ours
-    assert f"| {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}] |" in ours
-    assert f"| {area[0]:.2f} [{area[1]:.2f}, {area[2]:.2f}] |" in ours
+    assert "| ≥ 1.5K [1K, 2K] | 0.97 [0.90, 1.00] | 0.45 [0.11, 0.75] |" in ours
     assert "| t1 | DQN | 2 | never, never | ≥ 2K | 0.00 | 0.00 |" in text  # seed 2 left out
     assert "| t2 | DQN | 0 | - |" in text
     # HDRePReL's areas all beat the baseline's: P(improvement) = 1 in every resample

@@ -38,20 +38,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config import AGENTS, FlagError, TrainConfig, table_flags, transfer_config
+from hdreprel.config import AGENTS, TrainConfig, table_flags, transfer_config
+from hdreprel.config_checks import FlagError
 from hdreprel.declarations import Declaration, Resize, is_domain_path, load_declaration
-from hdreprel.errors import FileKeyError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from hdreprel.errors import ConfigError, FileKeyError
+from hdreprel.files import write_atomic
+from hdreprel.tomlcheck import TomlFile, is_int
 
 GRID_KEYS = ("grid", "train", "tasks")
 TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")
@@ -181,70 +178,61 @@ class Grid:
         }
 
     def save(self, path: Path) -> None:
+        """Write grid.json at ``path`` (its folder made), whole or not at all."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_json(), indent=2) + "\n")
-        tmp.replace(path)
+        write_atomic(path, json.dumps(self.to_json(), indent=2) + "\n")
 
 
 def load_grid(path: Path) -> Grid:
     """Read and check the grid file at ``path``; a GridError names what is wrong."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise GridError(path, "", f"cannot read the grid file: {e.strerror or e}") from e
-    except UnicodeDecodeError as e:
-        raise GridError(path, "", f"not UTF-8 text (byte {e.start}: {e.reason})") from e
-    except tomllib.TOMLDecodeError as e:
-        raise GridError(path, "", f"not valid TOML: {e}") from e
-    _known_keys(path, "", data, GRID_KEYS)
-    header = _table(path, "grid", data.get("grid", {}))
-    _known_keys(path, "grid", header, ("agents", "seeds", "name"))
-    agents = _string_list(path, "grid.agents", header.get("agents", list(AGENTS)))
+    toml = TomlFile(path, GridError)
+    data = toml.read("the grid file")
+    toml.keys("", data, GRID_KEYS)
+    header = toml.table("grid", data.get("grid", {}))
+    toml.keys("grid", header, ("agents", "seeds", "name"))
+    agents = _string_list(toml, "grid.agents", header.get("agents", list(AGENTS)))
     for i, agent in enumerate(agents):
         if agent not in AGENTS:
-            raise GridError(
-                path, f"grid.agents[{i}]", f"unknown agent {agent!r}; known: {', '.join(AGENTS)}"
-            )
+            toml.fail(f"grid.agents[{i}]", f"unknown agent {agent!r}; known: {', '.join(AGENTS)}")
     seeds = header.get("seeds", [0])
-    if not isinstance(seeds, list) or not all(_is_int(s) and s >= 0 for s in seeds):
-        raise GridError(path, "grid.seeds", f"expected a list of seeds >= 0, not {seeds!r}")
+    toml.expect(
+        "grid.seeds",
+        seeds,
+        isinstance(seeds, list) and all(is_int(s) and s >= 0 for s in seeds),
+        "a list of seeds >= 0",
+    )
     for key, values in (("grid.agents", agents), ("grid.seeds", seeds)):
         if len(set(values)) != len(values):
-            raise GridError(
-                path, key, f"names a value twice, so two runs would share a name: {values}"
-            )
+            toml.fail(key, f"names a value twice, so two runs would share a name: {values}")
     name = header.get("name", path.stem)
-    _folder_name(path, "grid.name" if "name" in header else "", name, "the grid")
-    common = _train_flags(path, "train", data.get("train", {}))
+    _folder_name(toml, "grid.name" if "name" in header else "", name, "the grid")
+    common = _train_flags(toml, "train", data.get("train", {}))
     try:  # a flag of the whole grid out of range is named where it is written
         TrainConfig.of(**common)
-    except ValueError as e:
-        raise GridError(path, f"train.{_field_of(e)}", str(e)) from e
-    tasks_table = _table(path, "tasks", data.get("tasks", {}))
+    except ConfigError as e:
+        toml.fail(f"train.{e.field}", str(e))
+    tasks_table = toml.table("tasks", data.get("tasks", {}))
     if not tasks_table:
-        raise GridError(path, "tasks", "the grid has no tasks")
+        toml.fail("tasks", "the grid has no tasks")
     for task_name in tasks_table:
-        _folder_name(path, f"tasks.{task_name}", task_name, "a task")
-    tasks = [_task(path, name_, spec, common) for name_, spec in tasks_table.items()]
+        _folder_name(toml, f"tasks.{task_name}", task_name, "a task")
+    tasks = [_task(toml, name_, spec, common) for name_, spec in tasks_table.items()]
     by_name = {t.name: t for t in tasks}
     for t in tasks:
         if t.source is None:
             continue
         key = f"tasks.{t.name}.from"
         if t.source not in by_name:
-            raise GridError(path, key, f"{t.source!r} is not a task of this grid")
+            toml.fail(key, f"{t.source!r} is not a task of this grid")
         if by_name[t.source].domain != t.domain:
-            raise GridError(
-                path, key, f"a {by_name[t.source].domain} task cannot start a {t.domain} task"
-            )
-    ordered = _sources_first(path, tasks, by_name)
+            toml.fail(key, f"a {by_name[t.source].domain} task cannot start a {t.domain} task")
+    ordered = _sources_first(toml, tasks, by_name)
     runs: list[GridRun] = []
     configs: dict[str, TrainConfig] = {}
     for t in ordered:
         for agent in agents:
             for seed in seeds:
-                config = _config(path, t, agent, int(seed))
+                config = _config(toml, t, agent, int(seed))
                 run = GridRun(t, agent, int(seed), config, episode=seed == seeds[0])
                 if run.source is not None:
                     run = dataclasses.replace(
@@ -255,110 +243,95 @@ def load_grid(path: Path) -> Grid:
     return Grid(path, name, tuple(ordered), tuple(runs))
 
 
-def _task(path: Path, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
+def _task(toml: TomlFile, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
     where = f"tasks.{name}"
-    spec = _table(path, where, spec)
-    _known_keys(path, where, spec, TASK_KEYS)
-    for key in ("domain", "task", "steps"):
-        if key not in spec:
-            raise GridError(path, f"{where}.{key}", "missing")
+    spec = toml.table(where, spec)
+    toml.keys(where, spec, TASK_KEYS, {"domain": "", "task": "", "steps": ""})
     domain, task = spec["domain"], spec["task"]
-    if not isinstance(domain, str):
-        raise GridError(path, f"{where}.domain", f"expected a string, not {domain!r}")
-    if not isinstance(task, str | int) or isinstance(task, bool):
-        raise GridError(path, f"{where}.task", f"expected a string, not {task!r}")
+    toml.expect(f"{where}.domain", domain, isinstance(domain, str), "a string")
+    toml.expect(f"{where}.task", task, isinstance(task, str) or is_int(task), "a string")
     if is_domain_path(domain):  # a domain file beside the grid file is found from anywhere
-        domain = str((path.parent / Path(domain).expanduser()).resolve())
+        domain = str((toml.path.parent / Path(domain).expanduser()).resolve())
     try:
         declaration = load_declaration(domain)
     except (ValueError, FileNotFoundError) as e:
-        raise GridError(path, f"{where}.domain", str(e)) from e
+        toml.fail(f"{where}.domain", str(e))
     try:
         preset = declaration.task(task)
     except ValueError as e:
-        raise GridError(path, f"{where}.task", str(e)) from e
-    steps = spec["steps"]
-    if not _is_int(steps) or steps < 1:
-        raise GridError(path, f"{where}.steps", f"expected a step count >= 1, not {steps!r}")
+        toml.fail(f"{where}.task", str(e))
+    steps = toml.count(f"{where}.steps", spec["steps"])
     source = spec.get("from")
-    if source is not None and not isinstance(source, str):
-        raise GridError(path, f"{where}.from", f"expected a task name, not {source!r}")
+    toml.expect(f"{where}.from", source, source is None or isinstance(source, str), "a task name")
     texts = {}
     for key, default in (("figure", declaration.name), ("panel", name), ("why", "")):
         value = spec.get(key, default)
-        if not isinstance(value, str):
-            raise GridError(path, f"{where}.{key}", f"expected a string, not {value!r}")
+        toml.expect(f"{where}.{key}", value, isinstance(value, str), "a string")
         texts[key] = value
     zero_shot = None
     if "zero_shot" in spec:
-        zero_shot = _zero_shot(path, f"{where}.zero_shot", spec["zero_shot"], declaration)
-    flags = {**common, **_train_flags(path, f"{where}.train", spec.get("train", {}))}
+        zero_shot = _zero_shot(toml, f"{where}.zero_shot", spec["zero_shot"], declaration)
+    flags = {**common, **_train_flags(toml, f"{where}.train", spec.get("train", {}))}
     return GridTask(
-        name, domain, preset.task, int(steps), source, texts["figure"], texts["panel"],
+        name, domain, preset.task, steps, source, texts["figure"], texts["panel"],
         texts["why"], flags, zero_shot,
     )  # fmt: skip
 
 
-def _zero_shot(path: Path, where: str, spec: Any, declaration: Declaration) -> ZeroShot:
-    spec = _table(path, where, spec)
+def _zero_shot(toml: TomlFile, where: str, spec: Any, declaration: Declaration) -> ZeroShot:
+    spec = toml.table(where, spec)
     parameter = declaration.size
     if parameter is None:
-        raise GridError(
-            path,
+        toml.fail(
             where,
             f"only tasks whose environment declares a size parameter have one ([env] size in "
             f"{declaration.file})",
         )
-    _known_keys(path, where, spec, (parameter, "episodes"))
+    toml.keys(where, spec, (parameter, "episodes"))
     sizes = spec.get(parameter, [])
-    if not isinstance(sizes, list) or not sizes or not all(_is_int(n) for n in sizes):
-        raise GridError(
-            path, f"{where}.{parameter}", f"expected a list of counts >= 1, not {sizes!r}"
-        )
+    toml.expect(
+        f"{where}.{parameter}",
+        sizes,
+        isinstance(sizes, list) and bool(sizes) and all(is_int(n) for n in sizes),
+        "a list of counts >= 1",
+    )
     for n in sizes:  # as the evaluation will ask for them: in 1 .. MAX_OBJECTS
         try:
             declaration.resized(Resize(int(n), parameter))
         except ValueError as e:
-            raise GridError(path, f"{where}.{parameter}", str(e)) from e
-    episodes = spec.get("episodes", 100)
-    if not _is_int(episodes) or episodes < 1:
-        raise GridError(path, f"{where}.episodes", f"expected a count >= 1, not {episodes!r}")
-    return ZeroShot(parameter, tuple(int(n) for n in sizes), int(episodes))
+            toml.fail(f"{where}.{parameter}", str(e))
+    episodes = toml.count(f"{where}.episodes", spec.get("episodes", 100), "a count")
+    return ZeroShot(parameter, tuple(int(n) for n in sizes), episodes)
 
 
-def _config(path: Path, task: GridTask, agent: str, seed: int) -> TrainConfig:
+def _config(toml: TomlFile, task: GridTask, agent: str, seed: int) -> TrainConfig:
     try:
         return TrainConfig.for_domain(
             task.domain, task=task.task, agent=agent, seed=seed, steps=task.steps, **task.train
         )
+    except ConfigError as e:  # named in the task's train table where it is written there
+        key = f"tasks.{task.name}" + (f".train.{e.field}" if e.field in task.train else "")
+        toml.fail(key, str(e))
     except ValueError as e:
-        name = _field_of(e)
-        key = f"tasks.{task.name}.train.{name}" if name in task.train else f"tasks.{task.name}"
-        raise GridError(path, key, str(e)) from e
+        toml.fail(f"tasks.{task.name}", str(e))
 
 
-def _field_of(error: ValueError) -> str:
-    """The field a TrainConfig range error names ("config lr=-1.0 is out of range: ...")."""
-    text = str(error)
-    return text.split()[1].split("=")[0] if text.startswith("config ") else ""
-
-
-def _train_flags(path: Path, where: str, table: Any) -> dict[str, Any]:
+def _train_flags(toml: TomlFile, where: str, table: Any) -> dict[str, Any]:
     """A ``train`` table checked against TrainConfig's fields: known names, right types."""
-    table = _table(path, where, table)
+    table = toml.table(where, table)
     for key in table:
         if key.replace("-", "_") in SET_BY_GRID:
-            raise GridError(
-                path, f"{where}.{key}", "is set by the grid itself (tasks, grid.agents, grid.seeds)"
+            toml.fail(
+                f"{where}.{key}", "is set by the grid itself (tasks, grid.agents, grid.seeds)"
             )
     try:
         return table_flags(table)
     except FlagError as e:
-        raise GridError(path, f"{where}.{e.key}", e.message) from e
+        toml.fail(f"{where}.{e.key}", e.message)
 
 
 def _sources_first(
-    path: Path, tasks: list[GridTask], by_name: dict[str, GridTask]
+    toml: TomlFile, tasks: list[GridTask], by_name: dict[str, GridTask]
 ) -> list[GridTask]:
     """The tasks in file order, except that a task comes after the task it starts from."""
     ordered: list[GridTask] = []
@@ -368,7 +341,7 @@ def _sources_first(
         if task in ordered:
             return
         if task.name in placing:
-            raise GridError(path, f"tasks.{task.name}.from", "the +T sources form a cycle")
+            toml.fail(f"tasks.{task.name}.from", "the +T sources form a cycle")
         placing.add(task.name)
         if task.source is not None:
             place(by_name[task.source])
@@ -379,36 +352,19 @@ def _sources_first(
     return ordered
 
 
-def _folder_name(path: Path, key: str, name: Any, what: str) -> None:
+def _folder_name(toml: TomlFile, key: str, name: Any, what: str) -> None:
     """``name`` names a folder below the grid's run and results folders (a task's, or the
     grid's own by default), so it must be one plain path component: no ``/``, no ``..``."""
     if not isinstance(name, str) or not _FOLDER_NAME.fullmatch(name) or set(name) == {"."}:
-        raise GridError(
-            path,
+        toml.fail(
             key,
             f"{name!r} cannot name {what}: it names a folder below --out and --results, so "
             "letters, digits and . _ + - only, starting with a letter or digit",
         )
 
 
-def _known_keys(path: Path, where: str, table: dict[str, Any], known: tuple[str, ...]) -> None:
-    for key in table:
-        if key not in known:
-            full = f"{where}.{key}" if where else key
-            raise GridError(path, full, f"unknown key; expected one of {', '.join(known)}")
-
-
-def _table(path: Path, key: str, value: Any) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise GridError(path, key, f"expected a table, not {value!r}")
-    return value
-
-
-def _string_list(path: Path, key: str, value: Any) -> list[str]:
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
-        raise GridError(path, key, f"expected a non-empty list of names, not {value!r}")
-    return value
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+def _string_list(toml: TomlFile, key: str, value: Any) -> list[str]:
+    ok = isinstance(value, list) and bool(value) and all(isinstance(v, str) for v in value)
+    toml.expect(key, value, ok, "a non-empty list of names")
+    names: list[str] = value
+    return names

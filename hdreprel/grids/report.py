@@ -1,273 +1,29 @@
 """The report of an experiment grid, generated from its run folders: figures and results.md.
 
 ``hdreprel report DIR --out DOCS`` reads ``DIR/grid.json`` (written by ``hdreprel experiment``)
-and each run's ``config.json``, ``metrics.csv``, ``summary.json`` and ``zero_shot.json``, and
-writes ``DOCS/results.md`` and one ``DOCS/figures/<figure>.png`` per figure the grid names
-(taxi like the paper's Fig. 5, craftworld like its Fig. 6).
+and each run's ``config.json``, ``metrics.csv``, ``summary.json`` and ``zero_shot.json``
+(``hdreprel.grids.results``), and writes ``DOCS/results.md`` and one
+``DOCS/figures/<figure>.png`` per figure the grid names (``hdreprel.grids.figures``).
 
-Intervals are rliable's (Agarwal et al., NeurIPS 2021): percentile stratified-bootstrap 95%
+Intervals are rliable's (``hdreprel.grids.statistics``): percentile stratified-bootstrap 95%
 confidence intervals over seeds, and the probability of improvement of HDRePReL over the
-baseline (a Mann-Whitney statistic over the seeds' scores). Only finished runs whose config is
-the one the grid asks for, and whose metrics.csv is whole and holds every evaluation up to the
-step summary.json gives, count; the others are listed with the reason, never averaged in.
+baseline. Only the runs that count are averaged; the others are listed with the reason.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
-from hdreprel.config import TrainConfig
-from hdreprel.errors import CheckpointError
-from hdreprel.grids.grid import EPISODE_STEPS, ZeroShot
-
-SUCCESS = 0.95
-"""The greedy success an evaluation must reach for 'steps to >= 95%'."""
-BOOTSTRAP_REPS = 2000
-AGENT_NAMES = {"hdreprel": "HDRePReL", "dqn": "DQN"}
-AGENT_COLOURS = {"hdreprel": "tab:blue", "dqn": "tab:orange"}
-
-
-@dataclass(frozen=True)
-class Run:
-    """One finished run as the report reads it."""
-
-    name: str
-    task: str
-    agent: str
-    seed: int
-    steps: np.ndarray
-    success: np.ndarray
-    returns: np.ndarray
-    budget: int
-    zero_shot: dict[int, float | None]
-    """Success per passenger count; None where the agent cannot take that many."""
-
-    def first_success(self) -> int | None:
-        """The step of the first evaluation at >= 95% greedy success, None if none is."""
-        hits = np.flatnonzero(self.success >= SUCCESS)
-        return int(self.steps[hits[0]]) if hits.size else None
-
-    def auc(self) -> float:
-        """Area under the success curve over the budget, as a mean success in [0, 1]."""
-        if self.steps.size < 2:
-            return float(self.success[0]) if self.success.size else 0.0
-        areas = (self.success[1:] + self.success[:-1]) / 2 * np.diff(self.steps)
-        return float(areas.sum() / (self.steps[-1] - self.steps[0]))
-
-
-@dataclass
-class Results:
-    """Every run of a grid, read and sorted into what counts and what does not."""
-
-    grid: dict[str, Any]
-    runs: dict[tuple[str, str], list[Run]] = field(default_factory=dict)
-    excluded: list[tuple[str, str]] = field(default_factory=list)
-    """(run, why) of each run that is not counted: unfinished, missing, another config,
-    damaged files."""
-    damaged: list[tuple[str, str]] = field(default_factory=list)
-    """(run, why) of the excluded runs whose files cannot be read or were cut."""
-
-    def of(self, task: str, agent: str) -> list[Run]:
-        return self.runs.get((task, agent), [])
-
-    @property
-    def agents(self) -> list[str]:
-        seen = dict.fromkeys(r["agent"] for r in self.grid["runs"].values())
-        return list(seen)
-
-
-def read_results(root: Path) -> Results:
-    """The grid's runs under ``root``; raises ValueError when ``root`` holds no grid."""
-    grid_file = root / "grid.json"
-    if not grid_file.exists():
-        raise ValueError(f"{root} holds no grid.json: give the --out or --results folder of a grid")
-    try:
-        grid = json.loads(grid_file.read_bytes().decode())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{grid_file} is unreadable: {getattr(e, 'strerror', None) or e}") from e
-    results = Results(grid)
-    sized = {t["name"]: _zero_shot_of(t).parameter for t in grid["tasks"] if t.get("zero_shot")}
-    for name, spec in grid["runs"].items():
-        folder = root / name
-        try:
-            rows = _counted_rows(folder, TrainConfig.from_json(spec["config"]))
-            run = _read_run(folder, name, spec, sized.get(spec["task"]), rows)
-        except _NotCounted as e:
-            results.excluded.append((name, e.why))
-            if e.damaged:
-                results.damaged.append((name, e.why))
-            continue
-        results.runs.setdefault((spec["task"], spec["agent"]), []).append(run)
-    return results
-
-
-class _NotCounted(Exception):
-    """Why a run is left out of the report (``damaged``: a file of it cannot be read or was
-    cut, rather than the run not being done)."""
-
-    def __init__(self, why: str, damaged: bool = False) -> None:
-        self.why, self.damaged = why, damaged
-        super().__init__(why)
-
-
-def _zero_shot_of(task: dict[str, Any]) -> ZeroShot:
-    """A grid.json task's zero-shot evaluations: ``{"passengers": [2, 3], "episodes": 100}``."""
-    return ZeroShot.from_json(task["zero_shot"])
-
-
-def _counted_rows(folder: Path, wanted: TrainConfig) -> list[dict[str, str]]:
-    """The metrics rows of the run in ``folder`` if it counts: run with the ``wanted`` config,
-    finished, its metrics.csv whole and holding every evaluation up to the step its
-    summary.json gives (``RunFolder.evaluations``); raises _NotCounted, saying why, if not."""
-    from hdreprel.runs.folder import RunFolder
-
-    run = RunFolder(folder)
-    if not run.config_file.exists():
-        raise _NotCounted("not run yet")
-    try:
-        saved = TrainConfig.load(run.config_file)
-    except ValueError as e:
-        raise _NotCounted(_within(folder, e), damaged=True) from e
-    if saved != wanted:
-        a, b = saved.to_json(), wanted.to_json()
-        differ = ", ".join(f"{k} {a[k]!r} (the grid: {b[k]!r})" for k in a if a[k] != b[k])
-        raise _NotCounted(f"another config: {differ}")
-    try:
-        state, why = run.state()
-        if state == "interrupted":
-            rows = run.metric_rows()
-            at = rows[-1]["step"] if rows else 0
-            raise _NotCounted(f"unfinished (at step {at} of {wanted.run.steps})")
-        if state != "finished":
-            raise _NotCounted(f"{state} ({why})" if why else state)
-        step = (run.summary() or {}).get("step")
-        if not isinstance(step, int) or isinstance(step, bool):
-            raise _NotCounted("summary.json gives no step it finished at", damaged=True)
-        return run.evaluations(step, wanted.run.eval_every, final=True)
-    except CheckpointError as e:
-        raise _NotCounted(_within(folder, e), damaged=True) from e
-
-
-def _within(folder: Path, error: Exception) -> str:
-    """``error``'s message with the files of the run ``folder`` named by their names alone
-    (results.md is committed: no machine's paths in it)."""
-    return str(error).replace(f"{folder}{os.sep}", "")
-
-
-def _read_run(
-    folder: Path,
-    name: str,
-    spec: dict[str, Any],
-    parameter: str | None,
-    rows: list[dict[str, str]],
-) -> Run:
-    """One run of metrics ``rows`` and its zero-shot evaluations; ``parameter`` is the size
-    those change."""
-    zero_shot: dict[int, float | None] = {}
-    path = folder / "zero_shot.json"
-    if parameter is not None and path.exists():
-        try:
-            for r in json.loads(path.read_bytes().decode())["results"]:
-                zero_shot[int(r[parameter])] = r.get("success_rate")
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-            why = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
-            raise _NotCounted(f"zero_shot.json is unreadable: {why}", damaged=True) from e
-    return Run(
-        name=name,
-        task=spec["task"],
-        agent=spec["agent"],
-        seed=int(spec["seed"]),
-        steps=np.array([int(r["step"]) for r in rows]),
-        success=np.array([float(r["eval_success"]) for r in rows]),
-        returns=np.array([float(r["eval_return"]) for r in rows]),
-        budget=int(spec["config"]["steps"]),
-        zero_shot=zero_shot,
-    )
-
-
-# --- statistics (rliable) --------------------------------------------------------------------
-
-
-def interval(values: Sequence[float]) -> tuple[float, float, float]:
-    """The mean of ``values`` (one per seed) and its 95% stratified-bootstrap CI."""
-    from rliable import library, metrics
-
-    scores = np.asarray(values, dtype=float).reshape(-1, 1)
-    if len(scores) == 1 or np.all(scores == scores[0]):
-        v = float(scores.mean())
-        return v, v, v
-    point, ci = _bootstrap(
-        library,
-        {"x": scores},
-        lambda s: np.array([metrics.aggregate_mean(s)]),
-        reps=BOOTSTRAP_REPS,
-    )
-    return float(point["x"][0]), float(ci["x"][0][0]), float(ci["x"][1][0])
-
-
-def _bootstrap(library: Any, scores: dict[str, Any], func: Any, **kwargs: Any) -> Any:
-    """rliable's interval estimates, the same for the same scores: its stratified bootstrap
-    draws from numpy's global generator whatever ``random_state`` says (rliable 1.2), so the
-    global one is seeded here and put back after."""
-    state = np.random.get_state()
-    np.random.seed(0)
-    try:
-        with warnings.catch_warnings():  # rliable hands arch a RandomState the deprecated way
-            warnings.simplefilter("ignore", FutureWarning)
-            return library.get_interval_estimates(scores, func, **kwargs)
-    finally:
-        np.random.set_state(state)
-
-
-def improvement(ours: Sequence[float], theirs: Sequence[float]) -> tuple[float, float, float]:
-    """P(a run of ours scores higher than one of theirs), with its 95% bootstrap CI."""
-    from rliable import library, metrics
-
-    x = np.asarray(ours, dtype=float).reshape(-1, 1)
-    y = np.asarray(theirs, dtype=float).reshape(-1, 1)
-    if len(x) < 2 or len(y) < 2:
-        p = float(metrics.probability_of_improvement(x, y))
-        return p, p, p
-    point, ci = _bootstrap(
-        library,
-        {"pair": (x, y)},
-        metrics.probability_of_improvement,
-        reps=BOOTSTRAP_REPS,
-    )
-    low, high = np.ravel(ci["pair"])
-    return float(np.ravel(point["pair"])[0]), float(low), float(high)
-
-
-def curve(runs: list[Run], metric: Callable[[Run], np.ndarray]) -> tuple[np.ndarray, ...]:
-    """Steps, mean and CI bounds of ``metric`` over ``runs`` at the evaluations all share:
-    one bootstrap of the whole curve (rliable's way for sample-efficiency curves)."""
-    from rliable import library, metrics
-
-    steps = runs[0].steps
-    for r in runs[1:]:
-        steps = np.intersect1d(steps, r.steps)
-    # runs x 1 task x evaluations
-    scores = np.array([[metric(r)[np.searchsorted(r.steps, steps)]] for r in runs], dtype=float)
-    if len(runs) == 1:
-        mean = scores[0, 0]
-        return steps, mean, mean, mean
-
-    def means(s: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_mean(s[..., i]) for i in range(s.shape[-1])])
-
-    point, ci = _bootstrap(library, {"x": scores}, means, reps=BOOTSTRAP_REPS)
-    return steps, point["x"], ci["x"][0], ci["x"][1]
-
-
-# --- results.md --------------------------------------------------------------------------------
+from hdreprel.files import FileWriteError, write_atomic
+from hdreprel.grids.figures import plot_figure
+from hdreprel.grids.grid import EPISODE_STEPS
+from hdreprel.grids.readme import readme_lines, update_readme
+from hdreprel.grids.results import AGENT_NAMES, Results, Run, read_results, zero_shot_of
+from hdreprel.grids.results import agent_name as _agent
+from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
 
 
 def _k(step: float) -> str:
@@ -334,10 +90,6 @@ def _table(results: Results) -> list[str]:
     return lines
 
 
-def _agent(agent: str) -> str:
-    return AGENT_NAMES.get(agent, agent)
-
-
 def _verdict(p: tuple[float, float, float], seeds: int) -> str:
     """What P(HDRePReL > DQN) and its CI say, over at least two seeds of the fewer agent."""
     if seeds < 2:
@@ -373,7 +125,7 @@ def _zero_shot(results: Results) -> list[str]:
     for task in results.grid["tasks"]:
         if not task.get("zero_shot"):
             continue
-        zero_shot = _zero_shot_of(task)
+        zero_shot = zero_shot_of(task)
         counts, objects = zero_shot.sizes, zero_shot.parameter
         lines += [
             f"Zero-shot greedy success of the {task['name']} runs' final networks on more "
@@ -451,7 +203,7 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
     for task in zero:
         for agent in results.agents:
             runs = results.of(task["name"], agent)
-            zero_shot = _zero_shot_of(task)
+            zero_shot = zero_shot_of(task)
             for n in zero_shot.sizes:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
                 if values and all(v is not None for v in values):
@@ -522,57 +274,6 @@ def results_markdown(results: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
-# --- figures -------------------------------------------------------------------------------------
-
-
-def plot_figure(results: Results, figure: str, path: Path) -> None:
-    """One figure of the grid: a column per panel, greedy success above and return below;
-    a line per (task, agent) with its 95% band, +T runs dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import matplotlib.ticker
-
-    from hdreprel.runs.log import steps_label
-
-    tasks = [t for t in results.grid["tasks"] if t["figure"] == figure]
-    panels = list(dict.fromkeys(t["panel"] for t in tasks))
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False)
-    for column, panel in enumerate(panels):
-        top, bottom = axes[0][column], axes[1][column]
-        top.set_title(panel)
-        for task in (t for t in tasks if t["panel"] == panel):
-            for agent in results.agents:
-                runs = results.of(task["name"], agent)
-                if not runs:
-                    continue
-                style = "--" if task.get("source") else "-"
-                label = _agent(agent) + (" +T" if task.get("source") else "")
-                label += f" ({len(runs)} seeds)"
-                for ax, metric in ((top, lambda r: r.success), (bottom, lambda r: r.returns)):
-                    steps, mean, low, high = curve(runs, metric)
-                    colour = AGENT_COLOURS.get(agent)
-                    ax.plot(steps, mean, style, color=colour, label=label)
-                    ax.fill_between(steps, low, high, color=colour, alpha=0.2, linewidth=0)
-        top.set(ylim=(-0.03, 1.03), ylabel="greedy success" if column == 0 else None)
-        bottom.set(xlabel="environment steps", ylabel="greedy return" if column == 0 else None)
-        for ax in (top, bottom):
-            ax.grid(alpha=0.3)
-            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(steps_label))
-            if not ax.lines:
-                ax.text(0.5, 0.5, "no finished runs yet", ha="center", transform=ax.transAxes)
-        if top.lines:
-            top.legend(fontsize=8, loc="lower right")
-    fig.suptitle(f"{figure}: mean over seeds, 95% bootstrap confidence band (rliable)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, path)
-
-
 def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
     """Copy each task's recorded greedy episodes (trace and GIF of its first seed's counted
     run, per agent) to ``out/episodes/`` and return the markdown that shows them."""
@@ -586,8 +287,9 @@ def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
         (out / "episodes").mkdir(parents=True, exist_ok=True)
         for suffix in ("gif", "txt"):
             if (folder / f"episode.{suffix}").exists():
-                (out / "episodes" / f"{stem}.{suffix}").write_bytes(
-                    (folder / f"episode.{suffix}").read_bytes()
+                write_atomic(
+                    out / "episodes" / f"{stem}.{suffix}",
+                    (folder / f"episode.{suffix}").read_bytes(),
                 )
         lines += [
             f"- {spec['task']}, {_agent(spec['agent'])}, seed {spec['seed']} "
@@ -642,48 +344,6 @@ def summary_markdown(results: Results, details: str) -> list[str]:
     ]
 
 
-def readme_markers(grid: str) -> tuple[str, str]:
-    """The lines between which ``hdreprel report --readme`` writes a grid's table."""
-    return (
-        f"<!-- results of the grid {grid}: written by hdreprel report, do not edit -->",
-        f"<!-- end of the results of the grid {grid} -->",
-    )
-
-
-def readme_lines(path: Path, grid: str) -> tuple[list[str], int, int]:
-    """The lines of the README ``path`` and the indices of ``readme_markers(grid)`` in it; a
-    ValueError names the file where it is no readable UTF-8 text file or lacks a marker, or
-    they come in the wrong order."""
-    begin, end = readme_markers(grid)
-    if path.is_dir():
-        raise ValueError(f"--readme {path} is a folder, not a file")
-    try:
-        kept = path.read_bytes().decode().splitlines()
-    except OSError as e:
-        raise ValueError(f"--readme {path}: cannot read it: {e.strerror or e}") from e
-    except UnicodeDecodeError as e:
-        raise ValueError(
-            f"--readme {path} is not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})"
-        ) from e
-    for marker in (begin, end):
-        if marker not in kept:
-            raise ValueError(f"{path}: no line {marker!r} to write the table of {grid} at")
-    first, last = kept.index(begin), kept.index(end)
-    if last < first:
-        raise ValueError(f"{path}: {end!r} comes before {begin!r}")
-    return kept, first, last
-
-
-def update_readme(path: Path, grid: str, lines: Sequence[str]) -> None:
-    """Replace what stands between ``readme_markers(grid)`` in ``path`` with ``lines``; a file
-    that ``readme_lines`` refuses is a ValueError naming it."""
-    kept, first, last = readme_lines(path, grid)
-    new = [*kept[: first + 1], *lines, *kept[last:]]
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(new) + "\n", encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_report(
     root: Path, out: Path, readme: Path | None = None, results: Results | None = None
 ) -> list[Path]:
@@ -707,12 +367,14 @@ def write_report(
         target = out / "results.md"
         episodes = copy_episodes(root, results, out)
         text = results_markdown(results) + "".join(f"{line}\n" for line in episodes)
-        target.write_text(text, encoding="utf-8")
+        write_atomic(target, text)
         written.append(target)
         if readme is not None:
             details = os.path.relpath(target.resolve(), readme.resolve().parent)
             update_readme(readme, results.grid["name"], summary_markdown(results, details))
             written.append(readme)
+    except FileWriteError as e:  # it names the file
+        raise ValueError(str(e)) from e
     except OSError as e:
         where = e.filename or out
         raise ValueError(f"cannot write {where}: {e.strerror or e}") from e

@@ -1,4 +1,4 @@
-"""The torch modules of an option agent: the image pre-processor and the Q-network on top of it.
+"""The torch modules of a learner: the image pre-processor and the Q-network on top of it.
 
 ``ImageEncoder`` is the paper's input pre-processor (Table I: 2 conv layers, kernel 4, stride 1,
 ReLU); it turns the small grayscale image into the latent embedding that stands for the

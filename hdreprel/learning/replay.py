@@ -1,4 +1,4 @@
-"""Experience replay: a preallocated ring buffer of hybrid transitions, one per option agent.
+"""Experience replay: a preallocated ring buffer of hybrid transitions, one per learner.
 
 A transition is ``(image, vector, action, reward, next_image, next_vector, done)``. The image is
 absent for an option whose abstraction has no ``img:`` literal (``image_shape`` None) and the

@@ -1,0 +1,89 @@
+"""How a config field's value is checked: its type against the field's default's, and its
+range. ``hdreprel.config``'s sections check their own fields with these (a ConfigError naming
+the field), and a TOML table of training flags, a grid file's or a domain declaration's, has
+each value checked as it is written there (a FlagError naming the key)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import fields
+from typing import Any
+
+from hdreprel.errors import ConfigError
+
+
+class FlagError(ValueError):
+    """A key of a table of training flags (a grid file's, a domain declaration's) that is no
+    flag, or a value of the wrong type: ``key`` is the key as written."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key, self.message = key, message
+        super().__init__(f"{key}: {message}")
+
+
+def check_types(section: Any) -> None:
+    """Each field of a section (a dataclass) has its default's type (``check_type``), or is
+    None where the field's ``metadata["none"]`` allows it."""
+    for f in fields(section):
+        value = getattr(section, f.name)
+        if not (value is None and f.metadata["none"]):
+            check_type(f.name, value, f.default)
+
+
+def check_ranges(owner: Any, checks: Iterable[tuple[str, bool, str]]) -> None:
+    """Raise for the first ``(field, ok, expected)`` of ``owner`` that is not ok."""
+    for name, ok, expected in checks:
+        if not ok:
+            raise ConfigError(
+                name, f"config {name}={getattr(owner, name)!r} is out of range: expected {expected}"
+            )
+
+
+def check_type(name: str, value: Any, default: Any) -> None:
+    """A field's value must have its default's type (an int does for a float); floats must
+    be finite (``--lr inf`` trained NaN from the first update)."""
+    kind = type(default)
+    if not _has_type(value, kind, tuple):
+        raise ConfigError(
+            name, f"config {name}={value!r} has the wrong type: expected {_expected(kind)}"
+        )
+    if kind is float and not math.isfinite(value):
+        raise ConfigError(
+            name, f"config {name}={value!r} is out of range: expected a finite number"
+        )
+
+
+def table_value(key: str, value: Any, default: Any) -> Any:
+    """A TOML value of the flag whose default is ``default``, as the config takes it (an int
+    for a float made a float, a list of ints for a tuple made a tuple); a FlagError otherwise."""
+    kind = type(default)
+    if not _has_type(value, kind, list) or (kind is float and not math.isfinite(value)):
+        raise FlagError(key, f"expected {_expected(kind, 'a finite number')}, not {value!r}")
+    if kind is float:
+        return float(value)
+    return tuple(value) if kind is tuple else value
+
+
+def _has_type(value: Any, kind: type, sequence: type[list[Any]] | type[tuple[Any, ...]]) -> bool:
+    """Whether ``value`` is of a field whose default is a ``kind`` (a tuple field's value: a
+    ``sequence`` of ints); a bool is no number."""
+    if kind is bool:
+        return isinstance(value, bool)
+    if kind is int:
+        return _is_int(value)
+    if kind is float:
+        return _is_int(value) or isinstance(value, float)
+    if kind is tuple:
+        return isinstance(value, sequence) and all(_is_int(v) for v in value)
+    return isinstance(value, kind)
+
+
+def _expected(kind: type, number: str = "a number") -> str:
+    if kind is tuple:
+        return "a list of integers"
+    return {bool: "true or false", int: "an integer", float: number}.get(kind, f"a {kind.__name__}")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)

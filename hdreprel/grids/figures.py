@@ -1,0 +1,62 @@
+"""The report's figures: per figure the grid names, a column per panel, greedy success above and
+return below, a line per (task, agent) with its 95% band (taxi like the paper's Fig. 5,
+craftworld like its Fig. 6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hdreprel.files import replacing
+from hdreprel.grids.results import Results, agent_name
+from hdreprel.grids.statistics import curve
+
+AGENT_COLOURS = {"hdreprel": "tab:blue", "dqn": "tab:orange"}
+
+
+def plot_figure(results: Results, figure: str, path: Path) -> None:
+    """One figure of the grid: a column per panel, greedy success above and return below;
+    a line per (task, agent) with its 95% band, +T runs dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    from hdreprel.runs.log import steps_label
+
+    tasks = [t for t in results.grid["tasks"] if t["figure"] == figure]
+    panels = list(dict.fromkeys(t["panel"] for t in tasks))
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False)
+    for column, panel in enumerate(panels):
+        top, bottom = axes[0][column], axes[1][column]
+        top.set_title(panel)
+        for task in (t for t in tasks if t["panel"] == panel):
+            for agent in results.agents:
+                runs = results.of(task["name"], agent)
+                if not runs:
+                    continue
+                style = "--" if task.get("source") else "-"
+                label = agent_name(agent) + (" +T" if task.get("source") else "")
+                label += f" ({len(runs)} seeds)"
+                for ax, metric in ((top, lambda r: r.success), (bottom, lambda r: r.returns)):
+                    steps, mean, low, high = curve(runs, metric)
+                    colour = AGENT_COLOURS.get(agent)
+                    ax.plot(steps, mean, style, color=colour, label=label)
+                    ax.fill_between(steps, low, high, color=colour, alpha=0.2, linewidth=0)
+        top.set(ylim=(-0.03, 1.03), ylabel="greedy success" if column == 0 else None)
+        bottom.set(xlabel="environment steps", ylabel="greedy return" if column == 0 else None)
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(steps_label))
+            if not ax.lines:
+                ax.text(0.5, 0.5, "no finished runs yet", ha="center", transform=ax.transAxes)
+        if top.lines:
+            top.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{figure}: mean over seeds, 95% bootstrap confidence band (rliable)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with replacing(path, ".tmp.png") as tmp:  # matplotlib reads the format off the name
+            fig.savefig(tmp, dpi=100)
+    finally:
+        plt.close(fig)
