@@ -1,5 +1,6 @@
 """The grid report on fixture run folders: the table's values, the runs it leaves out, the
-figures."""
+figures; and the report of two results folders as one (a cell they share, a cell they hold
+with different configs, a variant, the pairs they name)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 from hdreprel.cli import main
 from hdreprel.grids.grid import load_grid
 from hdreprel.grids.report import results_markdown
-from hdreprel.grids.results import read_results
+from hdreprel.grids.results import Results, read_folders, read_results
 from hdreprel.grids.statistics import improvement, interval
 
 GRID = """
@@ -39,7 +40,7 @@ figure = "taxi"
 panel = "task 2"
 """
 
-SUCCESS = {  # greedy success at steps 0, 500, ..., 2000
+SUCCESS: dict[str, list[float]] = {  # greedy success at steps 0, 500, ..., 2000
     "t1/hdreprel-s0": [0, 0.5, 1.0, 1.0, 1.0],  # >= 95% at 1K, area 0.75
     "t1/hdreprel-s1": [0, 0, 0.5, 0.95, 1.0],  # at 1.5K, area 0.4875
     "t1/hdreprel-s2": [0, 0, 0, 0, 0.9],  # never, area 0.1125
@@ -52,12 +53,19 @@ SUCCESS = {  # greedy success at steps 0, 500, ..., 2000
 }  # t2/dqn-*: never run
 
 
-def write_grid(tmp_path: Path, text: str, success: dict[str, list[float]]) -> Path:
-    """A results folder of the grid ``text`` holding the runs of ``success``, each with
-    that greedy-success curve."""
-    (tmp_path / "grid.toml").write_text(text)
-    grid = load_grid(tmp_path / "grid.toml")
-    root = tmp_path / "results"
+def write_grid(
+    tmp_path: Path,
+    text: str,
+    success: dict[str, list[float]],
+    name: str = "grid",
+    other_config: tuple[str, ...] = ("t1/dqn-s2",),
+) -> Path:
+    """A results folder of the grid ``text`` (its file ``name``.toml) holding the runs of
+    ``success``, each with that greedy-success curve; those of ``other_config`` trained with
+    another learning rate than the grid's."""
+    (tmp_path / f"{name}.toml").write_text(text)
+    grid = load_grid(tmp_path / f"{name}.toml")
+    root = tmp_path / name
     grid.save(root / "grid.json")
     for run in grid.runs:
         if run.name not in success:
@@ -65,7 +73,7 @@ def write_grid(tmp_path: Path, text: str, success: dict[str, list[float]]) -> Pa
         folder = root / run.name
         folder.mkdir(parents=True)
         config = run.config
-        if run.name == "t1/dqn-s2":
+        if run.name in other_config:
             config = config.replace(lr=0.002)
         config.save(folder / "config.json")
         rows = ["step,episodes,eval_return,eval_success"]
@@ -76,10 +84,13 @@ def write_grid(tmp_path: Path, text: str, success: dict[str, list[float]]) -> Pa
             (folder / "episode.gif").write_bytes(b"GIF89a...")
             (folder / "episode.txt").write_text("step 1 ...\n")
         if run.task.name == "t1":
-            results = [{"passengers": 2, "success_rate": 1.0 if run.agent == "hdreprel" else 0.0}]
+            ours = config.run.agent == "hdreprel"
+            results: list[dict[str, object]] = [
+                {"passengers": 2, "success_rate": 1.0 if ours else 0.0}
+            ]
             results.append(
                 {"passengers": 3, "success_rate": 0.9}
-                if run.agent == "hdreprel"
+                if ours
                 else {"passengers": 3, "error": "does not fit"}
             )
             (folder / "zero_shot.json").write_text(json.dumps({"results": results}))
@@ -157,10 +168,11 @@ def test_report_of_a_folder_without_a_grid(
 def test_one_seed_of_either_agent_gives_no_verdict() -> None:
     from hdreprel.grids.report import _verdict
 
-    assert _verdict((1.0, 1.0, 1.0), seeds=1) == "too few seeds to tell"
-    assert _verdict((0.9, 0.6, 1.0), seeds=5) == "HDRePReL ahead"
-    assert _verdict((0.5, 0.2, 0.8), seeds=5) == "no clear difference"
-    assert _verdict((0.1, 0.0, 0.3), seeds=5) == "the baseline ahead"
+    pair = ("HDRePReL", "DQN")
+    assert _verdict((1.0, 1.0, 1.0), 1, *pair) == "too few seeds to tell"
+    assert _verdict((0.9, 0.6, 1.0), 5, *pair) == "HDRePReL ahead"
+    assert _verdict((0.5, 0.2, 0.8), 5, *pair) == "no clear difference"
+    assert _verdict((0.1, 0.0, 0.3), 5, *pair) == "DQN ahead"
 
 
 def test_a_grid_of_one_agent_is_reported_without_a_comparison(tmp_path: Path) -> None:
@@ -169,7 +181,7 @@ def test_a_grid_of_one_agent_is_reported_without_a_comparison(tmp_path: Path) ->
     text = results_markdown(read_results(write_grid(tmp_path, grid, success)))
     assert "| t1 | HDRePReL | 3 | 1K, 1.5K, never |" in text
     assert "Probability of improvement" not in text and "not both agents" not in text
-    assert "The grid runs HDRePReL only: Q1 and Q2" in text
+    assert "The grid runs HDRePReL only: Q1 and Q2, which compare two agents" in text
 
 
 README = """# A project
@@ -214,3 +226,196 @@ def test_a_readme_without_the_markers_is_refused_and_left_as_it_was(
     assert status == 2 and readme.read_text() == "# A project\n"
     err = capsys.readouterr().err
     assert str(readme) in err and "<!-- results of the grid grid: written by" in err
+
+
+BASELINES = """
+[grid]
+agents = ["dqn", "slow"]
+seeds = [0, 1, 2]
+
+[agents.slow]
+agent = "hdreprel"
+label = "HDRePReL, slow"
+lr = 0.0005
+
+[train]
+eval_every = 500
+
+[report]
+pairs = [["hdreprel", "slow"], ["slow", "dqn"]]
+
+[tasks.t1]
+domain = "taxi"
+task = "1"
+steps = 2000
+figure = "taxi"
+panel = "task 1"
+zero_shot = { passengers = [2, 3], episodes = 10 }
+
+[tasks.t3]
+domain = "taxi"
+task = "2"
+steps = 2000
+figure = "taxi"
+panel = "task 2"
+"""
+"""A second grid, as experiments/baselines.toml is to the paper's: t1 defined as GRID defines
+it, so its DQN cell is GRID's; a variant; a task GRID lacks."""
+
+BASELINE_SUCCESS: dict[str, list[float]] = {
+    "t1/dqn-s2": [0, 0, 0.5, 1.0, 1.0],  # at 1.5K, area 0.5: the seed GRID's folder lacks
+    "t1/slow-s0": [0, 1, 1, 1, 1],  # at 0.5K, area 0.875
+    "t1/slow-s1": [0, 1, 1, 1, 1],
+    "t1/slow-s2": [0, 1, 1, 1, 1],
+    "t3/slow-s0": [0, 0, 1, 1, 1],  # at 1K, area 0.625
+}  # t1/dqn-s0, s1: in GRID's folder; t3/dqn-*, t3/slow-s1, s2: never run
+
+
+@pytest.fixture(scope="module")
+def two_folders(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("two")
+    paper = write_grid(tmp, GRID, SUCCESS, name="paper")
+    baselines = write_grid(tmp, BASELINES, BASELINE_SUCCESS, name="baselines", other_config=())
+    return paper, baselines
+
+
+@pytest.fixture(scope="module")
+def merged(two_folders: tuple[Path, Path]) -> str:
+    return results_markdown(read_folders(list(two_folders)))
+
+
+def test_two_folders_are_one_report_each_cell_counted_once(
+    two_folders: tuple[Path, Path], merged: str
+) -> None:
+    paper, baselines = two_folders
+    rows = [line for line in merged.splitlines() if line.startswith(("| t1 ", "| t2 ", "| t3 "))]
+    # the cells some grid names, in the order the folders name them; no (t2, slow), (t3, HDRePReL)
+    assert [tuple(c.strip() for c in r.split("|")[1:3]) for r in rows[:7]] == [
+        ("t1", "HDRePReL"), ("t1", "DQN"), ("t1", "HDRePReL, slow"),
+        ("t2", "HDRePReL"), ("t2", "DQN"), ("t3", "DQN"), ("t3", "HDRePReL, slow"),
+    ]  # fmt: skip
+    # HDRePReL's t1 row as in the one-folder report; DQN's t1 seeds 0 and 1 from paper/ (flat
+    # at 0, area 0) and seed 2 from baselines/ (paper/'s seed 2 is another config): firsts
+    # [budget 2K, 2K, 1.5K], mean 1833 shown as 2K to the half thousand, CI from the smallest
+    # to the largest (three seeds, see above); finals [0, 0, 1]; areas [0, 0, 0.5]
+    assert "| t1 | HDRePReL | 3 | 1K, 1.5K, never | ≥ 1.5K [1K, 2K] | 0.97 [0.90, 1.00] |" in merged
+    assert "| t1 | DQN | 3 | never, never, 1.5K | ≥ 2K [1.5K, 2K] | 0.33 [0.00, 1.00] " \
+        "| 0.17 [0.00, 0.50] |" in merged  # fmt: skip
+    assert "| t1 | HDRePReL, slow | 3 | 0.5K, 0.5K, 0.5K | 0.5K | 1.00 | 0.88 |" in merged
+    assert "| t3 | HDRePReL, slow | 1 | 1K | 1K | 1.00 | 0.62 |" in merged
+    assert "| t3 | DQN | 0 | - |" in merged
+    # 8 of GRID's 12 runs, and baselines/' 5 of its 12, 3 of which share no name with GRID's
+    # (t1/dqn-s0..2 are GRID's names too): 13 counted of 12 + 9 runs
+    assert "13 of 21 runs are finished and counted" in merged
+    assert f"| `{paper}` | paper | `{paper.parent / 'paper.toml'}` | 8 of 12 |" in merged
+    assert f"| `{baselines}` | baselines | `{baselines.parent / 'baselines.toml'}` | 5 of 12 |" in (
+        merged
+    )
+    # what is left out, per folder: never a run counted from the other folder
+    assert f"Runs of `{paper}` not counted:\n\n- not run yet: t2 dqn-s0, dqn-s1, dqn-s2\n" in merged
+    assert "another config" not in merged  # paper/'s t1/dqn-s2: counted from baselines/
+    assert f"Runs of `{baselines}` not counted:\n\n- not run yet: t3 dqn-s0, dqn-s1, dqn-s2, " \
+        "slow-s1, slow-s2\n" in merged  # fmt: skip
+    assert "- `slow` (HDRePReL, slow): the HDRePReL agent (`hdreprel`) with lr = 0.0005" in merged
+
+
+def test_two_folders_compare_every_pair_their_grids_name(merged: str) -> None:
+    # paper/'s pair by default (HDRePReL, DQN), then baselines/' two. Areas: HDRePReL's t1
+    # [0.75, 0.4875, 0.1125], DQN's [0, 0, 0.5], slow's [0.875] * 3. Of HDRePReL x DQN's 9
+    # pairs, 0.75 beats all 3, 0.4875 and 0.1125 beat the two zeros: P = 7/9 = 0.78
+    assert "| task | P(HDRePReL > DQN) on the area under the curve [95% CI] |" in merged
+    (line,) = [x for x in merged.splitlines() if x.startswith("| t1 | 0.78 [")]
+    low, high = map(float, line.split("[")[1].split("]")[0].split(", "))
+    assert low <= 7 / 9 <= high and line.endswith("| 3 vs 3 | no clear difference |") is (
+        low <= 0.5
+    )
+    # slow beats every HDRePReL and every DQN run, whatever the resample: 0 and 1 exactly
+    assert "| task | P(HDRePReL > HDRePReL, slow) on the area under the curve" in merged
+    assert "| t1 | 0.00 | 3 vs 3 | HDRePReL, slow ahead |" in merged
+    assert "| task | P(HDRePReL, slow > DQN) on the area under the curve" in merged
+    assert "| t1 | 1.00 | 3 vs 3 | HDRePReL, slow ahead |" in merged
+    assert "for each pair of agents the grid files name" in merged
+    assert "**Q1, sample efficiency** (the area under the greedy-success curve, HDRePReL, slow " \
+        "against the DQN baseline):\n\n- t1: HDRePReL, slow ahead (P = 1.00); area 0.88 " \
+        "against 0.17 [0.00, 0.50]" in merged  # fmt: skip
+    # the ablation table of each task a variant runs on: t1 and t3, not t2
+    ablation = merged.split("every agent side by side")[1]
+    assert "t1:\n\n| agent | seeds | area under the success curve | first evaluation ≥ 95% " \
+        "| final success |\n|---|---|---|---|---|\n" \
+        "| HDRePReL | 3 | 0.45 [0.11, 0.75] | ≥ 1.5K [1K, 2K] | 0.97 [0.90, 1.00] |\n" \
+        "| DQN | 3 | 0.17 [0.00, 0.50] | ≥ 2K [1.5K, 2K] | 0.33 [0.00, 1.00] |\n" \
+        "| HDRePReL, slow | 3 | 0.88 | 0.5K | 1.00 |\n" in ablation  # fmt: skip
+    assert "t3:\n\n| agent | seeds |" in ablation and "t2:\n" not in ablation
+    assert "| DQN | 0 | - | - | - |\n| HDRePReL, slow | 1 | 0.62 | 1K | 1.00 |" in ablation
+    # zero-shot: DQN's three seeds, two folders
+    assert "| DQN | 3 | 0.00 | cannot take them (its input has fewer slots) |" in merged
+    assert "| HDRePReL, slow | 3 | 1.00 | 0.90 |" in merged
+
+
+def test_a_cell_two_folders_hold_with_different_configs_counts_from_the_first(
+    two_folders: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    paper, _ = two_folders
+    faster = GRID.split("[tasks.t2]")[0].replace('"hdreprel", "dqn"]', '"hdreprel"]')
+    faster = faster.replace("eval_every = 500", "eval_every = 500\nlr = 0.0005")
+    flat = {f"t1/hdreprel-s{i}": [1.0] * 5 for i in range(3)}  # all 1: would show if counted
+    other = write_grid(tmp_path, faster, flat, name="faster")
+    results = read_folders([paper, other])
+    (conflict,) = results.conflicts
+    assert (conflict.task, conflict.agent, conflict.kept, conflict.other) == (
+        "t1", "hdreprel", paper, other,
+    )  # fmt: skip
+    assert conflict.differences == {"lr": (0.0005, 0.001)}
+    text = results_markdown(results)
+    assert "Cells that two folders hold with different configs" in text
+    assert f"- t1/hdreprel: {other} holds it with another config than {paper}: lr 0.0005 " \
+        f"(in {paper}: 0.001)" in text  # fmt: skip
+    assert "| t1 | HDRePReL | 3 | 1K, 1.5K, never | ≥ 1.5K [1K, 2K] |" in text  # paper/'s
+    assert f"| `{other}` | faster | `{other.parent / 'faster.toml'}` | 3 of 3 |" in text
+    assert f"Runs of `{other}` not counted" not in text  # listed as the conflict instead
+    # the command says so too, and the report is written
+    docs = tmp_path / "docs"
+    assert main(["report", str(paper), str(other), "--out", str(docs)]) == 0
+    assert f"not counted: t1/hdreprel: {other} holds it" in capsys.readouterr().err
+    assert (docs / "results.md").read_text().startswith(text)
+
+
+def test_a_folder_given_twice_is_refused(
+    two_folders: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    paper, _ = two_folders
+    assert main(["report", str(paper), str(paper / "." / "")]) == 2
+    assert "is given twice" in capsys.readouterr().err
+
+
+def test_a_figure_of_many_agents_gives_each_its_own_colour(
+    two_folders: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from hdreprel.grids.figures import AGENT_COLOURS, agent_colours, plot_figure
+
+    agents = ["hdreprel", "dqn", "sb3-ppo", "sb3-dqn", "planner-only", "mine"]
+    colours = agent_colours(agents)
+    assert len(set(colours.values())) == 6 and colours["mine"] not in AGENT_COLOURS.values()
+    assert (colours["hdreprel"], colours["dqn"]) == ("tab:blue", "tab:orange")
+    assert agent_colours(["mine"])["mine"] == colours["mine"]  # the same in any report
+    # three agents, and six (legend below the panels): a PNG each
+    for name, results in (("three", read_folders(list(two_folders))), ("six", _six(tmp_path))):
+        path = tmp_path / f"{name}.png"
+        plot_figure(results, "taxi", path)
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+    six = _six(tmp_path)
+    assert [six.label(a) for a in six.agents] == ["HDRePReL", "DQN", "v1", "v2", "v3", "v4"]
+
+
+def _six(tmp_path: Path) -> Results:
+    """A grid of six agents, four of them variants of DQN, each with SUCCESS's t1 curves."""
+    folder = tmp_path / "six"
+    if not folder.exists():
+        text = GRID.replace('agents = ["hdreprel", "dqn"]', 'agents = ["hdreprel", "dqn", '
+                            '"v1", "v2", "v3", "v4"]')  # fmt: skip
+        for i in range(1, 5):
+            text += f'\n[agents.v{i}]\nagent = "dqn"\nlr = 0.000{i}\n'
+        curves = {n.replace("hdreprel", a): c for n, c in SUCCESS.items() if n.startswith("t1/h")
+                  for a in ("hdreprel", "dqn", "v1", "v2", "v3", "v4")}  # fmt: skip
+        write_grid(tmp_path, text, curves, name="six", other_config=())
+    return read_results(folder)

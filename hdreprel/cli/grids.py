@@ -44,8 +44,17 @@ def add_experiment_command(sub: Commands) -> None:
 
 def add_report_command(sub: Commands) -> None:
     """``hdreprel report``: results.md and the figures of a grid."""
-    report = sub.add_parser("report", help="figures and results.md from a grid's run folders")
-    report.add_argument("runs", type=Path, help="a grid's run or results folder (holds grid.json)")
+    report = sub.add_parser(
+        "report", help="figures and results.md from the run folders of one grid or several"
+    )
+    report.add_argument(
+        "runs",
+        type=Path,
+        nargs="+",
+        help="a grid's run or results folder (holds grid.json); several are reported as one, "
+        "a run that two grids name with one config counted once (the first folder's where two "
+        "hold a task and agent with different configs)",
+    )
     report.add_argument(
         "--out", type=Path, default=Path("docs"), help="where results.md and figures/ go (docs)"
     )
@@ -101,12 +110,16 @@ def experiment(args: argparse.Namespace) -> int:
 
 def report(args: argparse.Namespace) -> int:
     from hdreprel.grids.report import write_report
-    from hdreprel.grids.results import read_results
+    from hdreprel.grids.results import Folder, read_folders
 
-    results = read_results(args.runs)
+    results = read_folders(args.runs)
     written = write_report(args.runs, args.out, args.readme, results)
-    for name, why in results.damaged:  # results.md lists every run left out, these too
-        say(f"{args.runs / name}: not counted: {why}")
+    # results.md lists every run left out, these too
+    for folder in results.folders or (Folder(args.runs[0], results),):
+        for name, why in folder.results.damaged:
+            say(f"{folder.root / name}: not counted: {why}")
+    for conflict in results.conflicts:
+        say(f"not counted: {conflict}")
     for path in written:
         print(path)
     return 0

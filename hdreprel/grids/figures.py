@@ -1,16 +1,46 @@
 """The report's figures: per figure the grid names, a column per panel, greedy success above and
 return below, a line per (task, agent) with its 95% band (taxi like the paper's Fig. 5,
-craftworld like its Fig. 6)."""
+craftworld like its Fig. 6). Each agent keeps its colour in every figure of every report."""
 
 from __future__ import annotations
 
+import zlib
+from collections.abc import Iterable
 from pathlib import Path
 
 from hdreprel.files import replacing
-from hdreprel.grids.results import Results, agent_name
+from hdreprel.grids.results import Results
 from hdreprel.grids.statistics import curve
 
-AGENT_COLOURS = {"hdreprel": "tab:blue", "dqn": "tab:orange"}
+AGENT_COLOURS = {
+    "hdreprel": "tab:blue",
+    "dqn": "tab:orange",
+    "sb3-ppo": "tab:green",
+    "sb3-dqn": "tab:red",
+    "planner-only": "tab:purple",
+}
+"""The colours of the agents the project's grids run."""
+OTHER_COLOURS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+"""The colours of any other agent, picked by its name."""
+LEGEND_INSIDE = 4
+"""Lines a panel's legend may hold inside its axes; more go below the panel."""
+
+
+def agent_colours(agents: Iterable[str]) -> dict[str, str]:
+    """A colour per agent: its own (AGENT_COLOURS), else one of OTHER_COLOURS picked by a hash
+    of its name (the same in every run of the report), the next free one where two agents of
+    ``agents`` would share it."""
+    colours = {a: AGENT_COLOURS[a] for a in agents if a in AGENT_COLOURS}
+    for agent in agents:
+        if agent in colours:
+            continue
+        start = zlib.crc32(agent.encode())
+        for i in range(len(OTHER_COLOURS)):
+            colour = OTHER_COLOURS[(start + i) % len(OTHER_COLOURS)]
+            if colour not in colours.values():
+                break
+        colours[agent] = colour  # with more agents than colours, some share one
+    return colours
 
 
 def plot_figure(results: Results, figure: str, path: Path) -> None:
@@ -26,7 +56,9 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
 
     tasks = [t for t in results.grid["tasks"] if t["figure"] == figure]
     panels = list(dict.fromkeys(t["panel"] for t in tasks))
+    colours = agent_colours(results.agents)
     fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False)
+    below = False
     for column, panel in enumerate(panels):
         top, bottom = axes[0][column], axes[1][column]
         top.set_title(panel)
@@ -36,11 +68,11 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
                 if not runs:
                     continue
                 style = "--" if task.get("source") else "-"
-                label = agent_name(agent) + (" +T" if task.get("source") else "")
+                label = results.label(agent) + (" +T" if task.get("source") else "")
                 label += f" ({len(runs)} seeds)"
                 for ax, metric in ((top, lambda r: r.success), (bottom, lambda r: r.returns)):
                     steps, mean, low, high = curve(runs, metric)
-                    colour = AGENT_COLOURS.get(agent)
+                    colour = colours[agent]
                     ax.plot(steps, mean, style, color=colour, label=label)
                     ax.fill_between(steps, low, high, color=colour, alpha=0.2, linewidth=0)
         top.set(ylim=(-0.03, 1.03), ylabel="greedy success" if column == 0 else None)
@@ -50,13 +82,22 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
             ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(steps_label))
             if not ax.lines:
                 ax.text(0.5, 0.5, "no finished runs yet", ha="center", transform=ax.transAxes)
-        if top.lines:
+        if len(top.lines) > LEGEND_INSIDE:  # below the panel, clear of the curves
+            bottom.legend(
+                *top.get_legend_handles_labels(),
+                fontsize=8,
+                loc="upper center",
+                bbox_to_anchor=(0.5, -0.18),
+                ncol=2,
+            )
+            below = True
+        elif top.lines:
             top.legend(fontsize=8, loc="lower right")
     fig.suptitle(f"{figure}: mean over seeds, 95% bootstrap confidence band (rliable)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         with replacing(path, ".tmp.png") as tmp:  # matplotlib reads the format off the name
-            fig.savefig(tmp, dpi=100)
+            fig.savefig(tmp, dpi=100, bbox_inches="tight" if below else None)
     finally:
         plt.close(fig)

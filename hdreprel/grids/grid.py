@@ -1,7 +1,7 @@
 """An experiment grid: a TOML file naming tasks, agents and seeds, read into one run per cell.
 
     [grid]
-    agents = ["hdreprel", "dqn"]
+    agents = ["hdreprel", "dqn", "planner-only"]
     seeds = [0, 1, 2, 3, 4]
 
     [train]                      # any `hdreprel train` flag, for every run of the grid
@@ -26,9 +26,21 @@
     [tasks.taxi-1to2.train]      # flags for this task's runs only
     eval_every = 2500
 
+    [agents.planner-only]        # an agent variant: an agent of AGENTS with train flags of
+    agent = "hdreprel"           # its own, run under its own name (taxi-1/planner-only-s0);
+    label = "HDRePReL, planner only"   # a plain name of AGENTS needs no table
+    abstraction = "full"
+
+    [report]
+    pairs = [["hdreprel", "dqn"]]   # P(improvement) of the first over the second, per task
+
 A task's ``domain`` is a bundled domain's name or the path of a domain file, relative to the
 grid file. ``zero_shot`` evaluates a task's finished runs on other sizes of its environment:
 its key is the size parameter that the domain's declaration names (taxi: ``passengers``).
+A variant's flags come last: over the domain's preset, ``[train]`` and the task's own table.
+``[report] pairs`` names the agents (the grid's, or any of AGENTS, which another grid's
+results folder may hold) whose probability of improvement the report gives; without it,
+HDRePReL against each other agent of the grid.
 Every mistake is a GridError that names the file and the key, raised before any run starts.
 Reading a grid starts nothing: Ray is ``hdreprel.grids.experiment``'s.
 """
@@ -50,11 +62,13 @@ from hdreprel.errors import ConfigError, FileKeyError
 from hdreprel.files import write_atomic
 from hdreprel.tomlcheck import TomlFile, is_int
 
-GRID_KEYS = ("grid", "train", "tasks")
+GRID_KEYS = ("grid", "train", "tasks", "agents", "report")
 TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")
 SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
-_FOLDER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
 """Config fields a grid sets from its own keys, never through a ``train`` table."""
+VARIANT_KEYS = ("agent", "label")
+"""The keys of an ``[agents.NAME]`` table besides its train flags."""
+_FOLDER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
 EPISODE_STEPS = 200
 """The length limit of a finished run's recorded greedy episode: a successful one is far
 shorter (taxi task 3 takes about 60 steps), and a failing baseline's full 1000 steps would make
@@ -85,6 +99,36 @@ class ZeroShot:
 
 
 @dataclass(frozen=True)
+class GridAgent:
+    """An agent a grid runs, under its own name: one of AGENTS as it is, or a variant of one
+    (an ``[agents.NAME]`` table: the agent, a label, train flags of its own)."""
+
+    name: str
+    """The name the grid, its run folders (``NAME-s0``) and the report give it."""
+    agent: str
+    """The config's agent, one of AGENTS."""
+    label: str
+    """The report's name for it; "" for the agent's own (HDRePReL, DQN)."""
+    train: Mapping[str, Any]
+    """Its train flags, over the task's."""
+
+    @property
+    def is_variant(self) -> bool:
+        return self.name != self.agent
+
+    def to_json(self) -> dict[str, Any]:
+        return {"agent": self.agent, "label": self.label, "train": dict(self.train)}
+
+
+def default_pairs(agents: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """The pairs a grid without ``[report] pairs`` compares: HDRePReL against each other agent
+    it runs (none where it runs no HDRePReL)."""
+    if "hdreprel" not in agents:
+        return ()
+    return tuple(("hdreprel", a) for a in agents if a != "hdreprel")
+
+
+@dataclass(frozen=True)
 class GridTask:
     """One task of a grid: a (domain, task) preset, a step budget, where its curves go."""
 
@@ -107,6 +151,7 @@ class GridRun:
 
     task: GridTask
     agent: str
+    """The grid's name of its agent: one of AGENTS or a variant's (``GridAgent.name``)."""
     seed: int
     config: TrainConfig
     episode: bool = False
@@ -133,6 +178,9 @@ class Grid:
     name: str
     tasks: tuple[GridTask, ...]
     runs: tuple[GridRun, ...]
+    agents: tuple[GridAgent, ...] = ()
+    pairs: tuple[tuple[str, str], ...] = ()
+    """The (agent, baseline) pairs whose probability of improvement the report gives."""
 
     def run(self, name: str) -> GridRun:
         return next(r for r in self.runs if r.name == name)
@@ -165,6 +213,8 @@ class Grid:
                 }
                 for t in self.tasks
             ],
+            "agents": {a.name: a.to_json() for a in self.agents},
+            "pairs": [list(p) for p in self.pairs],
             "runs": {
                 r.name: {
                     "task": r.task.name,
@@ -190,10 +240,8 @@ def load_grid(path: Path) -> Grid:
     toml.keys("", data, GRID_KEYS)
     header = toml.table("grid", data.get("grid", {}))
     toml.keys("grid", header, ("agents", "seeds", "name"))
-    agents = _string_list(toml, "grid.agents", header.get("agents", list(AGENTS)))
-    for i, agent in enumerate(agents):
-        if agent not in AGENTS:
-            toml.fail(f"grid.agents[{i}]", f"unknown agent {agent!r}; known: {', '.join(AGENTS)}")
+    names = _string_list(toml, "grid.agents", header.get("agents", list(AGENTS)))
+    variants = toml.table("agents", data.get("agents", {}))
     seeds = header.get("seeds", [0])
     toml.expect(
         "grid.seeds",
@@ -201,7 +249,7 @@ def load_grid(path: Path) -> Grid:
         isinstance(seeds, list) and all(is_int(s) and s >= 0 for s in seeds),
         "a list of seeds >= 0",
     )
-    for key, values in (("grid.agents", agents), ("grid.seeds", seeds)):
+    for key, values in (("grid.agents", names), ("grid.seeds", seeds)):
         if len(set(values)) != len(values):
             toml.fail(key, f"names a value twice, so two runs would share a name: {values}")
     name = header.get("name", path.stem)
@@ -211,6 +259,13 @@ def load_grid(path: Path) -> Grid:
         TrainConfig.of(**common)
     except ConfigError as e:
         toml.fail(f"train.{e.field}", str(e))
+    agents = [_agent(toml, i, n, variants.get(n), common) for i, n in enumerate(names)]
+    for variant in variants:
+        if variant not in names:
+            toml.fail(
+                f"agents.{variant}", f"{variant!r} is not in grid.agents ({', '.join(names)})"
+            )
+    pairs = _pairs(toml, data.get("report", {}), names)
     tasks_table = toml.table("tasks", data.get("tasks", {}))
     if not tasks_table:
         toml.fail("tasks", "the grid has no tasks")
@@ -233,14 +288,77 @@ def load_grid(path: Path) -> Grid:
         for agent in agents:
             for seed in seeds:
                 config = _config(toml, t, agent, int(seed))
-                run = GridRun(t, agent, int(seed), config, episode=seed == seeds[0])
+                run = GridRun(t, agent.name, int(seed), config, episode=seed == seeds[0])
                 if run.source is not None:
+                    given = {**t.train, **agent.train}
                     run = dataclasses.replace(
-                        run, config=transfer_config(config, configs[run.source], t.train)
+                        run, config=transfer_config(config, configs[run.source], given)
                     )
                 configs[run.name] = run.config
                 runs.append(run)
-    return Grid(path, name, tuple(ordered), tuple(runs))
+    return Grid(path, name, tuple(ordered), tuple(runs), tuple(agents), pairs)
+
+
+def _agent(toml: TomlFile, index: int, name: str, spec: Any, common: dict[str, Any]) -> GridAgent:
+    """``grid.agents[index]``: one of AGENTS, or the variant its ``[agents.NAME]`` table
+    defines (``spec``)."""
+    known = ", ".join(AGENTS)
+    if spec is None:
+        if name not in AGENTS:
+            toml.fail(
+                f"grid.agents[{index}]",
+                f"unknown agent {name!r}; known: {known}, or a variant defined in an "
+                f"[agents.{name}] table",
+            )
+        return GridAgent(name, name, "", {})
+    where = f"agents.{name}"
+    spec = toml.table(where, spec)
+    label = spec.get("label", "")
+    toml.expect(f"{where}.label", label, isinstance(label, str), "a string")
+    if name in AGENTS:  # the agent as it is: its table may only name it for the report
+        toml.keys(where, spec, ("label",))
+        return GridAgent(name, name, label, {})
+    _folder_name(toml, where, name, "an agent variant")
+    if "agent" not in spec:
+        toml.fail(f"{where}.agent", f"missing: the agent {name!r} is a variant of ({known})")
+    agent = spec["agent"]
+    if agent not in AGENTS:
+        toml.fail(f"{where}.agent", f"unknown agent {agent!r}; known: {known}")
+    flags = _train_flags(toml, where, {k: v for k, v in spec.items() if k not in VARIANT_KEYS})
+    try:  # a variant's flag out of range is named where it is written
+        TrainConfig.of(**{**common, **flags, "agent": agent})
+    except ConfigError as e:
+        toml.fail(f"{where}.{e.field}" if e.field in flags else where, str(e))
+    return GridAgent(name, agent, label, flags)
+
+
+def _pairs(toml: TomlFile, table: Any, names: list[str]) -> tuple[tuple[str, str], ...]:
+    """The ``[report]`` table's ``pairs``: two different agents each, of the grid or of
+    AGENTS; without it, ``default_pairs``."""
+    table = toml.table("report", table)
+    toml.keys("report", table, ("pairs",))
+    if "pairs" not in table:
+        return default_pairs(names)
+    value = table["pairs"]
+    toml.expect("report.pairs", value, isinstance(value, list), "a list of [agent, baseline]")
+    pairs: list[tuple[str, str]] = []
+    for i, pair in enumerate(value):
+        key = f"report.pairs[{i}]"
+        ok = isinstance(pair, list) and len(pair) == 2 and all(isinstance(a, str) for a in pair)
+        toml.expect(key, pair, ok, "a pair of agent names, [agent, baseline]")
+        for agent in pair:
+            if agent not in names and agent not in AGENTS:
+                toml.fail(
+                    key,
+                    f"{agent!r} is neither an agent of grid.agents ({', '.join(names)}) nor a "
+                    f"known one ({', '.join(AGENTS)})",
+                )
+        if pair[0] == pair[1]:
+            toml.fail(key, f"compares {pair[0]!r} with itself")
+        if tuple(pair) in pairs:
+            toml.fail(key, f"names the pair {pair} twice")
+        pairs.append((pair[0], pair[1]))
+    return tuple(pairs)
 
 
 def _task(toml: TomlFile, name: str, spec: Any, common: dict[str, Any]) -> GridTask:
@@ -304,12 +422,15 @@ def _zero_shot(toml: TomlFile, where: str, spec: Any, declaration: Declaration) 
     return ZeroShot(parameter, tuple(int(n) for n in sizes), episodes)
 
 
-def _config(toml: TomlFile, task: GridTask, agent: str, seed: int) -> TrainConfig:
+def _config(toml: TomlFile, task: GridTask, agent: GridAgent, seed: int) -> TrainConfig:
+    flags = {**task.train, **agent.train}
     try:
         return TrainConfig.for_domain(
-            task.domain, task=task.task, agent=agent, seed=seed, steps=task.steps, **task.train
+            task.domain, task=task.task, agent=agent.agent, seed=seed, steps=task.steps, **flags
         )
-    except ConfigError as e:  # named in the task's train table where it is written there
+    except ConfigError as e:  # named in the variant's or the task's table where it is written
+        if e.field in agent.train:
+            toml.fail(f"agents.{agent.name}.{e.field}", f"on task {task.name}: {e}")
         key = f"tasks.{task.name}" + (f".train.{e.field}" if e.field in task.train else "")
         toml.fail(key, str(e))
     except ValueError as e:

@@ -5,24 +5,30 @@ and each run's ``config.json``, ``metrics.csv``, ``summary.json`` and ``zero_sho
 (``hdreprel.grids.results``), and writes ``DOCS/results.md`` and one
 ``DOCS/figures/<figure>.png`` per figure the grid names (``hdreprel.grids.figures``).
 
+``hdreprel report DIR DIR2 ...`` reports several results folders as one
+(``hdreprel.grids.results.read_folders``): their tasks and agents side by side, which folders
+were read and how far each grid got, and every cell two of them hold with different configs.
+
 Intervals are rliable's (``hdreprel.grids.statistics``): percentile stratified-bootstrap 95%
-confidence intervals over seeds, and the probability of improvement of HDRePReL over the
-baseline. Only the runs that count are averaged; the others are listed with the reason.
+confidence intervals over seeds, and the probability of improvement of each pair of agents the
+grid files name (``[report] pairs``; by default HDRePReL against each other agent). Where a
+grid runs an agent variant, a table per task sets every agent side by side (the ablation). Only
+the runs that count are averaged; the others are listed with the reason.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hdreprel.files import FileWriteError, write_atomic
 from hdreprel.grids.figures import plot_figure
 from hdreprel.grids.grid import EPISODE_STEPS
 from hdreprel.grids.readme import readme_lines, update_readme
-from hdreprel.grids.results import AGENT_NAMES, Results, Run, read_results, zero_shot_of
-from hdreprel.grids.results import agent_name as _agent
+from hdreprel.grids.results import Results, Run, read_folders, read_results, zero_shot_of
 from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
 
 
@@ -67,6 +73,17 @@ class TaskRow:
         return interval([r.auc() for r in self.runs])
 
 
+Pair = tuple[str, str]
+Found = dict[Pair, dict[str, tuple[float, float, float]]]
+"""P(improvement) per (agent, baseline) pair and task."""
+
+
+def _first_ci(row: TaskRow) -> str:
+    """Mean steps to the first evaluation >= 95% with its CI, ≥ where it is a lower bound."""
+    mean, censored = row.first_mean()
+    return ("≥ " if censored else "") + _ci(mean, fmt=_k)
+
+
 def _table(results: Results) -> list[str]:
     lines = [
         "| task | agent | seeds | first evaluation ≥ 95%, per seed | its mean [95% CI] "
@@ -75,49 +92,133 @@ def _table(results: Results) -> list[str]:
     ]
     for task in results.grid["tasks"]:
         for agent in results.agents:
+            if not results.named(task["name"], agent):
+                continue
             runs = sorted(results.of(task["name"], agent), key=lambda r: r.seed)
             if not runs:
-                lines.append(f"| {task['name']} | {_agent(agent)} | 0 | - | - | - | - |")
+                lines.append(f"| {task['name']} | {results.label(agent)} | 0 | - | - | - | - |")
                 continue
             row = TaskRow(task["name"], agent, runs)
             per_seed = ", ".join("never" if f is None else _k(f) for f in row.firsts)
-            mean, censored = row.first_mean()
-            first = ("≥ " if censored else "") + _ci(mean, fmt=_k)
             lines.append(
-                f"| {task['name']} | {_agent(agent)} | {len(runs)} | {per_seed} "
-                f"| {first} | {_ci(row.final())} | {_ci(row.auc())} |"
+                f"| {task['name']} | {results.label(agent)} | {len(runs)} | {per_seed} "
+                f"| {_first_ci(row)} | {_ci(row.final())} | {_ci(row.auc())} |"
             )
     return lines
 
 
-def _verdict(p: tuple[float, float, float], seeds: int) -> str:
-    """What P(HDRePReL > DQN) and its CI say, over at least two seeds of the fewer agent."""
+def _verdict(p: tuple[float, float, float], seeds: int, ours: str, theirs: str) -> str:
+    """What P(ours > theirs) and its CI say, over at least two seeds of the fewer agent."""
     if seeds < 2:
         return "too few seeds to tell"
     if p[1] > 0.5:
-        return "HDRePReL ahead"
+        return f"{ours} ahead"
     if p[2] < 0.5:
-        return "the baseline ahead"
+        return f"{theirs} ahead"
     return "no clear difference"
 
 
-def _comparison(results: Results) -> tuple[list[str], dict[str, tuple[float, float, float]]]:
-    lines = [
-        "| task | P(HDRePReL > DQN) on the area under the curve [95% CI] | seeds | reading |",
-        "|---|---|---|---|",
-    ]
-    found: dict[str, tuple[float, float, float]] = {}
-    for task in results.grid["tasks"]:
-        ours, theirs = results.of(task["name"], "hdreprel"), results.of(task["name"], "dqn")
-        if not ours or not theirs:
-            continue
-        p = improvement([r.auc() for r in ours], [r.auc() for r in theirs])
-        found[task["name"]] = p
-        lines.append(
-            f"| {task['name']} | {_ci(p)} | {len(ours)} vs {len(theirs)} "
-            f"| {_verdict(p, min(len(ours), len(theirs)))} |"
-        )
+def _comparison(results: Results) -> tuple[list[str], Found]:
+    """A table per pair of P(agent > baseline) on the area under the curve, per task both
+    have runs of."""
+    lines: list[str] = []
+    found: Found = {}
+    for ours, theirs in results.pairs:
+        a, b = results.label(ours), results.label(theirs)
+        table = [
+            f"| task | P({a} > {b}) on the area under the curve [95% CI] | seeds | reading |",
+            "|---|---|---|---|",
+        ]
+        found[(ours, theirs)] = {}
+        for task in results.grid["tasks"]:
+            x, y = results.of(task["name"], ours), results.of(task["name"], theirs)
+            if not x or not y:
+                continue
+            p = improvement([r.auc() for r in x], [r.auc() for r in y])
+            found[(ours, theirs)][task["name"]] = p
+            table.append(
+                f"| {task['name']} | {_ci(p)} | {len(x)} vs {len(y)} "
+                f"| {_verdict(p, min(len(x), len(y)), a, b)} |"
+            )
+        if found[(ours, theirs)]:
+            lines += [*table, ""]
     return lines, found
+
+
+def _comparison_intro(results: Results, found: Found) -> list[str]:
+    shown = [pair for pair, tasks in found.items() if tasks]
+    if len(shown) == 1:
+        return [
+            f"Probability of improvement (rliable): the chance that a {results.label(shown[0][0])} "
+            "run has a larger area under its success curve than a baseline run of the same "
+            "task; 0.5 is a tie.",
+            "",
+        ]
+    return [
+        "Probability of improvement (rliable), for each pair of agents the grid files name "
+        "(`[report] pairs`): the chance that a run of the first has a larger area under its "
+        "success curve than a run of the second, its baseline, on the same task; 0.5 is a tie.",
+        "",
+    ]
+
+
+def _variants(results: Results) -> list[str]:
+    """The agent variants the grids run, each with what makes it one."""
+    if not results.variants:
+        return []
+    lines = ["Agent variants (an agent with train flags of its own, in the grid file's "
+             "`[agents.NAME]` table):", ""]  # fmt: skip
+    for name, spec in results.variants.items():
+        flags = ", ".join(f"{k} = {_toml(v)}" for k, v in spec["train"].items()) or "no flags"
+        lines.append(
+            f"- `{name}` ({results.label(name)}): the {results.label(spec['agent'])} agent "
+            f"(`{spec['agent']}`) with {flags}"
+        )
+    return [*lines, ""]
+
+
+def _toml(value: Any) -> str:
+    """A flag's value as a grid file writes it."""
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, bool):
+        return str(value).lower()
+    return str(value)
+
+
+def _ablation(results: Results) -> list[str]:
+    """Per task that a grid runs an agent variant on, every agent named on it side by side."""
+    tasks = [
+        t
+        for t in results.grid["tasks"]
+        if any(results.named(t["name"], v) for v in results.variants)
+    ]
+    if not tasks:
+        return []
+    lines = ["Each task an agent variant runs on, every agent side by side (means over seeds "
+             "[95% CI]; a seed that never reaches 95% counted at its budget):", ""]  # fmt: skip
+    for task in tasks:
+        lines += [
+            f"{task['name']}:",
+            "",
+            "| agent | seeds | area under the success curve | first evaluation ≥ 95% "
+            "| final success |",
+            "|---|---|---|---|---|",
+        ]
+        for agent in results.agents:
+            if not results.named(task["name"], agent):
+                continue
+            runs = results.of(task["name"], agent)
+            if not runs:
+                lines.append(f"| {results.label(agent)} | 0 | - | - | - |")
+                continue
+            row = TaskRow(task["name"], agent, runs)
+            lines.append(
+                f"| {results.label(agent)} | {len(runs)} | {_ci(row.auc())} | {_first_ci(row)} "
+                f"| {_ci(row.final())} |"
+            )
+        lines.append("")
+    return lines
 
 
 def _zero_shot(results: Results) -> list[str]:
@@ -135,6 +236,8 @@ def _zero_shot(results: Results) -> list[str]:
             "|---|---|" + "---|" * len(counts),
         ]
         for agent in results.agents:
+            if not results.named(task["name"], agent):
+                continue
             runs = results.of(task["name"], agent)
             cells = []
             for n in counts:
@@ -145,30 +248,44 @@ def _zero_shot(results: Results) -> list[str]:
                     cells.append("cannot take them (its input has fewer slots)")
                 else:
                     cells.append(_ci(interval([float(v) for v in values if v is not None])))
-            lines.append(f"| {_agent(agent)} | {len(runs)} | " + " | ".join(cells) + " |")
+            lines.append(f"| {results.label(agent)} | {len(runs)} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
 
 
-def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> list[str]:
-    """Q1 and Q2 in words, each sentence built from the numbers above."""
-    lines = ["**Q1, sample efficiency** (the area under the greedy-success curve, HDRePReL against "
-             "the DQN baseline):", ""]  # fmt: skip
-    scratch = [t for t in results.grid["tasks"] if not t.get("source")]
-    for task in scratch:
+def _q1(results: Results, pair: Pair, found: dict[str, tuple[float, float, float]]) -> list[str]:
+    """Q1 in words for one (agent, baseline) pair, each sentence built from the numbers."""
+    ours, theirs = pair
+    a, b = results.label(ours), results.label(theirs)
+    lines = [
+        f"**Q1, sample efficiency** (the area under the greedy-success curve, {a} against "
+        f"the {b} baseline):",
+        "",
+    ]
+    for task in results.grid["tasks"]:
         name = task["name"]
+        if task.get("source") or not (results.named(name, ours) and results.named(name, theirs)):
+            continue
         if name not in found:
             lines.append(f"- {name}: not both agents have finished runs yet.")
             continue
-        ours = TaskRow(name, "hdreprel", results.of(name, "hdreprel"))
-        theirs = TaskRow(name, "dqn", results.of(name, "dqn"))
+        x = TaskRow(name, ours, results.of(name, ours))
+        y = TaskRow(name, theirs, results.of(name, theirs))
+        verdict = _verdict(found[name], min(len(x.runs), len(y.runs)), a, b)
         lines.append(
-            f"- {name}: {_verdict(found[name], min(len(ours.runs), len(theirs.runs)))} "
-            f"(P = {_ci(found[name])}); area "
-            f"{_ci(ours.auc())} against {_ci(theirs.auc())}, final success {_ci(ours.final())} "
-            f"against {_ci(theirs.final())}; ≥ 95% first at {_first(ours)} against "
-            f"{_first(theirs)}."
+            f"- {name}: {verdict} (P = {_ci(found[name])}); area "
+            f"{_ci(x.auc())} against {_ci(y.auc())}, final success {_ci(x.final())} "
+            f"against {_ci(y.final())}; ≥ 95% first at {_first(x)} against {_first(y)}."
         )
+    return lines
+
+
+def _answers(results: Results, found: Found) -> list[str]:
+    """Q1 per pair and Q2 in words, each sentence built from the numbers above."""
+    lines: list[str] = []
+    for pair in results.pairs:
+        lines += ([""] if lines else []) + _q1(results, pair, found.get(pair, {}))
+    scratch = [t for t in results.grid["tasks"] if not t.get("source")]
     transfers = [t for t in results.grid["tasks"] if t.get("source")]
     if transfers:
         lines += ["", "**Q2, generalization** (+T: each seed's run starts from the same seed's "
@@ -187,7 +304,7 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
             row = TaskRow(name, agent, runs)
             start = interval([float(r.success[0]) for r in runs])
             text = (
-                f"{_agent(agent)} +T starts at {_ci(start)}, area "
+                f"{results.label(agent)} +T starts at {_ci(start)}, area "
                 f"{_ci(row.auc())}, ≥ 95% first at {_first(row)}"
             )
             for other in same:
@@ -209,7 +326,7 @@ def _answers(results: Results, found: dict[str, tuple[float, float, float]]) -> 
                 if values and all(v is not None for v in values):
                     success = _ci(interval([float(v) for v in values if v is not None]))
                     lines.append(
-                        f"- {_agent(agent)} trained on {task['name']}, zero-shot on "
+                        f"- {results.label(agent)} trained on {task['name']}, zero-shot on "
                         f"{n} {zero_shot.parameter}: {success}."
                     )
     return lines
@@ -225,18 +342,75 @@ def _first(row: TaskRow, short: bool = False) -> str:
     return text + (f" ({never}{seeds} never)" if never else "")
 
 
+def _files(results: Results) -> str:
+    """The grid files of the report: `a`, `b` and `c`."""
+    files = [f"`{f.results.grid['file']}`" for f in results.folders] or [
+        f"`{results.grid['file']}`"
+    ]
+    return files[0] if len(files) == 1 else ", ".join(files[:-1]) + f" and {files[-1]}"
+
+
+def _folders(results: Results) -> list[str]:
+    """Which results folders a report of several read, how far each grid got, and the cells
+    two of them hold with different configs."""
+    lines = [
+        "The results folders read, in this order (a run that two grids name with one config "
+        "is one run, counted once, from the first folder that holds it finished):",
+        "",
+        "| results folder | grid | grid file | runs finished and counted, of the runs it names |",
+        "|---|---|---|---|",
+    ]
+    for folder in results.folders:
+        grid = folder.results.grid
+        lines.append(
+            f"| `{folder.root}` | {grid['name']} | `{grid['file']}` "
+            f"| {folder.counted} of {len(grid['runs'])} |"
+        )
+    lines.append("")
+    if results.conflicts:
+        lines += ["Cells that two folders hold with different configs: they are two experiments "
+                  "under one name, so only the first folder's runs of each count here (rename "
+                  "the task in one grid file to report both):", ""]  # fmt: skip
+        lines += [f"- {conflict}" for conflict in results.conflicts]
+        lines.append("")
+    return lines
+
+
+def _not_counted(excluded: Sequence[tuple[str, str]]) -> list[str]:
+    lines: list[str] = []
+    waiting: dict[str, list[str]] = {}
+    for name, why in excluded:
+        if why == "not run yet":
+            task, run = name.split("/", 1)
+            waiting.setdefault(task, []).append(run)
+        else:
+            lines.append(f"- `{name}`: {why}")
+    return lines + [f"- not run yet: {t} {', '.join(runs)}" for t, runs in waiting.items()]
+
+
 def results_markdown(results: Results) -> str:
     grid = results.grid
     budgets = ", ".join(f"{t['name']} {_k(t['steps'])}" for t in grid["tasks"])
     counted = sum(len(v) for v in results.runs.values())
+    if results.folders:
+        names = [f"`{f.results.grid['name']}`" for f in results.folders]
+        title = f"# Results of the grids {', '.join(names[:-1])} and {names[-1]}"
+        source = f"the results folders of {_files(results)} (below)"
+    else:
+        title, source = (
+            f"# Results of the grid `{grid['name']}`",
+            f"the run folders of {_files(results)}",
+        )
     lines = [
-        f"# Results of the grid `{grid['name']}`",
+        title,
         "",
-        f"Generated by `hdreprel report` from the run folders of `{grid['file']}`; do not edit. "
+        f"Generated by `hdreprel report` from {source}; do not edit. "
         f"{counted} of {len(grid['runs'])} runs are finished and counted. Greedy success on 20 "
         f"fixed evaluation seeds per evaluation; means over seeds with 95% stratified-bootstrap "
         f"confidence intervals (rliable, {BOOTSTRAP_REPS} resamples). Budgets: {budgets}.",
         "",
+        *(_folders(results) if results.folders else []),
+        *_variants(results),
         "A seed that never reaches 95% is counted at its budget, so a mean marked ≥ is a lower "
         "bound. The area under the curve is the mean greedy success over the run (1.00: "
         "succeeding from the first evaluation).",
@@ -245,44 +419,45 @@ def results_markdown(results: Results) -> str:
         "",
     ]
     comparison, found = _comparison(results)
-    if found:
-        lines += [
-            "Probability of improvement (rliable): the chance that a HDRePReL run has a larger "
-            "area under its success curve than a baseline run of the same task; 0.5 is a tie.",
-            "",
-            *comparison,
-            "",
-        ]
+    if comparison:
+        lines += [*_comparison_intro(results, found), *comparison]
+    lines += _ablation(results)
     lines += _zero_shot(results)
-    if set(AGENT_NAMES) <= set(results.agents):
+    if results.pairs:
         lines += _answers(results, found)
     else:
         lines.append(
-            f"The grid runs {' and '.join(map(_agent, results.agents))} only: Q1 and Q2, which "
-            "compare HDRePReL with the DQN baseline, are for grids that run both."
+            f"The grid runs {' and '.join(map(results.label, results.agents))} only: Q1 and Q2, "
+            "which compare two agents (the grid file's `[report] pairs`; by default HDRePReL "
+            "with each other agent), are for grids that run both."
         )
-    if results.excluded:
-        lines += ["", "Runs not counted:", ""]
-        waiting: dict[str, list[str]] = {}
-        for name, why in results.excluded:
-            if why == "not run yet":
-                task, run = name.split("/", 1)
-                waiting.setdefault(task, []).append(run)
-            else:
-                lines.append(f"- `{name}`: {why}")
-        lines += [f"- not run yet: {t} {', '.join(runs)}" for t, runs in waiting.items()]
+    if results.folders:  # each folder's, but for the runs counted from another
+        left = {name for name, _ in results.excluded}
+        conflicting = {(c.task, c.agent, c.other) for c in results.conflicts}
+        for folder in results.folders:
+            specs = folder.results.grid["runs"]
+            mine = [
+                (name, why)
+                for name, why in folder.results.excluded
+                if name in left
+                and (specs[name]["task"], specs[name]["agent"], folder.root) not in conflicting
+            ]
+            if mine:
+                lines += ["", f"Runs of `{folder.root}` not counted:", "", *_not_counted(mine)]
+    elif results.excluded:
+        lines += ["", "Runs not counted:", "", *_not_counted(results.excluded)]
     return "\n".join(lines) + "\n"
 
 
-def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
+def copy_episodes(results: Results, out: Path) -> list[str]:
     """Copy each task's recorded greedy episodes (trace and GIF of its first seed's counted
     run, per agent) to ``out/episodes/`` and return the markdown that shows them."""
     lines: list[str] = []
-    counted = {r.name for runs in results.runs.values() for r in runs}
+    counted = {r.name: r for runs in results.runs.values() for r in runs}
     for name, spec in results.grid["runs"].items():
-        folder = root / name
-        if name not in counted or not (folder / "episode.gif").exists():
+        if name not in counted or not (counted[name].folder / "episode.gif").exists():
             continue
+        folder = counted[name].folder
         stem = f"{spec['task']}-{spec['agent']}-s{spec['seed']}"
         (out / "episodes").mkdir(parents=True, exist_ok=True)
         for suffix in ("gif", "txt"):
@@ -292,7 +467,7 @@ def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
                     (folder / f"episode.{suffix}").read_bytes(),
                 )
         lines += [
-            f"- {spec['task']}, {_agent(spec['agent'])}, seed {spec['seed']} "
+            f"- {spec['task']}, {results.label(spec['agent'])}, seed {spec['seed']} "
             f"([trace](episodes/{stem}.txt)):",
             "",
             f"  ![{stem}](episodes/{stem}.gif)",
@@ -306,17 +481,19 @@ def copy_episodes(root: Path, results: Results, out: Path) -> list[str]:
 
 def summary_markdown(results: Results, details: str) -> list[str]:
     """The README's table of a grid: per task, each agent's seeds, mean steps to the first
-    evaluation >= 95% and final success, and P(HDRePReL > DQN); ``details`` is the path of
-    the full results.md."""
+    evaluation >= 95% and final success, and P(agent > baseline) of each pair; ``details``
+    is the path of the full results.md."""
     agents = results.agents
-    names = [_agent(a) for a in agents]
+    names = [results.label(a) for a in agents]
+    _, found = _comparison(results)
+    pairs = [p for p in results.pairs if found.get(p)]
     lines = [
         "| task | seeds | "
         + " | ".join(f"{n}: first ≥ 95% | {n}: final success" for n in names)
-        + " | P(HDRePReL > DQN) |",
-        "|---|---|" + "---|---|" * len(agents) + "---|",
+        + "".join(f" | P({results.label(a)} > {results.label(b)})" for a, b in pairs)
+        + " |",
+        "|---|---|" + "---|---|" * len(agents) + "---|" * len(pairs),
     ]
-    _, found = _comparison(results)
     for task in results.grid["tasks"]:
         seeds, cells = [], []
         for agent in agents:
@@ -327,17 +504,18 @@ def summary_markdown(results: Results, details: str) -> list[str]:
                 continue
             row = TaskRow(task["name"], agent, runs)
             cells += [_first(row, short=True), _ci(row.final())]
-        p = found.get(task["name"])
+        ps = [found[pair].get(task["name"]) for pair in pairs]
         lines.append(
             f"| {task['name']} | {' + '.join(seeds)} | "
             + " | ".join(cells)
-            + f" | {_ci(p) if p else '-'} |"
+            + "".join(f" | {_ci(p) if p else '-'}" for p in ps)
+            + " |"
         )
     counted = sum(len(v) for v in results.runs.values())
     return [
         *lines,
         "",
-        f"{counted} of {len(results.grid['runs'])} runs of `{results.grid['file']}` counted; "
+        f"{counted} of {len(results.grid['runs'])} runs of {_files(results)} counted; "
         f"means over seeds [95% CI]; seeds given as {' + '.join(names)}. Per-seed steps, "
         f"areas under the curve and the answers to Q1 and Q2: "
         f"[{details}]({details}).",
@@ -345,16 +523,19 @@ def summary_markdown(results: Results, details: str) -> list[str]:
 
 
 def write_report(
-    root: Path, out: Path, readme: Path | None = None, results: Results | None = None
+    roots: Sequence[Path],
+    out: Path,
+    readme: Path | None = None,
+    results: Results | None = None,
 ) -> list[Path]:
-    """Write results.md and the figures of the grid under ``root`` (``results``: as
-    ``read_results`` read it) into ``out``, and, given ``readme``, the grid's summary table
-    into it (see update_readme). Both are checked before anything is written: a ValueError
-    names ``out`` where it is a file or cannot be made or written, ``readme`` where
-    ``readme_lines`` refuses it."""
+    """Write results.md and the figures of the grids under ``roots``, one results folder or
+    several (``results``: as ``read_folders`` read them) into ``out``, and, given ``readme``,
+    their summary table into it (see update_readme). Both are checked before anything is
+    written: a ValueError names ``out`` where it is a file or cannot be made or written,
+    ``readme`` where ``readme_lines`` refuses it."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
-    results = read_results(root) if results is None else results
+    results = read_folders(roots) if results is None else results
     if readme is not None:
         readme_lines(readme, results.grid["name"])
     try:
@@ -365,7 +546,7 @@ def write_report(
             plot_figure(results, figure, path)
             written.append(path)
         target = out / "results.md"
-        episodes = copy_episodes(root, results, out)
+        episodes = copy_episodes(results, out)
         text = results_markdown(results) + "".join(f"{line}\n" for line in episodes)
         write_atomic(target, text)
         written.append(target)
@@ -379,3 +560,6 @@ def write_report(
         where = e.filename or out
         raise ValueError(f"cannot write {where}: {e.strerror or e}") from e
     return written
+
+
+__all__ = ["read_folders", "read_results", "results_markdown", "summary_markdown", "write_report"]

@@ -4,12 +4,19 @@ and, for every run that does not count, why.
 Only finished runs whose config is the one the grid asks for, and whose metrics.csv is whole
 and holds every evaluation up to the step summary.json gives, count; the others are listed
 with the reason, never averaged in.
+
+A report may read several results folders (``read_folders``): a run that two grids name with
+the same config (the same task name, agent and seed) is one run, counted from the first folder
+that holds it finished. A (task, agent) cell that two folders hold with different configs is
+two different experiments under one name: the first folder's runs of it count, the other's
+are set aside as a ``Conflict``, which the report lists.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,11 +26,12 @@ import numpy as np
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.files import read_text
-from hdreprel.grids.grid import ZeroShot
+from hdreprel.grids.grid import ZeroShot, default_pairs
 
 SUCCESS = 0.95
 """The greedy success an evaluation must reach for 'steps to >= 95%'."""
-AGENT_NAMES = {"hdreprel": "HDRePReL", "dqn": "DQN"}
+AGENT_NAMES = {"hdreprel": "HDRePReL", "dqn": "DQN", "sb3-ppo": "SB3 PPO", "sb3-dqn": "SB3 DQN"}
+"""The report's names of the agents of AGENTS; a variant's is its ``label``, else its name."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,8 @@ class Run:
     budget: int
     zero_shot: dict[int, float | None]
     """Success per passenger count; None where the agent cannot take that many."""
+    folder: Path
+    """Its run folder."""
 
     def first_success(self) -> int | None:
         """The step of the first evaluation at >= 95% greedy success, None if none is."""
@@ -66,6 +76,10 @@ class Results:
     damaged: list[tuple[str, str]] = field(default_factory=list)
     """(run, why) of the excluded runs whose files cannot be read or were cut."""
 
+    folders: tuple[Folder, ...] = ()
+    """The results folders of a report of several, each as read alone; empty for one."""
+    conflicts: list[Conflict] = field(default_factory=list)
+
     def of(self, task: str, agent: str) -> list[Run]:
         return self.runs.get((task, agent), [])
 
@@ -73,6 +87,71 @@ class Results:
     def agents(self) -> list[str]:
         seen = dict.fromkeys(r["agent"] for r in self.grid["runs"].values())
         return list(seen)
+
+    def named(self, task: str, agent: str) -> bool:
+        """Whether a grid read names runs of ``agent`` on ``task``."""
+        return any(r["task"] == task and r["agent"] == agent for r in self.grid["runs"].values())
+
+    def label(self, agent: str) -> str:
+        """An agent as the report names it: its variant's label, HDRePReL, DQN, or its name."""
+        spec = self.grid.get("agents", {}).get(agent, {})
+        return str(spec.get("label") or AGENT_NAMES.get(agent, agent))
+
+    @property
+    def variants(self) -> dict[str, dict[str, Any]]:
+        """The agent variants of the grids read, by name: ``{"agent": ..., "train": ...}``."""
+        return {
+            name: spec
+            for name, spec in self.grid.get("agents", {}).items()
+            if spec["agent"] != name
+        }
+
+    @property
+    def given_pairs(self) -> list[tuple[str, str]]:
+        """The (agent, baseline) pairs the grids name, ``[report] pairs`` (a grid.json from
+        before them: ``default_pairs``)."""
+        pairs = self.grid.get("pairs")
+        return list(default_pairs(self.agents)) if pairs is None else [(a, b) for a, b in pairs]
+
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """The pairs to compare: those given whose agents both have runs named here."""
+        return [(a, b) for a, b in self.given_pairs if a in self.agents and b in self.agents]
+
+
+@dataclass(frozen=True)
+class Folder:
+    """One results folder of a report of several: where it is and what it holds."""
+
+    root: Path
+    results: Results
+
+    @property
+    def counted(self) -> int:
+        return sum(len(v) for v in self.results.runs.values())
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """A (task, agent) cell that two results folders hold with different configs: the runs of
+    ``kept``, the first folder, count; those of ``other`` do not."""
+
+    task: str
+    agent: str
+    kept: Path
+    other: Path
+    differences: dict[str, tuple[Any, Any]]
+    """The config fields that differ: (``other``'s value, ``kept``'s)."""
+
+    def __str__(self) -> str:
+        text = ", ".join(
+            f"{k} {theirs!r} (in {self.kept}: {ours!r})"
+            for k, (theirs, ours) in self.differences.items()
+        )
+        return (
+            f"{self.task}/{self.agent}: {self.other} holds it with another config than "
+            f"{self.kept}: {text}"
+        )
 
 
 def read_results(root: Path) -> Results:
@@ -98,6 +177,74 @@ def read_results(root: Path) -> Results:
             continue
         results.runs.setdefault((spec["task"], spec["agent"]), []).append(run)
     return results
+
+
+def read_folders(roots: Sequence[Path]) -> Results:
+    """The runs of the grids under ``roots`` as one: one folder as ``read_results`` reads it;
+    several merged, the tasks, agents and pairs of all, a run that two of them hold with one
+    config counted once, a cell that two hold with different configs taken from the first
+    (the other's a ``Conflict``). A ValueError names a folder given twice or holding no grid."""
+    if not roots:
+        raise ValueError("no results folder to report")
+    seen: dict[Path, Path] = {}
+    for root in roots:
+        if root.resolve() in seen:
+            raise ValueError(f"{root} is given twice (as {seen[root.resolve()]})")
+        seen[root.resolve()] = root
+    if len(roots) == 1:
+        return read_results(roots[0])
+    folders = tuple(Folder(root, read_results(root)) for root in roots)
+    tasks: dict[str, dict[str, Any]] = {}
+    agents: dict[str, dict[str, Any]] = {}
+    pairs: dict[tuple[str, str], None] = {}
+    runs: dict[str, dict[str, Any]] = {}
+    cells: dict[tuple[str, str], tuple[Path, TrainConfig]] = {}
+    conflicts: dict[tuple[str, str, Path], Conflict] = {}
+    for folder in folders:
+        grid = folder.results.grid
+        for task in grid["tasks"]:
+            tasks.setdefault(task["name"], task)
+        for name, spec in grid.get("agents", {}).items():
+            agents.setdefault(name, spec)
+        pairs.update(dict.fromkeys(folder.results.given_pairs))
+        for name, spec in grid["runs"].items():
+            cell = (spec["task"], spec["agent"])
+            config = TrainConfig.from_json(spec["config"]).replace(seed=0)
+            kept, first = cells.setdefault(cell, (folder.root, config))
+            differ = config.differences(first)
+            if differ:
+                conflicts.setdefault(
+                    (*cell, folder.root), Conflict(*cell, kept, folder.root, differ)
+                )
+                continue
+            runs.setdefault(name, spec)
+    merged = Results(
+        {
+            "name": "+".join(f.results.grid["name"] for f in folders),
+            "file": ", ".join(f.results.grid["file"] for f in folders),
+            "tasks": list(tasks.values()),
+            "agents": agents,
+            "pairs": [list(p) for p in pairs],
+            "runs": runs,
+        },
+        folders=folders,
+        conflicts=list(conflicts.values()),
+    )
+    counted: dict[str, Run] = {}
+    for folder in folders:
+        for (task, agent), of_cell in folder.results.runs.items():
+            if (task, agent, folder.root) not in conflicts:
+                for run in of_cell:
+                    counted.setdefault(run.name, run)
+    for name, spec in runs.items():  # in the grids' order
+        if name in counted:
+            merged.runs.setdefault((spec["task"], spec["agent"]), []).append(counted[name])
+    for folder in folders:
+        for name, why in folder.results.excluded:
+            if name in runs and name not in counted and name not in dict(merged.excluded):
+                merged.excluded.append((name, why))
+        merged.damaged += folder.results.damaged
+    return merged
 
 
 class _NotCounted(Exception):
@@ -183,9 +330,11 @@ def _read_run(
         returns=np.array([float(r["eval_return"]) for r in rows]),
         budget=int(spec["config"]["steps"]),
         zero_shot=zero_shot,
+        folder=folder,
     )
 
 
 def agent_name(agent: str) -> str:
-    """An agent as the report names it: HDRePReL, DQN."""
+    """An agent of AGENTS as the report names it: HDRePReL, DQN (a variant's name:
+    ``Results.label``)."""
     return AGENT_NAMES.get(agent, agent)
