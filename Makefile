@@ -14,7 +14,7 @@ ARGS ?=
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
 .PHONY: setup demo test test-prolog test-python lint bench repl train resume eval explain \
-	transfer reproduce figures clean
+	transfer reproduce figures baselines clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -53,6 +53,7 @@ bench: setup
 	$(PY) benchmarks/bench_check.py
 	$(PY) benchmarks/bench_updates.py
 	$(PY) benchmarks/bench_train.py
+	$(PY) benchmarks/bench_baselines.py
 
 # Training: make train DOMAIN=taxi TASK=1 AGENT=hdreprel SEED=0 [STEPS=100000] [RUN=folder]
 # (DOMAIN=path/to/office.pl trains a domain outside the package: runs/office-...)
@@ -86,12 +87,19 @@ GRID ?= experiments/paper.toml
 reproduce: setup
 	$(VENV)/bin/hdreprel experiment $(GRID) $(ARGS)
 
-# The README's results tables and docs/results.md, docs/office/results.md and
-# docs/craftworld-lr/results.md with their figures.
+# The README's results tables and docs/results.md, docs/office/results.md,
+# docs/craftworld-lr/results.md and docs/baselines/results.md with their figures.
 figures: setup
 	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
 	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
 	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
+	$(VENV)/bin/hdreprel report results/paper results/office results/baselines --out docs/baselines
+
+# docs/baselines/: Q1 against the SB3 baselines and the planner-only ablation, the runs of
+# experiments/baselines.toml (make reproduce GRID=experiments/baselines.toml) reported with
+# the paper's and the office grid's HDRePReL and DQN runs of the same tasks.
+baselines: setup
+	$(VENV)/bin/hdreprel report results/paper results/office results/baselines --out docs/baselines
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).

@@ -40,15 +40,21 @@ from hdreprel.learning.dtypes import UPDATE_DTYPES, native_bfloat16
 
 EVAL_SEED_BASE = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED_BASE + i, never seen in training."""
-AGENTS = ("hdreprel", "dqn")
+SB3_AGENTS = ("sb3-dqn", "sb3-ppo")
+"""Agents whose learning Stable-Baselines3 does (hdreprel.agents.sb3): its DQN and PPO."""
+AGENTS = ("hdreprel", "dqn", *SB3_AGENTS)
 LEGACY_DEFAULTS = {
     "ground_latents": False,
     "hindsight": 0,
     "mask_noops": False,
     "argument_marks": False,
     "update_dtype": "float32",
+    "abstraction": "closure",
+    "sb3": "",
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
+ABSTRACTIONS = ("closure", "full")
+"""What an HDRePReL option's network may see (``AgentConfig.abstraction``)."""
 NOT_PRESETS = ("domain", "task", "agent", "seed")
 """Config fields that say which run it is: no domain declaration may preset them."""
 SEED_LIMIT = 2**32
@@ -87,7 +93,8 @@ class RunConfig:
     )
     agent: str = _f(
         "hdreprel",
-        "agent: hdreprel (planner + one DQN per lifted option) or dqn (one end-to-end double DQN)",
+        "agent: hdreprel (planner + one DQN per lifted option), dqn (one end-to-end double "
+        "DQN), sb3-dqn or sb3-ppo (Stable-Baselines3's DQN or PPO on the whole observation)",
     )
     steps: int = _f(100_000, "environment steps to train for")
     seed: int = _f(0, f"seed of python, numpy, torch and the environment (0 to {SEED_LIMIT - 1:,})")
@@ -141,6 +148,12 @@ class AgentConfig:
     from (the experience switches and the grounding network)."""
 
     subgoal_reward: float = _f(30.0, "t_R, the intrinsic reward on reaching an option's subgoal")
+    sb3: str = _f(
+        "",
+        "Stable-Baselines3 keywords for an sb3-* agent, KEY=VALUE[,KEY=VALUE...], e.g. "
+        "'n_steps=512,ent_coef=0.01' (each a constructor keyword of SB3's DQN or PPO; over "
+        "the settings mapped from this config: docs/training.md)",
+    )
     mask_noops: bool = _f(
         True,
         "greedy actions only among those the environment's info['action_mask'] says change "
@@ -172,6 +185,16 @@ class AgentConfig:
         "cell: which one is X; taxi has none; observation:option_argument_marks/4, see "
         "docs/design.md)",
     )
+    abstraction: str = _f(
+        "closure",
+        "what each option's network sees: closure (the fields, latent readings and image its "
+        "D-FOCI closure selects) or full, the planner-only ablation (the taskable-RL "
+        "baseline of Illanes et al. 2020): every option sees the image, the whole object "
+        "vector and, with ground_latents, the whole latent reading, its argument's fields "
+        "marked over the whole vector with argument_marks; the planner, options, subgoal "
+        "rewards, replay, hindsight and sibling groundings stay as they are (see "
+        "docs/design.md)",
+    )
     hindsight: int = _f(
         4,
         "hindsight subgoals per step of an option whose domain file allows them (Craftworld's "
@@ -201,6 +224,11 @@ class AgentConfig:
                 ),
                 ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
                 ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+                (
+                    "abstraction",
+                    self.abstraction in ABSTRACTIONS,
+                    f"one of {', '.join(ABSTRACTIONS)}",
+                ),
                 ("hindsight", self.hindsight >= 0, "at least 0"),
                 ("grounding_every", self.grounding_every >= 1, "at least 1"),
                 ("grounding_lr", self.grounding_lr > 0, "positive"),
@@ -321,6 +349,13 @@ class TrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     learner: DQNConfig = field(default_factory=DQNConfig)
+
+    @property
+    def masks_actions(self) -> bool:
+        """Whether the agent's actions keep to ``info["action_mask"]`` (in training, in its
+        evaluations, in eval, explain and probe): ``mask_noops``, for the agents that can;
+        Stable-Baselines3's learners act on every action."""
+        return self.agent.mask_noops and self.run.agent not in SB3_AGENTS
 
     def __post_init__(self) -> None:
         for section, f in _section_fields():

@@ -28,5 +28,5 @@ fi
 "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 # torch first, pinned, so the package's torch>=2.2 is already met and no CUDA build is pulled.
 "$VENV/bin/python" -m pip install -q "$TORCH_SPEC"
-"$VENV/bin/python" -m pip install -q -e ".[dev,plots]"
+"$VENV/bin/python" -m pip install -q -e ".[dev,plots,baselines]"
 "$VENV/bin/python" -c "import torch, gymnasium, pyswip; print('bootstrap: torch', torch.__version__, '| gymnasium', gymnasium.__version__)"

@@ -18,6 +18,7 @@ from hdreprel.agents import (
     LiftedOption,
     MalformedOptionError,
     Step,
+    SteppedAgent,
 )
 from hdreprel.agents.experience import (
     ApplicableGroundings,
@@ -130,8 +131,10 @@ def test_both_agents_are_agents_with_a_greedy_controller(agent_kind: str) -> Non
     config = TrainConfig.of(agent=agent_kind)
     env = make_env(config)
     agent = build_agent(config, env)
-    assert _members(Agent) >= {"act", "greedy", "state_dict", "untrained", "lifted_options"}
-    assert all(hasattr(agent, name) for name in _members(Agent))
+    assert _members(Agent) >= {"greedy", "state_dict", "untrained", "lifted_options"}
+    assert _members(SteppedAgent) >= {"act", "observe", "train", "reset"}
+    assert all(hasattr(agent, name) for name in _members(Agent) | _members(SteppedAgent))
+    assert isinstance(agent, SteppedAgent)
     obs, info = env.reset(seed=0)
     agent.reset(obs, info)
     controller = agent.greedy()

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from hdreprel.config import (
+    LEGACY_DEFAULTS,
     SECTIONS,
     AgentConfig,
     DQNConfig,
@@ -32,6 +33,9 @@ CONFIG_JSON_KEYS = [
 ]  # fmt: skip
 """The keys of config.json (and the flags of hdreprel train) when the config was one flat
 dataclass, in its field order: every run folder written before holds these."""
+ADDED_KEYS = ["sb3", "abstraction"]
+"""Keys added since (2026-12-24: the SB3 agents' settings, the planner-only ablation): a
+config.json without them loads with LEGACY_DEFAULTS' values."""
 
 OWNERS = {
     "run": {
@@ -39,7 +43,8 @@ OWNERS = {
         "learning_starts", "eval_every", "eval_episodes", "checkpoint_every", "threads",
     },
     "agent": {
-        "subgoal_reward", "mask_noops", "mask_targets", "epsilon_start", "epsilon_end",
+        "subgoal_reward", "sb3", "abstraction", "mask_noops", "mask_targets", "epsilon_start",
+        "epsilon_end",
         "epsilon_decay_steps", "option_step_limit", "all_groundings", "argument_marks",
         "hindsight", "ground_latents", "grounding_every", "grounding_lr",
     },
@@ -73,13 +78,14 @@ def test_each_flag_has_exactly_one_owner() -> None:
 
 
 def test_the_flat_keys_are_todays() -> None:
-    assert sorted(flag_names()) == sorted(CONFIG_JSON_KEYS)
-    assert len(flag_names()) == len(CONFIG_JSON_KEYS)
-    assert sorted(TrainConfig().to_json()) == sorted(CONFIG_JSON_KEYS)
+    assert sorted(flag_names()) == sorted(CONFIG_JSON_KEYS + ADDED_KEYS)
+    assert len(flag_names()) == len(CONFIG_JSON_KEYS + ADDED_KEYS)
+    assert sorted(TrainConfig().to_json()) == sorted(CONFIG_JSON_KEYS + ADDED_KEYS)
+    assert set(ADDED_KEYS) <= set(LEGACY_DEFAULTS)
     parser = argparse.ArgumentParser()
     add_config_arguments(parser)
     destinations = [a.dest for g in parser._action_groups for a in g._group_actions]
-    assert sorted(d for d in destinations if d != "help") == sorted(CONFIG_JSON_KEYS)
+    assert sorted(d for d in destinations if d != "help") == sorted(CONFIG_JSON_KEYS + ADDED_KEYS)
     titles = {g.title for g in parser._action_groups}
     assert {"run settings (RunConfig)", "agent settings (AgentConfig)"} <= titles
     assert "learner settings (DQNConfig)" in titles

@@ -13,7 +13,7 @@ import pytest
 
 from hdreprel import declarations
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, main
-from hdreprel.config import TrainConfig
+from hdreprel.config import LEGACY_DEFAULTS, TrainConfig
 from hdreprel.declarations import (
     DeclarationError,
     Resize,
@@ -31,11 +31,13 @@ BEFORE = json.loads(
 )
 """Configs that ``hdreprel train`` built before the domains' presets moved into their
 declarations (written by the code of commit 6c70963, update dtype given)."""
+LATER = {"mask_targets": False, "sb3": "", "abstraction": "closure"}
+"""Fields that came later, at the values that keep a run as it was."""
 SINCE = {
-    "taxi": {"mask_targets": False},
-    "craftworld": {"mask_targets": True, "buffer_size": 400_000, "lr": 3e-4},
+    "taxi": LATER,
+    "craftworld": {**LATER, "mask_targets": True, "buffer_size": 400_000, "lr": 3e-4},
 }
-"""What changed in them since, by domain: a field that came later, and Craftworld's preset
+"""What changed in them since, by domain: the fields that came later, and Craftworld's preset
 after make_bread's decline and its learning rate study (docs/notes/)."""
 
 
@@ -98,6 +100,8 @@ def test_the_paper_grid_and_its_finished_runs_are_unchanged() -> None:
     for runs in (today["runs"], committed["runs"]):
         for run in runs.values():
             run["config"]["update_dtype"] = "float32"  # "auto" is resolved per machine
+            # a field that came later is what the committed run was trained with
+            run["config"] = {**LEGACY_DEFAULTS, **run["config"], "update_dtype": "float32"}
     assert today["tasks"] == committed["tasks"] and today["runs"] == committed["runs"]
     saved = sorted((ROOT / "results" / "paper").glob("*/*/config.json"))
     assert saved

@@ -174,7 +174,7 @@ def test_the_shipped_grids_are_valid() -> None:
     assert paper.run("taxi-2to3/dqn-s4").source == "taxi-1to2/dqn-s4"
     assert all(t.why for t in paper.tasks)  # every budget says why
     smoke = load_grid(ROOT / "experiments" / "smoke.toml")
-    assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 8
+    assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 12
     office = load_grid(ROOT / "experiments" / "office.toml")
     assert len(office.runs) == 20 and all(t.why for t in office.tasks)
     slower = load_grid(ROOT / "experiments" / "craftworld-lr.toml")
@@ -343,4 +343,4 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
 
     # a third time, everything is finished: nothing runs
     third = subprocess.run(command, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
-    assert third.returncode == 0 and "8 finished of 8 runs" in third.stderr
+    assert third.returncode == 0 and "12 finished of 12 runs" in third.stderr

@@ -311,7 +311,7 @@ def test_bad_input_says_one_line(
     err = _one_line_error(capsys, ["explain", str(taxi_run), "--checkpoint", "step_7"], EXIT_RUN)
     assert "no checkpoint 'step_7'" in err and "latest" in err
     err = _one_line_error(capsys, ["explain", str(dqn_run), "--passengers", "5"], EXIT_BAD_INPUT)
-    assert "DQN baseline" in err and "27 entries" in err
+    assert "the dqn agent" in err and "27 entries" in err
     gif = tmp_path / "missing" / "x.gif"
     err = _one_line_error(capsys, ["explain", str(taxi_run), "--gif", str(gif)], EXIT_BAD_INPUT)
     assert "does not exist" in err

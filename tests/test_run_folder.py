@@ -22,7 +22,7 @@ import torch
 from hdreprel.agents import HDRePReLAgent
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_RUN, main
 from hdreprel.config import TrainConfig
-from hdreprel.runs import loop as loop_module
+from hdreprel.runs import session as session_module
 from hdreprel.runs.folder import PROGRESS_FILE, RunFolder
 from hdreprel.runs.log import last_progress
 
@@ -333,7 +333,7 @@ def test_ctrl_c_during_start_up(
     def interrupted(*args: Any, **kwargs: Any) -> Any:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(loop_module, "build_agent", interrupted)
+    monkeypatch.setattr(session_module, "build_agent", interrupted)
     status, err = train_cli(capsys, tmp_path / "x")
     assert status == 130 and "interrupted before training started" in one_line(err)
 

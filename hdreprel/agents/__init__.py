@@ -31,7 +31,7 @@ from hdreprel.agents.hdreprel_agent import GreedyHDRePReL, HDRePReLAgent
 from hdreprel.agents.latents import make_grounder
 from hdreprel.agents.learners import Learner, greedy_actions, q_values
 from hdreprel.agents.options import LiftedOption, MalformedOptionError
-from hdreprel.agents.protocol import Agent
+from hdreprel.agents.protocol import Agent, SteppedAgent
 
 __all__ = [
     "Agent",
@@ -46,6 +46,7 @@ __all__ = [
     "Observation",
     "PolicyInput",
     "Step",
+    "SteppedAgent",
     "greedy_actions",
     "make_grounder",
     "q_values",

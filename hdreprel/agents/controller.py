@@ -9,18 +9,30 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import torch
 
 from hdreprel.agents.executor import OptionStep
 from hdreprel.agents.readback import InputReading
 from hdreprel.knowledge import Option
-from hdreprel.learning.dqn import DoubleDQN, Mask
+from hdreprel.learning.dqn import Mask
 
 Observation = dict[str, npt.NDArray[np.float32]]
 Image = npt.NDArray[np.float32]
 Vector = npt.NDArray[np.float32]
-PolicyInput = tuple[DoubleDQN, Image | None, Vector]
-"""The network that acts (a learner's double DQN) and its input: the image (None where the
-network sees none) and the vector."""
+
+
+class ActionScorer(Protocol):
+    """A network that acts greedily: the highest of its action scores (a learner's double
+    DQN: its Q-values; an SB3 policy: hdreprel.agents.sb3.SB3Scores)."""
+
+    def action_scores(self, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
+        """The scores ``(B, actions)`` of a batch of inputs, in one forward pass."""
+        ...
+
+
+PolicyInput = tuple[ActionScorer, Image | None, Vector]
+"""The network that acts and its input: the image (None where the network sees none) and the
+vector."""
 
 
 @dataclass(frozen=True)

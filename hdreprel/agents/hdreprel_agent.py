@@ -1,7 +1,8 @@
 """HDRePReL: the planner's options, each learned by the learner of its lifted option.
 
 The agent is composed of parts built once from the config: the latent values of its inputs
-(hdreprel.agents.latents), the options' inputs (hdreprel.agents.inputs.AbstractionInputs), one
+(hdreprel.agents.latents), the options' inputs (hdreprel.agents.inputs.AbstractionInputs: what
+its closure selects, or the whole observation in the planner-only ablation), one
 learner (a double DQN and its replay buffer) per lifted option (hdreprel.agents.learners),
 which groundings could have run, and the experience sources that turn each step into
 transitions (hdreprel.agents.experience).
@@ -68,7 +69,11 @@ class HDRePReLAgent:
             make_grounder(config, domain, image_shape), config.agent.grounding_every
         )
         self.inputs = AbstractionInputs(
-            domain, slots, self.latents.grounder, config.agent.argument_marks
+            domain,
+            slots,
+            self.latents.grounder,
+            config.agent.argument_marks,
+            config.agent.abstraction,
         )
         self.option_learners = OptionLearners(config, self.inputs, image_shape, n_actions)
         self._rules = HindsightRules(domain, slots)
@@ -114,10 +119,10 @@ class HDRePReLAgent:
     def abstract_state(
         self, option: Option, obs: Observation, latent: Vector | None = None
     ) -> tuple[Image | None, Vector]:
-        """``option``'s view of an observation: the image if its closure has latent
-        literals, and the vector: its entries of the latent vector ``latent`` (None: the
-        grounding network's reading of the image), then the structured entries its closure
-        selects."""
+        """``option``'s view of an observation: the image if its selection has it (the
+        closure's: where it has latent literals), and the vector: its entries of the latent
+        vector ``latent`` (None: the grounding network's reading of the image), then the
+        structured entries it selects, then its argument marks."""
         latent = self.latents.read(obs) if latent is None else latent
         return self.option_learners.abstract_state(option, obs, latent)
 
@@ -153,13 +158,13 @@ class HDRePReLAgent:
         rng: np.random.Generator,
         mask: Mask | None = None,
     ) -> int:
-        dqn, image, vector = self.input_with(self.executor, obs, self.latents.read_counted(obs))
+        _, image, vector = self.input_with(self.executor, obs, self.latents.read_counted(obs))
         option = self.executor.current
         assert option is not None
         # the transition observe() completes holds the true latent values
         stored = self.inputs.select(option, obs["objects"], self.latents.truth)
         self._acted = _Acted(option, image, stored)
-        return dqn.act(image, vector, epsilon, rng, mask)
+        return self.learner(option).dqn.act(image, vector, epsilon, rng, mask)
 
     def policy_input(self, obs: Observation) -> PolicyInput:
         return self.episode.policy_input(obs)

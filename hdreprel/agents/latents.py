@@ -3,7 +3,9 @@
 ``AgentConfig.ground_latents`` (ours) trains a grounding network
 (hdreprel.learning.grounding) on the latent facts of the training steps. Its reading of the
 image (where the taxi or the Craftworld agent is) joins the inputs of the options whose
-closure has the ``img:`` literal, and the front of the baseline's vector; stored transitions
+closure has the ``img:`` literal (with ``AgentConfig.abstraction`` full, of every option, all
+of it, as each gets the image: hdreprel.agents.inputs.WholeObservation), and the front of the
+baseline's vector; stored transitions
 hold the true values, acting reads the image. Which of the two parts below an agent has is
 chosen once, when it is built (``latents_for``): ``GroundedLatents`` with a network,
 ``NoLatents`` (an empty latent vector) without, so the agents never ask which they have.

@@ -13,33 +13,33 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from hdreprel.agents.controller import Image, Observation, Vector
+from hdreprel.agents.controller import ActionScorer, Image, Observation, Vector
 from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.agents.options import LiftedOption
 from hdreprel.config import TrainConfig
+from hdreprel.errors import CheckpointError
 from hdreprel.knowledge import Option
 from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax
 from hdreprel.learning.replay import ReplayBuffer
 
 
-def q_values(dqn: DoubleDQN, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
-    """The online network's action values ``(B, actions)`` of one learner's double DQN for a
-    batch of inputs (one forward pass)."""
-    with torch.inference_mode():
-        image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
-        q: torch.Tensor = dqn.online(image_batch, torch.from_numpy(np.stack(vectors)))
-    return q
+def q_values(
+    scorer: ActionScorer, images: list[Image | None], vectors: list[Vector]
+) -> torch.Tensor:
+    """The action scores ``(B, actions)`` of one network for a batch of inputs (one forward
+    pass): a learner's Q-values, or what another library's policy ranks its actions by."""
+    return scorer.action_scores(images, vectors)
 
 
 def greedy_actions(
-    dqn: DoubleDQN,
+    scorer: ActionScorer,
     images: list[Image | None],
     vectors: list[Vector],
     masks: list[Mask | None] | None = None,
 ) -> npt.NDArray[np.int64]:
-    """The greedy actions of one learner's double DQN for a batch of inputs (one forward
-    pass), each among the actions its mask allows (see ``masked_argmax``)."""
-    return masked_argmax(q_values(dqn, images, vectors), masks)
+    """The greedy actions of one network for a batch of inputs (one forward pass), each
+    among the actions its mask allows (see ``masked_argmax``)."""
+    return masked_argmax(q_values(scorer, images, vectors), masks)
 
 
 @dataclass
@@ -177,7 +177,7 @@ class OptionLearners:
             image = self.image_shape if spec.uses_image else None
             dqn = DoubleDQN(self.config.learner, image, spec.vector_dim, self.n_actions)
             if lifted in self._transfer:
-                dqn.load_networks_from(self._transfer[lifted])
+                _load_fitting(dqn, lifted, self._transfer[lifted])
             elif self._transfer:
                 self.untrained.add(lifted)
             self.learners[lifted] = Learner.build(self.config, dqn, image, spec.vector_dim)
@@ -188,7 +188,8 @@ class OptionLearners:
         self, option: Option, obs: Observation, latent: Vector
     ) -> tuple[Image | None, Vector]:
         """``option``'s view of an observation whose latent vector is ``latent``: the image if
-        its closure has latent literals, and its vector (``AbstractionInputs.select``)."""
+        its input has it (``InputSpec.uses_image``), and its vector
+        (``AbstractionInputs.select``)."""
         image = obs["image"] if self.learner(option).uses_image else None
         return image, self.inputs.select(option, obs["objects"], latent)
 
@@ -222,3 +223,19 @@ class OptionLearners:
         for lifted, learner in self.learners.items():
             if lifted in self._transfer:
                 learner.dqn.load_networks_from(self._transfer[lifted])
+
+
+def _load_fitting(dqn: DoubleDQN, lifted: str, networks: dict[str, Any]) -> None:
+    """Start ``dqn`` from the transferred ``networks`` of ``lifted``; a CheckpointError where
+    they have other shapes (an input of the whole observation, ``abstraction`` full, grows
+    with the objects, as the baseline's does)."""
+    try:
+        dqn.load_networks_from(networks)
+    except RuntimeError as e:  # load_state_dict: "size mismatch for ..."
+        lines = str(e).strip().splitlines()
+        detail = next(
+            (ln.strip() for ln in lines if "size mismatch" in ln), lines[0] if lines else ""
+        )
+        raise CheckpointError(
+            f"the networks of {lifted} do not fit this environment's input ({detail})"
+        ) from e

@@ -1,6 +1,7 @@
-"""What every agent is to the rest of the package: the ``Agent`` protocol.
+"""What every agent is to the rest of the package: the ``Agent`` protocol, and the
+``SteppedAgent`` the project's own run loop steps.
 
-The run loop (hdreprel.runs.loop) acts, observes and trains through it; evaluation,
+The run loop (hdreprel.runs.loop) acts, observes and trains a ``SteppedAgent``; evaluation,
 ``hdreprel explain`` and ``hdreprel probe`` step its greedy policy (``greedy``, a
 ``Controller``); checkpoints save and restore it (hdreprel.runs.folder, .resume). HDRePReL
 (hdreprel.agents.hdreprel_agent) and the DQN baseline (hdreprel.agents.dqn_agent) satisfy
@@ -13,7 +14,7 @@ None), so nothing outside the agents asks which agent it holds.
 from __future__ import annotations
 
 from collections.abc import Set
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,51 +27,22 @@ from hdreprel.learning.grounding import LatentGrounder
 
 
 class Agent(Protocol):
-    """A training agent: it acts with exploration in the training episode, stores what each
-    step teaches it, trains when the loop asks, and hands out its greedy policy."""
+    """What every agent is: its losses, its greedy policy, its networks and checkpoints.
+    How it trains is the part apart: the project's own agents are a ``SteppedAgent`` that
+    the run loop steps; an adapter around another library's learner lets that library's
+    own loop train it (hdreprel.agents.sb3, hdreprel.runs.library)."""
 
-    # --- the training episode (hdreprel.runs.loop) -------------------------------------------
-
-    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
-        """Start a training episode at its first observation and ``info``."""
-        ...
-
-    def act(
-        self,
-        obs: Observation,
-        epsilon: float,
-        rng: np.random.Generator,
-        mask: Mask | None = None,
-    ) -> int:
-        """An epsilon-greedy action (``rng`` draws the exploration); the greedy one among
-        those ``mask`` allows."""
-        ...
-
-    def observe(self, step: Step) -> OptionStep | None:
-        """Account for the step the last ``act`` chose, and store what it teaches; what it
-        meant for the running option (None: the agent runs no options)."""
-        ...
+    # --- training (hdreprel.runs.loop) -------------------------------------------------------
 
     @property
-    def gave_up(self) -> bool:
-        """No plan reaches the goal from the training episode's state: the loop ends the
-        episode (never, without a planner)."""
+    def loss_names(self) -> tuple[str, ...]:
+        """The names of its losses, in order: metrics.csv's ``loss_<name>`` columns."""
         ...
 
     @property
     def replans(self) -> int | None:
         """Plans repaired in the training episode so far (metrics.csv's ``replans``; None
         without a planner, an empty cell there)."""
-        ...
-
-    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
-        """A training phase: the losses of its updates, by name (each of ``loss_names``
-        that trained)."""
-        ...
-
-    @property
-    def loss_names(self) -> tuple[str, ...]:
-        """The names of its losses, in order: metrics.csv's ``loss_<name>`` columns."""
         ...
 
     @property
@@ -120,4 +92,42 @@ class Agent(Protocol):
 
     def transfer_from(self, networks: dict[str, dict[str, Any]]) -> None:
         """Start from ``networks`` (another run's ``network_states``), with fresh buffers."""
+        ...
+
+
+@runtime_checkable
+class SteppedAgent(Agent, Protocol):
+    """An agent the run loop steps (hdreprel.runs.loop): it acts with exploration in the
+    training episode, stores what each step teaches it, and trains when the loop asks.
+    HDRePReL and the DQN baseline are."""
+
+    def reset(self, obs: Observation, info: dict[str, Any]) -> None:
+        """Start a training episode at its first observation and ``info``."""
+        ...
+
+    def act(
+        self,
+        obs: Observation,
+        epsilon: float,
+        rng: np.random.Generator,
+        mask: Mask | None = None,
+    ) -> int:
+        """An epsilon-greedy action (``rng`` draws the exploration); the greedy one among
+        those ``mask`` allows."""
+        ...
+
+    def observe(self, step: Step) -> OptionStep | None:
+        """Account for the step the last ``act`` chose, and store what it teaches; what it
+        meant for the running option (None: the agent runs no options)."""
+        ...
+
+    @property
+    def gave_up(self) -> bool:
+        """No plan reaches the goal from the training episode's state: the loop ends the
+        episode (never, without a planner)."""
+        ...
+
+    def train(self, rng: np.random.Generator) -> dict[str, list[float]]:
+        """A training phase: the losses of its updates, by name (each of ``loss_names``
+        that trained)."""
         ...

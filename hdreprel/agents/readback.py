@@ -32,7 +32,7 @@ class InputLiteral:
     literal: str
     holds: bool
     role: bool
-    """a field of the option's argument (the input's role-first part)"""
+    """a field of the option's argument (the closure's input: its role-first part)"""
     mark: int | None = None
     """the argument mark of a field selected by an argument-free template (1: X's own)"""
 
@@ -70,27 +70,28 @@ def option_input(
     inputs: AbstractionInputs, option: Option, vector: Vector, facts: Iterable[str]
 ) -> InputReading:
     """``option``'s input ``vector`` (selected by ``inputs``) read back: its structured fields
-    as literals (role first, then the fields of argument-free templates with their marks),
-    and its latent literals (the grounding network's reading where it has one) beside the
-    facts' values."""
-    domain, slots = inputs.domain, inputs.slots
-    layout = domain.layout(slots)
-    fields = domain.input_fields(option, slots)
-    role = len(fields) - len(domain.argument_marks(option, slots))
+    as literals (the closure's: role first, then the fields of argument-free templates with
+    their marks; the whole observation's: every field in vector order, the argument's own as
+    its role, each with its mark), and its latent literals (the grounding network's reading
+    where it has one) beside the facts' values."""
+    domain = inputs.domain
+    layout = domain.layout(inputs.slots)
+    selected = inputs.option_fields(option)
+    marked = len(selected.fields) - len(selected.marks)  # the first field with a mark
     marks = inputs.marks(option)
     n_latent = len(inputs.latent_entries(option))
     latent = latent_readings(
         domain.latent_layout(),
-        domain.latent_fields(option),
+        selected.latent,
         vector[:n_latent] if inputs.grounder is not None else None,
         facts,
     )
     literals: list[InputLiteral] = []
     offset = n_latent
-    for k, index in enumerate(fields):
+    for k, (index, own) in enumerate(zip(selected.fields, selected.argument, strict=True)):
         f = layout.fields[index]
-        mark = int(marks[k - role]) if k >= role and len(marks) else None
-        literals.extend(field_literals(f, vector[offset : offset + f.width], k < role, mark))
+        mark = int(marks[k - marked]) if k >= marked and len(marks) else None
+        literals.extend(field_literals(f, vector[offset : offset + f.width], own, mark))
         offset += f.width
     if offset + len(marks) != len(vector):
         raise RuntimeError(f"{option}'s input has {len(vector)} entries; its fields {offset}")

@@ -171,7 +171,7 @@ def evaluate(args: argparse.Namespace) -> int:
     check_seeds("--seed", args.seed, args.episodes)  # seeds --seed + i, one per episode
     resize = resize_asked(args)
     config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, resize)
-    mask_noops = config.agent.mask_noops if args.mask_noops is None else args.mask_noops
+    mask_noops = config.masks_actions if args.mask_noops is None else args.mask_noops
     result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
     for lifted in sorted(agent.untrained):
         print(
@@ -239,9 +239,7 @@ def explain(args: argparse.Namespace) -> int:
 def _probe(watched: Any, args: argparse.Namespace) -> int:
     from hdreprel.watch.probe import probe
 
-    result = probe(
-        watched.agent, watched.env, args.maps, args.seed, watched.config.agent.mask_noops
-    )
+    result = probe(watched.agent, watched.env, args.maps, args.seed, watched.config.masks_actions)
     if args.json:
         print_json({"run": str(args.run), "checkpoint": args.checkpoint, **result.to_json()})
         return 0

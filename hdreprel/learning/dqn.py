@@ -194,6 +194,18 @@ class DoubleDQN:
         with torch.inference_mode():
             return int(masked_argmax(self._q_one(image, vector)[None], [mask])[0])
 
+    def action_scores(
+        self,
+        images: list[npt.NDArray[np.float32] | None],
+        vectors: list[npt.NDArray[np.float32]],
+    ) -> Tensor:
+        """The online network's action values ``(B, actions)`` for a batch of inputs (one
+        forward pass; all images or none)."""
+        with torch.inference_mode():
+            image_batch = None if images[0] is None else torch.from_numpy(np.stack(images))  # type: ignore[arg-type]
+            q: Tensor = self.online(image_batch, torch.from_numpy(np.stack(vectors)))
+        return q
+
     def _q_one(
         self, image: npt.NDArray[np.float32] | None, vector: npt.NDArray[np.float32]
     ) -> Tensor:

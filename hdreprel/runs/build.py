@@ -10,10 +10,11 @@ import numpy as np
 import torch
 
 from hdreprel.agents import Agent, DQNAgent, HDRePReLAgent, make_grounder
-from hdreprel.config import TrainConfig
+from hdreprel.config import SB3_AGENTS, TrainConfig
 from hdreprel.declarations import DeclarationError, load_declaration
 from hdreprel.envs import make_task
 from hdreprel.envs.check import observation_slots
+from hdreprel.errors import ConfigError
 from hdreprel.knowledge import load_domain
 
 # Agent is hdreprel.agents's protocol, named here too for the modules that build one
@@ -35,6 +36,16 @@ def build_agent(config: TrainConfig, env: gymnasium.Env[Any, Any]) -> Agent:
     vector_dim = int(vector_space.shape[0])
     assert isinstance(env.action_space, gymnasium.spaces.Discrete)
     n_actions = int(env.action_space.n)
+    if config.run.agent in SB3_AGENTS:
+        try:
+            from hdreprel.agents.sb3 import SB3Agent  # SB3 is imported for its runs only
+        except ModuleNotFoundError as e:
+            raise ConfigError(
+                "agent",
+                f"config agent={config.run.agent!r} needs Stable-Baselines3, which is not "
+                f"installed ({e}): pip install 'hdreprel[baselines]'",
+            ) from e
+        return SB3Agent(config, env)
     if config.run.agent == "dqn":
         grounder = None
         if config.agent.ground_latents:  # the baseline reads the domain file for this alone

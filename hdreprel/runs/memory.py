@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium
 
 from hdreprel.agents import LiftedOption
+from hdreprel.agents.inputs import input_selection
 from hdreprel.config import TrainConfig
 from hdreprel.knowledge import load_domain
 from hdreprel.runs.build import make_env
@@ -40,7 +41,8 @@ def memory_parts(config: TrainConfig) -> dict[str, int]:
     It makes one environment for its shapes and reads the domain file for the options and
     their latent literals; it allocates nothing of those sizes. An option's vector is counted
     at its largest: the latent readings, the whole object vector and, with argument marks, as
-    many marks again.
+    many marks again; its image where its selection gives it one (with ``abstraction`` full,
+    every option's, as its every latent reading).
     """
     env = make_env(config)
     try:
@@ -64,14 +66,15 @@ def memory_parts(config: TrainConfig) -> dict[str, int]:
         tuple(f.scale for f in domain.latent_layout().fields)
     )  # fmt: skip
     latent = 2 * sum(scales)
-    if config.run.agent == "dqn":
+    if config.run.agent != "hdreprel":  # one network on the image and the whole vector
         shapes = [(True, objects + latent)]
     else:
         assert domain is not None
         marks = objects if agent.argument_marks else 0
+        selection = input_selection(agent.abstraction, domain, domain.default_slots)
         shapes = []
         for lifted in map(LiftedOption.parse, domain.options):
-            sees = bool(domain.lifted_closure(lifted.name, lifted.arity).latent)
+            sees = selection.sees_image(lifted)
             shapes.append((sees, (latent if sees else 0) + objects + marks))
     masks = actions if agent.target_masks else 0
     replay = networks = update = 0

@@ -30,7 +30,7 @@ def start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
             f"start a {config.run.agent} run on {config.run.domain}"
         )
     their_fields, our_fields = theirs.to_json(), config.to_json()
-    for name in ("ground_latents", "argument_marks", "hidden", "channels"):  # the shapes
+    for name in ("ground_latents", "argument_marks", "abstraction", "hidden", "channels"):
         if their_fields[name] != our_fields[name]:
             raise CheckpointError(
                 f"--from {run}: its networks were trained with {name}="

@@ -216,14 +216,15 @@ def open_run(run: Path, checkpoint: str = "latest", resize: Resize | None = None
         declaration = load_declaration(config.run.domain)
         arguments = declaration.resized(resize)  # refuses a flag the domain has no size for
         size = {k: v for k, v in arguments.items() if k != "max_episode_steps"}
-        if config.run.agent == "dqn":
+        whole = config.run.agent != "hdreprel" or config.agent.abstraction == "full"
+        if whole:  # its networks read the whole vector, of the size they were trained on
             trained = _vector_size(make_env(config))
             asked = _vector_size(make_env(config, **size))
             if asked != trained:
                 raise ValueError(
-                    f"{resize.flag} {resize.count}: the DQN baseline of {run} reads a vector of "
-                    f"{trained} entries, and {resize.count} {declaration.size} make {asked} (only "
-                    "HDRePReL's option inputs extend to more objects)"
+                    f"{resize.flag} {resize.count}: the {config.run.agent} agent of {run} reads "
+                    f"a vector of {trained} entries, and {resize.count} {declaration.size} make "
+                    f"{asked} (only HDRePReL's closure inputs extend to more objects)"
                 )
     config, agent, envs, step = load_run(run, 1, checkpoint, resize, render_mode="ansi")
     return WatchedRun(run, checkpoint, config, agent, step, envs[0], size)
@@ -245,7 +246,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     """Run one greedy episode of ``watched`` from reset seed ``seed`` (at most ``max_steps``
     steps) and trace every decision."""
     env, config = watched.env, watched.config
-    episode = GreedyEpisode.start(env, watched.agent.greedy(), seed, config.agent.mask_noops)
+    episode = GreedyEpisode.start(env, watched.agent.greedy(), seed, config.masks_actions)
     controller = episode.controller
     header = TraceHeader(
         str(watched.run),
@@ -256,7 +257,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         watched.checkpoint_step,
         seed,
         watched.size,
-        config.agent.mask_noops,
+        config.masks_actions,
         ACTION_NAMES,
     )
     steps: list[TraceStep] = []
