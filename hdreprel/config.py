@@ -26,13 +26,11 @@ from dataclasses import Field, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config_checks import FlagError, check_ranges, check_type, check_types, table_value
+from hdreprel.config_checks import SEED_LIMIT, check_ranges, check_type, check_types
 from hdreprel.declarations import (
-    DeclarationError,
     bundled_domains,
     domain_key,
     is_domain_path,
-    load_declaration,
 )
 from hdreprel.errors import ConfigError
 from hdreprel.files import read_text, write_atomic
@@ -57,9 +55,6 @@ ABSTRACTIONS = ("closure", "full")
 """What an HDRePReL option's network may see (``AgentConfig.abstraction``)."""
 NOT_PRESETS = ("domain", "task", "agent", "seed")
 """Config fields that say which run it is: no domain declaration may preset them."""
-SEED_LIMIT = 2**32
-"""Every seed is in [0, SEED_LIMIT): numpy's global seeding, which a run's seed goes to, takes
-no other, and the reset seeds of eval, explain, plan and check keep to the same range."""
 MAX_WIDTH = 65_536
 """The widest hidden layer or conv layer a config may ask for."""
 MAX_LAYERS = 16
@@ -403,6 +398,8 @@ class TrainConfig:
     def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
         """A new run's config on ``domain``: the defaults, then the domain's preset (the
         ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``."""
+        from hdreprel.train_flags import domain_presets  # it reads declarations, made of these
+
         return cls.of(domain=domain, **{**domain_presets(domain), **changes})
 
     def replace(self, **changes: Any) -> TrainConfig:
@@ -503,52 +500,6 @@ def _width(units: int) -> bool:
     """Whether a layer of ``units`` (a hidden layer's, a conv layer's channels) can be asked
     for: 1 to MAX_WIDTH."""
     return 1 <= units <= MAX_WIDTH
-
-
-def check_seeds(flag: str, first: int, count: int = 1) -> None:
-    """Refuse, naming ``flag``, seeds ``first`` to ``first + count - 1`` (the reset seeds a
-    command uses) that leave [0, SEED_LIMIT)."""
-    last = first + count - 1
-    if first >= 0 and last < SEED_LIMIT:
-        return
-    more = f": the last of its {count:,} seeds would be {last}" if 0 <= first < SEED_LIMIT else ""
-    raise ValueError(
-        f"{flag} {first} is out of range{more}; seeds are integers in [0, {SEED_LIMIT - 1:,}]"
-    )
-
-
-def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
-    """A TOML table of ``hdreprel train`` flags as config changes: each key a field (``-`` for
-    ``_`` allowed), each value of the field's type (an int does for a float, a list of ints
-    for a tuple); a FlagError names the key at fault. Ranges are TrainConfig's to check."""
-    known = {f.name: f for _, f in flag_fields()}
-    flags: dict[str, Any] = {}
-    for key, value in table.items():
-        name = key.replace("-", "_")
-        if name not in known:
-            raise FlagError(key, "unknown train flag (see hdreprel train --help)")
-        flags[name] = table_value(key, value, known[name].default)
-    return flags
-
-
-def domain_presets(domain: str) -> dict[str, Any]:
-    """The training flags that the declaration of ``domain`` presets for its new runs (its
-    ``[train]`` table), checked: a DeclarationError names the file and the key at fault."""
-    declaration = load_declaration(domain)
-    for key in declaration.train:
-        if key.replace("-", "_") in NOT_PRESETS:
-            raise DeclarationError(
-                declaration.file, f"train.{key}", "says which run it is, not how it learns"
-            )
-    try:
-        flags = table_flags(declaration.train)
-        # ranges, with the defaults around them (a dtype given: "auto" would import torch)
-        TrainConfig.of(**{"update_dtype": "float32", **flags})
-    except FlagError as e:
-        raise DeclarationError(declaration.file, f"train.{e.key}", e.message) from e
-    except ConfigError as e:
-        raise DeclarationError(declaration.file, f"train.{e.field}", str(e)) from e
-    return flags
 
 
 def transfer_config(config: TrainConfig, source: TrainConfig, given: Iterable[str]) -> TrainConfig:

@@ -12,6 +12,10 @@ from typing import Any
 
 from hdreprel.errors import ConfigError
 
+SEED_LIMIT = 2**32
+"""Every seed is in [0, SEED_LIMIT): numpy's global seeding, which a run's seed goes to, takes
+no other, and the reset seeds of eval, explain, plan and check keep to the same range."""
+
 
 class FlagError(ValueError):
     """A key of a table of training flags (a grid file's, a domain declaration's) that is no
@@ -87,3 +91,15 @@ def _expected(kind: type, number: str = "a number") -> str:
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_seeds(flag: str, first: int, count: int = 1) -> None:
+    """Refuse, naming ``flag``, seeds ``first`` to ``first + count - 1`` (the reset seeds a
+    command uses) that leave [0, SEED_LIMIT)."""
+    last = first + count - 1
+    if first >= 0 and last < SEED_LIMIT:
+        return
+    more = f": the last of its {count:,} seeds would be {last}" if 0 <= first < SEED_LIMIT else ""
+    raise ValueError(
+        f"{flag} {first} is out of range{more}; seeds are integers in [0, {SEED_LIMIT - 1:,}]"
+    )

@@ -1,4 +1,5 @@
-"""The flags of ``hdreprel train``: a TrainConfig as a command line, and a command line as one.
+"""The flags of ``hdreprel train``: a TrainConfig as a command line, and a command line as one;
+and the TOML tables of flags (a grid's ``[train]``, a domain declaration's preset).
 
 Each flag field of the config (``hdreprel.config``) is one ``--flag`` with the field's help
 text and default; ``config_arguments`` spells a config out as the flags that give it exactly,
@@ -9,17 +10,20 @@ from __future__ import annotations
 
 import argparse
 import decimal
+from collections.abc import Mapping
 from typing import Any
 
 from hdreprel.config import (
+    NOT_PRESETS,
     SECTIONS,
     RunConfig,
     TrainConfig,
-    domain_presets,
     flag_fields,
     flag_names,
 )
-from hdreprel.declarations import bundled_domains
+from hdreprel.config_checks import FlagError, table_value
+from hdreprel.declarations import DeclarationError, bundled_domains, load_declaration
+from hdreprel.errors import ConfigError
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,3 +98,37 @@ def config_arguments(config: TrainConfig) -> list[str]:
         else:
             argv += [flag, repr(value) if isinstance(value, float) else str(value)]
     return argv
+
+
+def table_flags(table: Mapping[str, Any]) -> dict[str, Any]:
+    """A TOML table of ``hdreprel train`` flags as config changes: each key a field (``-`` for
+    ``_`` allowed), each value of the field's type (an int does for a float, a list of ints
+    for a tuple); a FlagError names the key at fault. Ranges are TrainConfig's to check."""
+    known = {f.name: f for _, f in flag_fields()}
+    flags: dict[str, Any] = {}
+    for key, value in table.items():
+        name = key.replace("-", "_")
+        if name not in known:
+            raise FlagError(key, "unknown train flag (see hdreprel train --help)")
+        flags[name] = table_value(key, value, known[name].default)
+    return flags
+
+
+def domain_presets(domain: str) -> dict[str, Any]:
+    """The training flags that the declaration of ``domain`` presets for its new runs (its
+    ``[train]`` table), checked: a DeclarationError names the file and the key at fault."""
+    declaration = load_declaration(domain)
+    for key in declaration.train:
+        if key.replace("-", "_") in NOT_PRESETS:
+            raise DeclarationError(
+                declaration.file, f"train.{key}", "says which run it is, not how it learns"
+            )
+    try:
+        flags = table_flags(declaration.train)
+        # ranges, with the defaults around them (a dtype given: "auto" would import torch)
+        TrainConfig.of(**{"update_dtype": "float32", **flags})
+    except FlagError as e:
+        raise DeclarationError(declaration.file, f"train.{e.key}", e.message) from e
+    except ConfigError as e:
+        raise DeclarationError(declaration.file, f"train.{e.field}", str(e)) from e
+    return flags

@@ -14,7 +14,8 @@ from test_report import write_grid
 from test_run_folder import TINY, one_line
 
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, EXIT_RUN, LINE_LIMIT, main
-from hdreprel.config import MAX_WIDTH, SEED_LIMIT, TrainConfig
+from hdreprel.config import MAX_WIDTH, TrainConfig
+from hdreprel.config_checks import SEED_LIMIT
 from hdreprel.declarations import MAX_OBJECTS
 from hdreprel.paths import domains_dir
 from hdreprel.runs import memory as memory_module

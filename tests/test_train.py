@@ -18,14 +18,19 @@ import pytest
 
 from hdreprel import config as config_module
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
-from hdreprel.config import TrainConfig, domain_presets
+from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.runs.build import build_agent, make_env, seed_everything
 from hdreprel.runs.evaluate import evaluate
 from hdreprel.runs.folder import RunFolder
 from hdreprel.runs.log import ProgressLine, ProgressRecord, last_progress, steps_label
 from hdreprel.runs.loop import train
-from hdreprel.train_flags import add_config_arguments, config_arguments, config_from_arguments
+from hdreprel.train_flags import (
+    add_config_arguments,
+    config_arguments,
+    config_from_arguments,
+    domain_presets,
+)
 
 # A tiny run: enough steps for every learner to train, evaluate and checkpoint twice.
 TINY = dict(

@@ -19,7 +19,7 @@ from hdreprel.agents.options import LiftedOption
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.knowledge import Option
-from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax
+from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax, size_mismatch
 from hdreprel.learning.replay import ReplayBuffer
 
 
@@ -231,11 +231,7 @@ def _load_fitting(dqn: DoubleDQN, lifted: str, networks: dict[str, Any]) -> None
     with the objects, as the baseline's does)."""
     try:
         dqn.load_networks_from(networks)
-    except RuntimeError as e:  # load_state_dict: "size mismatch for ..."
-        lines = str(e).strip().splitlines()
-        detail = next(
-            (ln.strip() for ln in lines if "size mismatch" in ln), lines[0] if lines else ""
-        )
+    except RuntimeError as e:
         raise CheckpointError(
-            f"the networks of {lifted} do not fit this environment's input ({detail})"
+            f"the networks of {lifted} do not fit this environment's input ({size_mismatch(e)})"
         ) from e

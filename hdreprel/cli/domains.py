@@ -15,7 +15,7 @@ from hdreprel.cli.common import (
     print_json,
     resize_asked,
 )
-from hdreprel.config import check_seeds, domain_presets
+from hdreprel.config_checks import check_seeds
 from hdreprel.declarations import load_declaration
 from hdreprel.envs.check import DEFAULT_STEPS
 from hdreprel.knowledge import (
@@ -25,6 +25,7 @@ from hdreprel.knowledge import (
     UnknownTaskError,
     load_domain,
 )
+from hdreprel.train_flags import domain_presets
 
 VOCABULARY_SLOTS = 64
 """Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""

@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from hdreprel.cli.common import Commands, add_size_arguments, print_json, resize_asked, size_of
-from hdreprel.config import EVAL_SEED_BASE, TrainConfig, check_seeds, flag_names, transfer_config
+from hdreprel.config import EVAL_SEED_BASE, TrainConfig, flag_names, transfer_config
+from hdreprel.config_checks import check_seeds
 from hdreprel.errors import CheckpointError
 from hdreprel.train_flags import add_config_arguments, config_from_arguments
 

@@ -40,13 +40,13 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from hdreprel.config import domain_presets
 from hdreprel.declarations import Declaration, load_declaration
 from hdreprel.envs.contract import Contract, Disagreement, Findings, observation_slots
 from hdreprel.envs.presets import make_task
 from hdreprel.envs.registration import check_entry_point
 from hdreprel.errors import FileKeyError
 from hdreprel.knowledge import Domain, load_domain
+from hdreprel.train_flags import domain_presets
 
 DEFAULT_STEPS = 10_000
 """Environment steps per task of a full ``hdreprel check``."""

@@ -55,12 +55,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config import AGENTS, TrainConfig, table_flags, transfer_config
+from hdreprel.config import AGENTS, TrainConfig, transfer_config
 from hdreprel.config_checks import FlagError
 from hdreprel.declarations import Declaration, Resize, is_domain_path, load_declaration
 from hdreprel.errors import ConfigError, FileKeyError
 from hdreprel.files import write_atomic
 from hdreprel.tomlcheck import TomlFile, is_int
+from hdreprel.train_flags import table_flags
 
 GRID_KEYS = ("grid", "train", "tasks", "agents", "report")
 TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train", "zero_shot")

@@ -19,69 +19,21 @@ the runs that count are averaged; the others are listed with the reason.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from hdreprel.files import FileWriteError, write_atomic
 from hdreprel.grids.figures import plot_figure
 from hdreprel.grids.grid import EPISODE_STEPS
 from hdreprel.grids.readme import readme_lines, update_readme
-from hdreprel.grids.results import Results, Run, read_folders, read_results, zero_shot_of
+from hdreprel.grids.results import Results, read_folders, read_results, zero_shot_of
+from hdreprel.grids.rows import TaskRow, first_text, first_with_ci, thousands, with_ci
+from hdreprel.grids.sections import ablation_section, folders_section, variants_section
 from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
-
-
-def _k(step: float) -> str:
-    """Steps in thousands, to the nearest half thousand: 29K, 23.5K."""
-    return f"{round(step / 500) / 2:g}K"
-
-
-def _ci(
-    v: tuple[float, float, float], digits: int = 2, fmt: Callable[[float], str] | None = None
-) -> str:
-    show = fmt or (lambda x: f"{x:.{digits}f}")
-    if v[1] == v[2]:
-        return show(v[0])
-    return f"{show(v[0])} [{show(v[1])}, {show(v[2])}]"
-
-
-@dataclass(frozen=True)
-class TaskRow:
-    """One (task, agent) line of the results table."""
-
-    task: str
-    agent: str
-    runs: list[Run]
-
-    @property
-    def firsts(self) -> list[int | None]:
-        return [r.first_success() for r in self.runs]
-
-    def first_mean(self) -> tuple[tuple[float, float, float], bool]:
-        """Mean steps to >= 95% with a never-reaching seed counted at its budget (so the
-        mean is then a lower bound: True)."""
-        values = [
-            f if f is not None else r.budget for f, r in zip(self.firsts, self.runs, strict=True)
-        ]
-        return interval(values), any(f is None for f in self.firsts)
-
-    def final(self) -> tuple[float, float, float]:
-        return interval([float(r.success[-1]) for r in self.runs])
-
-    def auc(self) -> tuple[float, float, float]:
-        return interval([r.auc() for r in self.runs])
-
 
 Pair = tuple[str, str]
 Found = dict[Pair, dict[str, tuple[float, float, float]]]
 """P(improvement) per (agent, baseline) pair and task."""
-
-
-def _first_ci(row: TaskRow) -> str:
-    """Mean steps to the first evaluation >= 95% with its CI, ≥ where it is a lower bound."""
-    mean, censored = row.first_mean()
-    return ("≥ " if censored else "") + _ci(mean, fmt=_k)
 
 
 def _table(results: Results) -> list[str]:
@@ -99,10 +51,10 @@ def _table(results: Results) -> list[str]:
                 lines.append(f"| {task['name']} | {results.label(agent)} | 0 | - | - | - | - |")
                 continue
             row = TaskRow(task["name"], agent, runs)
-            per_seed = ", ".join("never" if f is None else _k(f) for f in row.firsts)
+            per_seed = ", ".join("never" if f is None else thousands(f) for f in row.firsts)
             lines.append(
                 f"| {task['name']} | {results.label(agent)} | {len(runs)} | {per_seed} "
-                f"| {_first_ci(row)} | {_ci(row.final())} | {_ci(row.auc())} |"
+                f"| {first_with_ci(row)} | {with_ci(row.final())} | {with_ci(row.auc())} |"
             )
     return lines
 
@@ -137,7 +89,7 @@ def _comparison(results: Results) -> tuple[list[str], Found]:
             p = improvement([r.auc() for r in x], [r.auc() for r in y])
             found[(ours, theirs)][task["name"]] = p
             table.append(
-                f"| {task['name']} | {_ci(p)} | {len(x)} vs {len(y)} "
+                f"| {task['name']} | {with_ci(p)} | {len(x)} vs {len(y)} "
                 f"| {_verdict(p, min(len(x), len(y)), a, b)} |"
             )
         if found[(ours, theirs)]:
@@ -160,65 +112,6 @@ def _comparison_intro(results: Results, found: Found) -> list[str]:
         "success curve than a run of the second, its baseline, on the same task; 0.5 is a tie.",
         "",
     ]
-
-
-def _variants(results: Results) -> list[str]:
-    """The agent variants the grids run, each with what makes it one."""
-    if not results.variants:
-        return []
-    lines = ["Agent variants (an agent with train flags of its own, in the grid file's "
-             "`[agents.NAME]` table):", ""]  # fmt: skip
-    for name, spec in results.variants.items():
-        flags = ", ".join(f"{k} = {_toml(v)}" for k, v in spec["train"].items()) or "no flags"
-        lines.append(
-            f"- `{name}` ({results.label(name)}): the {results.label(spec['agent'])} agent "
-            f"(`{spec['agent']}`) with {flags}"
-        )
-    return [*lines, ""]
-
-
-def _toml(value: Any) -> str:
-    """A flag's value as a grid file writes it."""
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, bool):
-        return str(value).lower()
-    return str(value)
-
-
-def _ablation(results: Results) -> list[str]:
-    """Per task that a grid runs an agent variant on, every agent named on it side by side."""
-    tasks = [
-        t
-        for t in results.grid["tasks"]
-        if any(results.named(t["name"], v) for v in results.variants)
-    ]
-    if not tasks:
-        return []
-    lines = ["Each task an agent variant runs on, every agent side by side (means over seeds "
-             "[95% CI]; a seed that never reaches 95% counted at its budget):", ""]  # fmt: skip
-    for task in tasks:
-        lines += [
-            f"{task['name']}:",
-            "",
-            "| agent | seeds | area under the success curve | first evaluation ≥ 95% "
-            "| final success |",
-            "|---|---|---|---|---|",
-        ]
-        for agent in results.agents:
-            if not results.named(task["name"], agent):
-                continue
-            runs = results.of(task["name"], agent)
-            if not runs:
-                lines.append(f"| {results.label(agent)} | 0 | - | - | - |")
-                continue
-            row = TaskRow(task["name"], agent, runs)
-            lines.append(
-                f"| {results.label(agent)} | {len(runs)} | {_ci(row.auc())} | {_first_ci(row)} "
-                f"| {_ci(row.final())} |"
-            )
-        lines.append("")
-    return lines
 
 
 def _zero_shot(results: Results) -> list[str]:
@@ -247,7 +140,7 @@ def _zero_shot(results: Results) -> list[str]:
                 elif any(v is None for v in values):
                     cells.append("cannot take them (its input has fewer slots)")
                 else:
-                    cells.append(_ci(interval([float(v) for v in values if v is not None])))
+                    cells.append(with_ci(interval([float(v) for v in values if v is not None])))
             lines.append(f"| {results.label(agent)} | {len(runs)} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
@@ -273,9 +166,9 @@ def _q1(results: Results, pair: Pair, found: dict[str, tuple[float, float, float
         y = TaskRow(name, theirs, results.of(name, theirs))
         verdict = _verdict(found[name], min(len(x.runs), len(y.runs)), a, b)
         lines.append(
-            f"- {name}: {verdict} (P = {_ci(found[name])}); area "
-            f"{_ci(x.auc())} against {_ci(y.auc())}, final success {_ci(x.final())} "
-            f"against {_ci(y.final())}; ≥ 95% first at {_first(x)} against {_first(y)}."
+            f"- {name}: {verdict} (P = {with_ci(found[name])}); area "
+            f"{with_ci(x.auc())} against {with_ci(y.auc())}, final success {with_ci(x.final())} "
+            f"against {with_ci(y.final())}; ≥ 95% first at {first_text(x)} against {first_text(y)}."
         )
     return lines
 
@@ -304,15 +197,15 @@ def _answers(results: Results, found: Found) -> list[str]:
             row = TaskRow(name, agent, runs)
             start = interval([float(r.success[0]) for r in runs])
             text = (
-                f"{results.label(agent)} +T starts at {_ci(start)}, area "
-                f"{_ci(row.auc())}, ≥ 95% first at {_first(row)}"
+                f"{results.label(agent)} +T starts at {with_ci(start)}, area "
+                f"{with_ci(row.auc())}, ≥ 95% first at {first_text(row)}"
             )
             for other in same:
                 if results.of(other, agent):
                     base = TaskRow(other, agent, results.of(other, agent))
                     text += (
-                        f" (from scratch on {other}: area {_ci(base.auc())}, ≥ 95% at "
-                        f"{_first(base)})"
+                        f" (from scratch on {other}: area {with_ci(base.auc())}, ≥ 95% at "
+                        f"{first_text(base)})"
                     )
             parts.append(text)
         lines.append(f"- {name}: " + ("; ".join(parts) if parts else "no finished runs yet") + ".")
@@ -324,22 +217,12 @@ def _answers(results: Results, found: Found) -> list[str]:
             for n in zero_shot.sizes:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
                 if values and all(v is not None for v in values):
-                    success = _ci(interval([float(v) for v in values if v is not None]))
+                    success = with_ci(interval([float(v) for v in values if v is not None]))
                     lines.append(
                         f"- {results.label(agent)} trained on {task['name']}, zero-shot on "
                         f"{n} {zero_shot.parameter}: {success}."
                     )
     return lines
-
-
-def _first(row: TaskRow, short: bool = False) -> str:
-    """Mean steps to the first evaluation >= 95%, and how many seeds never got there
-    (``short``: "(1 never)", for the README's table)."""
-    mean, censored = row.first_mean()
-    never = sum(f is None for f in row.firsts)
-    text = ("≥ " if censored else "") + _k(mean[0])
-    seeds = "" if short else f" of {len(row.runs)} seeds"
-    return text + (f" ({never}{seeds} never)" if never else "")
 
 
 def _files(results: Results) -> str:
@@ -348,32 +231,6 @@ def _files(results: Results) -> str:
         f"`{results.grid['file']}`"
     ]
     return files[0] if len(files) == 1 else ", ".join(files[:-1]) + f" and {files[-1]}"
-
-
-def _folders(results: Results) -> list[str]:
-    """Which results folders a report of several read, how far each grid got, and the cells
-    two of them hold with different configs."""
-    lines = [
-        "The results folders read, in this order (a run that two grids name with one config "
-        "is one run, counted once, from the first folder that holds it finished):",
-        "",
-        "| results folder | grid | grid file | runs finished and counted, of the runs it names |",
-        "|---|---|---|---|",
-    ]
-    for folder in results.folders:
-        grid = folder.results.grid
-        lines.append(
-            f"| `{folder.root}` | {grid['name']} | `{grid['file']}` "
-            f"| {folder.counted} of {len(grid['runs'])} |"
-        )
-    lines.append("")
-    if results.conflicts:
-        lines += ["Cells that two folders hold with different configs: they are two experiments "
-                  "under one name, so only the first folder's runs of each count here (rename "
-                  "the task in one grid file to report both):", ""]  # fmt: skip
-        lines += [f"- {conflict}" for conflict in results.conflicts]
-        lines.append("")
-    return lines
 
 
 def _not_counted(excluded: Sequence[tuple[str, str]]) -> list[str]:
@@ -390,7 +247,7 @@ def _not_counted(excluded: Sequence[tuple[str, str]]) -> list[str]:
 
 def results_markdown(results: Results) -> str:
     grid = results.grid
-    budgets = ", ".join(f"{t['name']} {_k(t['steps'])}" for t in grid["tasks"])
+    budgets = ", ".join(f"{t['name']} {thousands(t['steps'])}" for t in grid["tasks"])
     counted = sum(len(v) for v in results.runs.values())
     if results.folders:
         names = [f"`{f.results.grid['name']}`" for f in results.folders]
@@ -409,8 +266,8 @@ def results_markdown(results: Results) -> str:
         f"fixed evaluation seeds per evaluation; means over seeds with 95% stratified-bootstrap "
         f"confidence intervals (rliable, {BOOTSTRAP_REPS} resamples). Budgets: {budgets}.",
         "",
-        *(_folders(results) if results.folders else []),
-        *_variants(results),
+        *(folders_section(results) if results.folders else []),
+        *variants_section(results),
         "A seed that never reaches 95% is counted at its budget, so a mean marked ≥ is a lower "
         "bound. The area under the curve is the mean greedy success over the run (1.00: "
         "succeeding from the first evaluation).",
@@ -421,7 +278,7 @@ def results_markdown(results: Results) -> str:
     comparison, found = _comparison(results)
     if comparison:
         lines += [*_comparison_intro(results, found), *comparison]
-    lines += _ablation(results)
+    lines += ablation_section(results)
     lines += _zero_shot(results)
     if results.pairs:
         lines += _answers(results, found)
@@ -503,12 +360,12 @@ def summary_markdown(results: Results, details: str) -> list[str]:
                 cells += ["-", "-"]
                 continue
             row = TaskRow(task["name"], agent, runs)
-            cells += [_first(row, short=True), _ci(row.final())]
+            cells += [first_text(row, short=True), with_ci(row.final())]
         ps = [found[pair].get(task["name"]) for pair in pairs]
         lines.append(
             f"| {task['name']} | {' + '.join(seeds)} | "
             + " | ".join(cells)
-            + "".join(f" | {_ci(p) if p else '-'}" for p in ps)
+            + "".join(f" | {with_ci(p) if p else '-'}" for p in ps)
             + " |"
         )
     counted = sum(len(v) for v in results.runs.values())

@@ -90,6 +90,13 @@ def double_dqn_targets(
     return rewards + gamma * (1.0 - dones) * next_value
 
 
+def size_mismatch(error: RuntimeError) -> str:
+    """The line of torch's ``load_state_dict`` error that names the first tensor of another
+    shape ("size mismatch for ..."), or its first line."""
+    lines = str(error).strip().splitlines()
+    return next((ln.strip() for ln in lines if "size mismatch" in ln), lines[0] if lines else "")
+
+
 class DoubleDQN:
     """An online and a target ``QNetwork``, Adam, and the double-DQN update.
 

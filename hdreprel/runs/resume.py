@@ -12,7 +12,7 @@ import gymnasium
 from hdreprel.config import TrainConfig
 from hdreprel.declarations import Resize, load_declaration
 from hdreprel.errors import CheckpointError, RunFinished
-from hdreprel.learning.dqn import configure_torch
+from hdreprel.learning.dqn import configure_torch, size_mismatch
 from hdreprel.runs.build import Agent, build_agent, make_env
 from hdreprel.runs.folder import RunFolder, refusal
 
@@ -38,13 +38,9 @@ def start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
             )
     try:
         agent.transfer_from(source.load_checkpoint()["networks"])
-    except RuntimeError as e:  # load_state_dict: "size mismatch for ..."
-        first = str(e).strip().splitlines()
-        detail = next(
-            (ln.strip() for ln in first if "size mismatch" in ln), first[0] if first else ""
-        )
+    except RuntimeError as e:
         raise CheckpointError(
-            f"--from {run}: its networks do not fit this config's ({detail})"
+            f"--from {run}: its networks do not fit this config's ({size_mismatch(e)})"
         ) from e
 
 
