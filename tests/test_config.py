@@ -108,7 +108,7 @@ def test_a_config_round_trips_through_config_json(tmp_path: Path) -> None:
     path = tmp_path / "config.json"
     config.save(path)
     data = json.loads(path.read_text())
-    assert sorted(data) == sorted(CONFIG_JSON_KEYS)
+    assert sorted(data) == sorted(CONFIG_JSON_KEYS + ADDED_KEYS)
     assert data["hidden"] == [64, 32] and data["hindsight"] == 2 and data["seed"] == 7
     loaded = TrainConfig.load(path)
     assert loaded == config

@@ -10,7 +10,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Collection
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
@@ -18,6 +20,8 @@ from hdreprel.cli import EXIT_BAD_INPUT, main
 from hdreprel.config import TrainConfig
 from hdreprel.grids.experiment import check_address, copy_results
 from hdreprel.grids.grid import GridError, load_grid
+
+T = TypeVar("T")
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -274,13 +278,25 @@ def _children(folder: Path) -> list[int]:
     return pids
 
 
-def _wait_for(condition: object, timeout: float, what: str) -> None:
+def _wait_for(condition: Callable[[], T | None], timeout: float, what: str) -> T:
+    """What ``condition`` gives once it gives something true, polled until ``timeout``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if condition():  # type: ignore[operator]
-            return
+        found = condition()
+        if found:
+            return found
         time.sleep(0.2)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def _training(out: Path, written: str, other_than: Collection[Path] = ()) -> Path | None:
+    """A run folder under ``out`` (not one of ``other_than``) whose trainer is running and
+    has written ``written`` (Ray starts the grid's ready runs in an order of its own)."""
+    for folder in sorted(out.glob("*/*")):
+        alive = folder.is_dir() and not (folder / "summary.json").exists() and _children(folder)
+        if alive and folder not in other_than and (folder / written).exists():
+            return folder
+    return None
 
 
 def _steps(folder: Path) -> list[int]:
@@ -296,23 +312,23 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
     env = {**os.environ, "RAY_ADDRESS": ""}
     grid = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        # one run is killed outright once it has a checkpoint ...
-        killed = out / "taxi-1" / "hdreprel-s0"
-        _wait_for(lambda: (killed / "checkpoints" / "latest.pt").exists(), 240, "a checkpoint")
+        # one run is killed outright once it has a checkpoint (whichever Ray runs first) ...
+        killed = _wait_for(lambda: _training(out, "checkpoints/latest.pt"), 240, "a checkpoint")
+        started = set(out.glob("*/*"))
         for pid in _children(killed):
             os.kill(pid, signal.SIGKILL)
-        # ... and once another run is training, the grid gets Ctrl-C
-        training = out / "taxi-1" / "dqn-s0" / "metrics.csv"  # written inside the loop
-        _wait_for(training.exists, 240, "a dqn run in its training loop")
+        # ... and once a run started since is in its training loop (its task came after the
+        # killed one's, whose failure the grid has seen by then), the grid gets Ctrl-C
+        interrupted = _wait_for(lambda: _training(out, "metrics.csv", started), 240, "a run")
         grid.send_signal(signal.SIGINT)
         _, err = grid.communicate(timeout=240)
     finally:
         grid.kill()
     assert grid.returncode == 130, err
-    assert "failed taxi-1/hdreprel-s0: train exited with status -9" in err
-    assert f"log: {out}/taxi-1/hdreprel-s0.log" in err
+    name = f"{killed.parent.name}/{killed.name}"
+    assert f"failed {name}: train exited with status -9" in err
+    assert f"log: {out}/{name}.log" in err
     assert "run the same command again to resume" in err
-    interrupted = out / "taxi-1" / "dqn-s0"
     assert (interrupted / "checkpoints" / "latest.pt").exists()
     assert not (interrupted / "summary.json").exists()
     assert not _children(out)  # nothing left running
@@ -331,7 +347,7 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
         expected += ["episode.gif", "episode.txt"] if run.seed == 0 else []
         assert kept == sorted(expected)
         assert run.episode == (run.seed == 0)
-    assert "--resume" in (out / "taxi-1" / "hdreprel-s0.log").read_text()
+    assert "--resume" in (out / f"{name}.log").read_text()
     trace = (results / "taxi-1" / "hdreprel-s0" / "episode.txt").read_text()
     assert (
         "plan: " in trace
