@@ -59,11 +59,11 @@ def stored(lrn: Learner) -> list[tuple[float, float, float, float, float]]:
     b = lrn.buffer
     return [
         (
-            float(b._vectors[i, 0]),
-            float(b._rewards[i]),
-            float(b._next_vectors[i, 0]),
-            float(b._dones[i]),
-            float(b._steps[i]),
+            float(b.stored()["vectors"][i, 0]),
+            float(b.stored()["rewards"][i]),
+            float(b.stored()["next_vectors"][i, 0]),
+            float(b.stored()["dones"][i]),
+            float(b.stored()["steps"][i]),
         )
         for i in range(n)
     ]
@@ -258,7 +258,11 @@ def test_a_step_is_learned_by_every_applicable_grounding(all_groundings: bool) -
     b = learner.buffer
     assert len(b) == 2
     got = {
-        tuple(b._vectors[i]): (float(b._rewards[i]), bool(b._dones[i]), int(b._steps[i]))
+        tuple(b.stored()["vectors"][i]): (
+            float(b.stored()["rewards"][i]),
+            bool(b.stored()["dones"][i]),
+            int(b.stored()["steps"][i]),
+        )
         for i in range(2)
     }
     assert got == {
@@ -326,8 +330,10 @@ def test_a_sibling_that_a_shared_depot_fails_is_not_taught_that_failure() -> Non
     agent.observe(Step(obs, pick, float(reward), next_obs, info, terminated, truncated))
     buffer = agent.learners["pick/1"].buffer
     assert len(buffer) == 1  # pick(p1)'s own: reaching its subgoal, terminal
-    assert float(buffer._rewards[0]) == pytest.approx(reward + config.agent.subgoal_reward)
-    assert bool(buffer._dones[0])
+    assert float(buffer.stored()["rewards"][0]) == pytest.approx(
+        reward + config.agent.subgoal_reward
+    )
+    assert bool(buffer.stored()["dones"][0])
 
 
 def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went() -> None:
@@ -352,11 +358,19 @@ def test_hindsight_replays_a_finished_go_to_with_the_target_where_the_agent_went
     # the vector: the agent's one-hot row and column, the axe's 3 slots, then every field
     got = set()
     for i in range(len(b)):
-        v = b._vectors[i]
+        v = b.stored()["vectors"][i]
         agent_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
         axe = tuple(round(float(x) * 10) - 1 for x in v[20:22])
         np.testing.assert_array_equal(v[44:46], v[20:22])  # the axe's own field moved too
-        got.add((agent_cell, axe, float(b._rewards[i]), bool(b._dones[i]), int(b._steps[i])))
+        got.add(
+            (
+                agent_cell,
+                axe,
+                float(b.stored()["rewards"][i]),
+                bool(b.stored()["dones"][i]),
+                int(b.stored()["steps"][i]),
+            )
+        )
     real = {  # the 3-step window flushed at the subgoal
         ((0, 0), (0, 3), -1 - 0.99 + 29 * 0.99**2, True, 3),
         ((0, 1), (0, 3), -1 + 29 * 0.99, True, 2),
@@ -398,13 +412,15 @@ def test_every_source_stores_the_next_states_action_mask(mask_targets: bool) -> 
     b = agent.learners["go_to/1"].buffer
     assert len(b) > 3  # the own three, the siblings' and the replayed ones
     if not mask_targets:
-        assert b._next_masks is None
+        assert "next_masks" not in b.stored()
         return
-    assert b._next_masks is not None
+    assert "next_masks" in b.stored()
     for i in range(len(b)):
-        v = b._next_vectors[i]
+        v = b.stored()["next_vectors"][i]
         next_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
-        np.testing.assert_array_equal(b._next_masks[i], masks[next_cell], err_msg=f"row {i}")
+        np.testing.assert_array_equal(
+            b.stored()["next_masks"][i], masks[next_cell], err_msg=f"row {i}"
+        )
 
 
 def test_the_baseline_stores_the_next_states_action_mask() -> None:
@@ -417,8 +433,10 @@ def test_the_baseline_stores_the_next_states_action_mask() -> None:
     agent.reset(obs, info)
     next_obs, reward, terminated, truncated, info = env.step(RIGHT)
     agent.observe(Step(obs, RIGHT, float(reward), next_obs, info, terminated, truncated))
-    assert agent.learner.buffer._next_masks is not None
-    np.testing.assert_array_equal(agent.learner.buffer._next_masks[0], info["action_mask"] != 0)
+    assert "next_masks" in agent.learner.buffer.stored()
+    np.testing.assert_array_equal(
+        agent.learner.buffer.stored()["next_masks"][0], info["action_mask"] != 0
+    )
 
 
 def walk_right_to_the_end(agent: HDRePReLAgent, env: Any, obs: Any) -> None:
@@ -449,7 +467,7 @@ def test_where_reaching_the_cell_does_more_hindsight_pays_what_it_paid() -> None
         start = 0 if b is None else len(b)
         walk_right_to_the_end(agent, env, obs)
         b = agent.learners["go_to/1"].buffer
-        rewards.append(sorted(round(float(r), 2) for r in b._rewards[start : len(b)]))
+        rewards.append(sorted(round(float(r), 2) for r in b.stored()["rewards"][start : len(b)]))
     real = [round(-1 - 0.99 + 59 * 0.99**2, 2), round(-1 + 59 * 0.99, 2), 59.0]
     assert rewards[0] == real  # the 3-step returns of the real steps only
     # then also steps 0 and 1 with the wheat on the next cell (59), step 0 with it two away
@@ -472,13 +490,18 @@ def test_a_step_that_cannot_be_replayed_for_its_option_is_replayed_for_a_sibling
     b = agent.learners["go_to/1"].buffer
     hammer_moved = {
         (
-            (int(b._vectors[i, :10].argmax()), int(b._vectors[i, 10:20].argmax())),
-            tuple(round(float(x) * 10) - 1 for x in b._vectors[i, 20:22]),
-            float(b._rewards[i]),
-            bool(b._dones[i]),
+            (
+                int(b.stored()["vectors"][i, :10].argmax()),
+                int(b.stored()["vectors"][i, 10:20].argmax()),
+            ),
+            tuple(round(float(x) * 10) - 1 for x in b.stored()["vectors"][i, 20:22]),
+            float(b.stored()["rewards"][i]),
+            bool(b.stored()["dones"][i]),
         )
         for i in range(len(b))
-        if not np.allclose(b._vectors[i, 20:22], [1.0, 0.1])  # the hammer is not at (9, 0)
+        if not np.allclose(
+            b.stored()["vectors"][i, 20:22], [1.0, 0.1]
+        )  # the hammer is not at (9, 0)
     }
     # the wheat-first inputs of go_to(wheat) hold the wheat's (0, 3) in front instead
     hammer_moved = {h for h in hammer_moved if h[1] != (0, 3)}
@@ -560,8 +583,8 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
     entries = agent.inputs.entries(go_to_rock)[6:]
     checked = replayed = reached = 0
     for i in range(len(b)):
-        v = b._vectors[i]
-        if not np.array_equal(v[-n:], marks) or b._steps[i] != 1:
+        v = b.stored()["vectors"][i]
+        if not np.array_equal(v[-n:], marks) or b.stored()["steps"][i] != 1:
             continue
         agent_cell = (int(v[:10].argmax()), int(v[10:20].argmax()))
         objects_vector = np.zeros(48, dtype=np.float32)
@@ -580,18 +603,20 @@ def test_go_to_rock_hindsight_replays_only_what_the_environment_produces() -> No
         if holding is not None:
             options["holding"] = holding
         o, _ = env.reset(seed=0, options=options)  # refuses objects sharing a cell
-        np.testing.assert_array_equal(o["image"], b._images[i] / 2)
+        np.testing.assert_array_equal(o["image"], b.stored()["images"][i] / 2)
         np.testing.assert_array_equal(o["objects"], objects_vector)
-        o2, reward, terminated, _, info2 = env.step(int(b._actions[i]))
-        assert b._rewards[i] == pytest.approx(reward + (30.0 if terminated else 0.0))
-        assert bool(b._dones[i]) == (terminated or "holding(hammer)" not in info2["facts"])
-        np.testing.assert_array_equal(o2["image"], b._next_images[i] / 2)
+        o2, reward, terminated, _, info2 = env.step(int(b.stored()["actions"][i]))
+        assert b.stored()["rewards"][i] == pytest.approx(reward + (30.0 if terminated else 0.0))
+        assert bool(b.stored()["dones"][i]) == (
+            terminated or "holding(hammer)" not in info2["facts"]
+        )
+        np.testing.assert_array_equal(o2["image"], b.stored()["next_images"][i] / 2)
         if not terminated:
             np.testing.assert_array_equal(
-                o2["objects"][entries], b._next_vectors[i][26 : 26 + len(entries)]
+                o2["objects"][entries], b.stored()["next_vectors"][i][26 : 26 + len(entries)]
             )
-            assert b._next_masks is not None
-            np.testing.assert_array_equal(b._next_masks[i], info2["action_mask"] != 0)
+            assert "next_masks" in b.stored()
+            np.testing.assert_array_equal(b.stored()["next_masks"][i], info2["action_mask"] != 0)
         checked += 1
         reached += terminated
     assert replayed > 0 and reached > broken  # replayed ones reach the moved rock too

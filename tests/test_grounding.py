@@ -136,7 +136,7 @@ def test_transitions_hold_the_truth_and_acting_reads_the_image() -> None:
     random_steps(agent, env, obs, 5)  # fill the 3-step window and move on
     buffer = agent.learner(option).buffer
     assert len(buffer) >= 1
-    np.testing.assert_array_equal(buffer._vectors[0, :16], truth)
+    np.testing.assert_array_equal(buffer.stored()["vectors"][0, :16], truth)
     assert len(agent.grounder) == 6  # reset + 5 steps
     # the reads were counted against the facts
     assert agent.grounder.error_rate() is not None
@@ -150,7 +150,7 @@ def test_dqn_baseline_reads_the_latent_vector_first() -> None:
     assert vector.shape == (16 + obs["objects"].shape[0],)
     np.testing.assert_array_equal(vector[16:], obs["objects"])
     random_steps(agent, env, obs, 3)
-    np.testing.assert_array_equal(agent.learner.buffer._vectors[0, :16], truth)
+    np.testing.assert_array_equal(agent.learner.buffer.stored()["vectors"][0, :16], truth)
 
 
 def test_switched_off_gives_the_papers_inputs() -> None:

@@ -293,6 +293,20 @@ class ReplayBuffer:
         terminal, other = self._reward_max
         return terminal if terminal > -np.inf and other <= 0.0 else None
 
+    def stored(self) -> dict[str, npt.NDArray[Any]]:
+        """What the buffer holds, for reading: each field's array (``images``, ``vectors``,
+        ``actions``, ``rewards``, ``dones``, ``steps``, their ``next_`` ones, ``next_masks``)
+        over the filled slots in slot order, read-only; images as stored (their codes,
+        ``envs.base.image_codes``, where the buffer has an image scale). A field the buffer
+        keeps no array for is left out."""
+        arrays = {}
+        for name, array in self._arrays().items():
+            if array is not None:
+                view = array[: self._size].view()
+                view.flags.writeable = False
+                arrays[name] = view
+        return arrays
+
     def _arrays(self) -> dict[str, npt.NDArray[Any] | None]:
         """The storage arrays by field name (see ``_ARRAYS``)."""
         return {

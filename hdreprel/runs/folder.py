@@ -95,6 +95,12 @@ class RunFolder:
             return "failed", str(summary.get("reason", ""))
         return "finished", f"at step {summary.get('step')}"
 
+    def config(self) -> TrainConfig:
+        """The config of the run here; a CheckpointError where the folder holds no run."""
+        if not self.config_file.exists():
+            raise CheckpointError(f"{self.path} is not a run folder (no config.json)")
+        return TrainConfig.load(self.config_file)
+
     def summary(self) -> dict[str, Any] | None:
         """The run's summary.json, or None before it finishes."""
         if not self.summary_file.exists():

@@ -21,9 +21,10 @@ def start_from(run: Path, config: TrainConfig, agent: Agent) -> None:
     """Give ``agent`` the networks of the finished run ``run`` (+T), refusing a run of another
     domain, agent or input, or networks that do not fit ``config``'s shapes."""
     source = RunFolder(run)
-    if not source.config_file.exists():
-        raise CheckpointError(f"--from {run}: no run there (no config.json)")
-    theirs = TrainConfig.load(source.config_file)
+    try:
+        theirs = source.config()
+    except CheckpointError as e:
+        raise CheckpointError(f"--from {run}: no run there (no config.json)") from e
     if theirs.run.domain != config.run.domain or theirs.run.agent != config.run.agent:
         raise CheckpointError(
             f"--from {run}: a {theirs.run.agent} run on {theirs.run.domain} cannot "
@@ -112,9 +113,7 @@ def load_run(
     many; ``env_overrides``: other constructor arguments), and the step the networks are
     from."""
     folder = RunFolder(run)
-    if not folder.config_file.exists():
-        raise CheckpointError(f"{run} is not a run folder (no config.json)")
-    config = TrainConfig.load(folder.config_file)
+    config = folder.config()
     # as in training: one thread, subnormals flushed (without, a 5-episode evaluation on 2
     # passengers took 52 s instead of 8 s here, the other core busy)
     configure_torch(config.run.threads)

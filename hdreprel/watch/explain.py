@@ -33,7 +33,6 @@ from hdreprel.agents.readback import InputLiteral, LatentReading
 from hdreprel.config import TrainConfig
 from hdreprel.declarations import Resize, load_declaration
 from hdreprel.envs.base import ACTION_NAMES
-from hdreprel.errors import CheckpointError
 from hdreprel.learning.dqn import masked_argmax
 from hdreprel.runs.build import make_env
 from hdreprel.runs.evaluate import GreedyEpisode
@@ -207,10 +206,7 @@ def open_run(run: Path, checkpoint: str = "latest", resize: Resize | None = None
     """Load ``run``'s networks of ``checkpoint`` with an environment of the run's task, or
     with another number of objects (``resize``). Raises CheckpointError for a folder that is
     not a run or a missing checkpoint, ValueError for a size the agent cannot take."""
-    folder = RunFolder(run)
-    if not folder.config_file.exists():
-        raise CheckpointError(f"{run} is not a run folder (no config.json)")
-    config = TrainConfig.load(folder.config_file)
+    config = RunFolder(run).config()
     size: dict[str, int] = {}
     if resize is not None:
         declaration = load_declaration(config.run.domain)
