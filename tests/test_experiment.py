@@ -310,7 +310,9 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
                str(ROOT / "experiments" / "smoke.toml"), "--out", str(out),
                "--results", str(results), "--quiet"]  # fmt: skip
     env = {**os.environ, "RAY_ADDRESS": ""}
-    grid = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env)
+    # started as nohup or a CI runner may start it, with SIGINT ignored: Ctrl-C must still stop it
+    ignored = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)  # noqa: E731
+    grid = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=ignored)
     try:
         # one run is killed outright once it has a checkpoint (whichever Ray runs first) ...
         killed = _wait_for(lambda: _training(out, "checkpoints/latest.pt"), 240, "a checkpoint")

@@ -140,13 +140,18 @@ def run_grid(
         logging_level=logging.WARNING,
         runtime_env=runtime_env(todo),
     )
-    # SIGTERM stops the grid as Ctrl-C does (ray.init installed a handler that only logs)
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # SIGTERM stops the grid as Ctrl-C does (ray.init installed a handler that only logs);
+    # and Ctrl-C does even where the grid was started with SIGINT ignored or blocked (a
+    # parent's: Python leaves an inherited SIG_IGN in place, and a mask is inherited too)
+    stopping = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, _interrupt) for s in stopping}
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, stopping)
     try:
         with _progress_bar(len(runs), todo, out, progress) as bar:
             _schedule(ray, todo, out, results, result, bar)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         ray.shutdown()
     return result
 
