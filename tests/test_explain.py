@@ -85,7 +85,7 @@ def test_trace_holds_what_the_environment_says(trace: Trace) -> None:
         assert latent.truth in facts and latent.truth.startswith("taxi_at(")
         # the action is the greedy one among those the mask allows
         assert step.mask == tuple(int(m) for m in info["action_mask"])
-        allowed = [q if m else -np.inf for q, m in zip(step.q_values, step.mask, strict=True)]
+        allowed = [q if m else -np.inf for q, m in zip(step.scores, step.mask, strict=True)]
         assert step.action == int(np.argmax(allowed))
         _, reward, terminated, truncated, info = env.step(step.action)
         assert step.reward == pytest.approx(float(reward))
@@ -175,7 +175,7 @@ def test_text_trace_marks_the_running_option_and_the_chosen_action(
     out = capsys.readouterr().out
     assert "plan: [pick(p1)] ; drop(p1)" in out
     assert re.search(r"input of pick\(p1\): at\(p1,[rgyb]\)  in_taxi\(p1\)=0", out)
-    assert re.search(r"Q: .*\[(up|down|left|right|pick|drop) -?\d+\.\d\d\]", out)
+    assert re.search(r"Q-values: .*\[(up|down|left|right|pick|drop) -?\d+\.\d\d\]", out)
     assert "cut off by --steps after 2 steps" in out
 
 
@@ -194,7 +194,7 @@ def test_baseline_trace_has_q_values_and_the_grounding_reading(dqn_run: Path) ->
     assert trace.header.agent == "dqn" and trace.footer.replans is None
     for step in trace.steps:
         assert step.plan == () and step.option is None and step.inputs == ()
-        assert len(step.q_values) == 6
+        assert len(step.scores) == 6
         (latent,) = step.latent
         assert latent.read is not None and latent.truth in step.facts
 

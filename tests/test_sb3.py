@@ -5,6 +5,7 @@ for settings SB3 does not take."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -85,6 +86,11 @@ def test_an_sb3_agent_trains_resumes_after_sigterm_and_is_evaluated(
     reply = json.loads(capsys.readouterr().out)
     assert reply["episodes"] == 3 and reply["checkpoint_step"] == STEPS
     assert 0.0 <= reply["success_rate"] <= 1.0
+    # explain names the scores it shows: a DQN's Q-values, PPO's action logits
+    assert main(["explain", str(whole), "--steps", "2"]) == 0
+    scores = "Q-values" if agent == "sb3-dqn" else "logits"
+    chosen = rf"^{scores}: .*\[(up|down|left|right|pick|drop) -?\d+\.\d\d\]"
+    assert re.search(chosen, capsys.readouterr().out, re.M)
 
 
 @pytest.mark.parametrize("agent", ["sb3-dqn", "sb3-ppo"])

@@ -29,7 +29,7 @@ from hdreprel.agents.controller import Controller, Observation, PolicyInput, Ste
 from hdreprel.agents.dqn_agent import DQNAgent, GreedyDQN
 from hdreprel.agents.hdreprel_agent import GreedyHDRePReL, HDRePReLAgent
 from hdreprel.agents.latents import make_grounder
-from hdreprel.agents.learners import Learner, greedy_actions, q_values
+from hdreprel.agents.learners import Learner, greedy_actions
 from hdreprel.agents.options import LiftedOption, MalformedOptionError
 from hdreprel.agents.protocol import Agent, SteppedAgent
 
@@ -49,5 +49,4 @@ __all__ = [
     "SteppedAgent",
     "greedy_actions",
     "make_grounder",
-    "q_values",
 ]

@@ -25,6 +25,11 @@ class ActionScorer(Protocol):
     """A network that acts greedily: the highest of its action scores (a learner's double
     DQN: its Q-values; an SB3 policy: hdreprel.agents.sb3.SB3Scores)."""
 
+    @property
+    def score_name(self) -> str:
+        """What the scores are, as ``hdreprel explain`` names them (``Q-values``)."""
+        ...
+
     def action_scores(self, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
         """The scores ``(B, actions)`` of a batch of inputs, in one forward pass."""
         ...

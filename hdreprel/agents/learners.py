@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import torch
 
 from hdreprel.agents.controller import ActionScorer, Image, Observation, Vector
 from hdreprel.agents.inputs import AbstractionInputs
@@ -23,14 +22,6 @@ from hdreprel.learning.dqn import DoubleDQN, Mask, masked_argmax, size_mismatch
 from hdreprel.learning.replay import ReplayBuffer
 
 
-def q_values(
-    scorer: ActionScorer, images: list[Image | None], vectors: list[Vector]
-) -> torch.Tensor:
-    """The action scores ``(B, actions)`` of one network for a batch of inputs (one forward
-    pass): a learner's Q-values, or what another library's policy ranks its actions by."""
-    return scorer.action_scores(images, vectors)
-
-
 def greedy_actions(
     scorer: ActionScorer,
     images: list[Image | None],
@@ -39,7 +30,7 @@ def greedy_actions(
 ) -> npt.NDArray[np.int64]:
     """The greedy actions of one network for a batch of inputs (one forward pass), each
     among the actions its mask allows (see ``masked_argmax``)."""
-    return masked_argmax(q_values(scorer, images, vectors), masks)
+    return masked_argmax(scorer.action_scores(images, vectors), masks)
 
 
 @dataclass

@@ -166,6 +166,10 @@ class SB3Scores:
     def __init__(self, agent: SB3Agent) -> None:
         self.agent = agent
 
+    @property
+    def score_name(self) -> str:
+        return "Q-values" if isinstance(self.agent.model, DQN) else "logits"
+
     def action_scores(self, images: list[Image | None], vectors: list[Vector]) -> torch.Tensor:
         policy = self.agent.model.policy
         obs = {"image": np.stack(images), "objects": np.stack(vectors)}  # type: ignore[arg-type]

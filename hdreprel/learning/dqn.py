@@ -105,6 +105,9 @@ class DoubleDQN:
     seeds); an int initialises them from that seed and leaves the global generator alone.
     """
 
+    score_name = "Q-values"
+    """what ``action_scores`` gives (``hdreprel explain`` shows it by this name)"""
+
     def __init__(
         self,
         config: DQNConfig,

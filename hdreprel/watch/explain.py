@@ -3,12 +3,13 @@
 Each step of the trace holds the environment's ``ansi`` picture of the state the decision was
 made in, its facts, the plan with the running option, that option's abstract input decoded
 back into the literals it stands for (``at(p1,r)``, ``in_taxi(p1)=0``), the grounding
-network's reading of each latent fact beside the true one, the Q-value of every action with
-the action mask and the action chosen, the reward, how the step ended the option, and the
-reason of a replan. The baseline has no plan: its steps hold its Q-values and its grounding
-reading. A trace prints as text (``format_trace``), writes and reads back as JSON lines
-(``Trace.to_json_lines``, ``Trace.from_json_lines``: a header object, one object per step, a
-footer object), and can be drawn as a GIF (``episode_frames``, then hdreprel.watch.gif).
+network's reading of each latent fact beside the true one, the acting network's score of
+every action (a DQN's Q-values, PPO's logits) with the action mask and the action chosen, the
+reward, how the step ended the option, and the reason of a replan. The baselines have no
+plan: their steps hold their scores (and our DQN's, its grounding reading). A trace prints
+as text (``format_trace``), writes and reads back as JSON lines (``Trace.to_json_lines``,
+``Trace.from_json_lines``: a header object, one object per step, a footer object), and can be
+drawn as a GIF (``episode_frames``, then hdreprel.watch.gif).
 
 The episode is the one ``hdreprel eval`` would run on that seed: the agent's greedy policy
 stepped by the same ``GreedyEpisode`` (hdreprel.runs.evaluate), with the same mask rule (the
@@ -18,7 +19,7 @@ run's ``mask_noops``); the agent reads its own input back (``Controller.read_inp
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ import gymnasium
 import numpy as np
 import numpy.typing as npt
 
-from hdreprel.agents import Agent, Controller, q_values
+from hdreprel.agents import Agent, Controller
 from hdreprel.agents.executor import OptionStep
 from hdreprel.agents.readback import InputLiteral, LatentReading
 from hdreprel.config import TrainConfig
@@ -76,7 +77,8 @@ class TraceStep:
     """the running option's index in ``plan`` (None: the baseline)"""
     inputs: tuple[InputLiteral, ...]
     latent: tuple[LatentReading, ...]
-    q_values: tuple[float, ...]
+    scores: tuple[float, ...]
+    """the acting network's score of each action (``TraceHeader.scores`` says what they are)"""
     mask: tuple[int, ...] | None
     action: int
     reward: float
@@ -107,6 +109,9 @@ class TraceHeader:
     where it ran the run's own task."""
     mask_noops: bool
     actions: tuple[str, ...]
+    scores: str | None
+    """what the steps' scores are: ``Q-values`` (a DQN) or ``logits`` (PPO's policy); None
+    where the episode took no step"""
 
 
 @dataclass(frozen=True)
@@ -244,19 +249,8 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     env, config = watched.env, watched.config
     episode = GreedyEpisode.start(env, watched.agent.greedy(), seed, config.masks_actions)
     controller = episode.controller
-    header = TraceHeader(
-        str(watched.run),
-        config.run.domain,
-        config.run.task,
-        config.run.agent,
-        watched.checkpoint,
-        watched.checkpoint_step,
-        seed,
-        watched.size,
-        config.masks_actions,
-        ACTION_NAMES,
-    )
     steps: list[TraceStep] = []
+    scores = None
     end = "cut"
     while max_steps is None or len(steps) < max_steps:
         if controller.gave_up:
@@ -264,7 +258,8 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
             break
         facts = frozenset(episode.info["facts"])
         dqn, image, vector = controller.policy_input(episode.obs)
-        q = q_values(dqn, [image], [vector])
+        scores = dqn.score_name
+        q = dqn.action_scores([image], [vector])
         mask = episode.mask
         action = int(masked_argmax(q, [mask])[0])
         inputs, latent = controller.read_input(vector, facts)
@@ -298,6 +293,19 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         str(env.render()),
         tuple(sorted(episode.info["facts"])),
     )
+    header = TraceHeader(
+        str(watched.run),
+        config.run.domain,
+        config.run.task,
+        config.run.agent,
+        watched.checkpoint,
+        watched.checkpoint_step,
+        seed,
+        watched.size,
+        config.masks_actions,
+        ACTION_NAMES,
+        scores,
+    )
     return Trace(header, tuple(steps), footer)
 
 
@@ -320,12 +328,12 @@ def format_header(header: TraceHeader) -> str:
     return (
         f"{header.agent} on {header.domain} task {header.task}{extra}: {header.checkpoint} "
         f"networks (step {header.checkpoint_step}), greedy episode of seed {header.seed}"
-        f"{', masked actions' if header.mask_noops else ''}\n"
-        "Q-values: [chosen], (masked out)"
+        f"{', masked actions' if header.mask_noops else ''}"
+        + ("" if header.scores is None else f"\n{header.scores}: [chosen], (masked out)")
     )
 
 
-def format_step(step: TraceStep, actions: Sequence[str]) -> str:
+def format_step(step: TraceStep, header: TraceHeader) -> str:
     """One step of a trace as text."""
     lines = [f"--- step {step.step} " + "-" * 40, step.render.rstrip("\n")]
     if step.plan:
@@ -340,15 +348,15 @@ def format_step(step: TraceStep, actions: Sequence[str]) -> str:
             lines.append("  and: " + "  ".join(rest) + tail)
     lines.extend(f"latent {r}" for r in step.latent)
     q = []
-    for a, value in enumerate(step.q_values):
-        text = f"{actions[a]} {value:.2f}"
+    for a, value in enumerate(step.scores):
+        text = f"{header.actions[a]} {value:.2f}"
         if a == step.action:
             text = f"[{text}]"
         elif step.mask is not None and any(step.mask) and not step.mask[a]:
             text = f"({text})"
         q.append(text)
-    lines.append("Q: " + "  ".join(q))
-    outcome = f"action {actions[step.action]}, reward {step.reward:+.2f}"
+    lines.append(f"{header.scores}: " + "  ".join(q))
+    outcome = f"action {header.actions[step.action]}, reward {step.reward:+.2f}"
     if step.option_end is not None:
         outcome += f"; {step.option}: {step.option_end}"
     lines.append(outcome)
@@ -376,7 +384,7 @@ def format_footer(footer: TraceFooter) -> str:
 def format_trace(trace: Trace) -> str:
     """The whole trace as text."""
     parts = [format_header(trace.header)]
-    parts.extend(format_step(s, trace.header.actions) for s in trace.steps)
+    parts.extend(format_step(s, trace.header) for s in trace.steps)
     parts.append(format_footer(trace.footer))
     return "\n".join(parts) + "\n"
 
