@@ -11,6 +11,10 @@ SEED ?= 0
 STEPS ?= 100000
 RUN ?= runs/$(DOMAIN_NAME)-$(TASK)-$(AGENT)-s$(SEED)
 ARGS ?=
+# pytest's workers (pytest-xdist): one a CPU; a test file stays on one worker, so a file's
+# module fixtures (a trained run, a built wheel) are made once
+TEST_WORKERS ?= auto
+PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
 .PHONY: setup demo test test-prolog test-python lint bench repl train resume eval explain \
@@ -34,14 +38,14 @@ demo: setup
 test: setup
 	@status=0; \
 	$(SWIPL_TEST) || status=1; \
-	$(PY) -m pytest -q || status=1; \
+	$(PYTEST) || status=1; \
 	exit $$status
 
 test-prolog: setup
 	$(SWIPL_TEST)
 
 test-python: setup
-	$(PY) -m pytest -q
+	$(PYTEST)
 
 lint: setup
 	$(VENV)/bin/ruff check hdreprel tests benchmarks

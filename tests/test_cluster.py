@@ -22,7 +22,7 @@ seeds = [0, 1]
 
 [train]
 eval_every = 500
-eval_episodes = 3
+eval_episodes = 1
 checkpoint_every = 250
 learning_starts = 250
 

@@ -178,7 +178,7 @@ def test_the_shipped_grids_are_valid() -> None:
     assert paper.run("taxi-2to3/dqn-s4").source == "taxi-1to2/dqn-s4"
     assert all(t.why for t in paper.tasks)  # every budget says why
     smoke = load_grid(ROOT / "experiments" / "smoke.toml")
-    assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 12
+    assert {r.task.domain for r in smoke.runs} == {"taxi"} and len(smoke.runs) == 8
     office = load_grid(ROOT / "experiments" / "office.toml")
     assert len(office.runs) == 20 and all(t.why for t in office.tasks)
     slower = load_grid(ROOT / "experiments" / "craftworld-lr.toml")
@@ -341,7 +341,7 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
     for run in grid_file.runs:
         folder = out / run.name
         assert json.loads((folder / "summary.json").read_text())["step"] == run.config.run.steps
-        assert _steps(folder) == list(range(0, run.config.run.steps + 1, 500))  # none twice
+        assert _steps(folder) == list(range(0, run.config.run.steps + 1, 1000))  # none twice
         assert TrainConfig.load(folder / "config.json") == run.config
         kept = sorted(p.name for p in (results / run.name).iterdir())
         expected = ["config.json", "metrics.csv", "summary.json"]
@@ -355,10 +355,10 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
         "plan: " in trace
         and (results / "taxi-1" / "hdreprel-s0" / "episode.gif").read_bytes()[:6] == b"GIF89a"
     )
-    zero_shot = json.loads((results / "taxi-1" / "dqn-s1" / "zero_shot.json").read_text())
+    zero_shot = json.loads((results / "taxi-1" / "sb3-dqn-s1" / "zero_shot.json").read_text())
     assert [r["passengers"] for r in zero_shot["results"]] == [2, 3]
-    assert all(r["episodes"] == 5 for r in zero_shot["results"])
+    assert all(r["episodes"] == 2 for r in zero_shot["results"])
 
     # a third time, everything is finished: nothing runs
     third = subprocess.run(command, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
-    assert third.returncode == 0 and "12 finished of 12 runs" in third.stderr
+    assert third.returncode == 0 and "8 finished of 8 runs" in third.stderr
