@@ -99,7 +99,7 @@ figures: setup
 	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
 	$(VENV)/bin/hdreprel report results/paper results/office results/baselines --out docs/baselines
 
-# docs/baselines/: Q1 against the SB3 baselines and the planner-only ablation, the runs of
+# docs/baselines/: Q1 against the SB3 baselines and the ablation ladder, the runs of
 # experiments/baselines.toml (make reproduce GRID=experiments/baselines.toml) reported with
 # the paper's and the office grid's HDRePReL and DQN runs of the same tasks.
 baselines: setup

@@ -80,7 +80,7 @@ def test_a_task_subset_brings_its_sources_and_an_unknown_name_is_refused(tmp_pat
         grid.select(["t3"])
 
 
-def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path: Path) -> None:
+def test_ready_transfer_runs_go_first_then_the_others_seed_by_seed(tmp_path: Path) -> None:
     from hdreprel.grids.experiment import GridResult, _runs_to_do
 
     grid = load_grid(write(tmp_path, GOOD))
@@ -96,8 +96,11 @@ def test_ready_transfer_runs_are_submitted_before_the_runs_from_scratch(tmp_path
     (out / source.name / "checkpoints" / "latest.pt").write_bytes(b"")
     todo = [r.name for r in _runs_to_do(grid.runs, out, results, GridResult())]
     assert todo[0] == "t2/dqn-s0" and "t1/dqn-s0" not in todo
-    # a +T run whose source still runs comes after it
-    assert todo.index("t2/hdreprel-s0") > todo.index("t1/hdreprel-s0")
+    # then seed by seed, a +T run after the source it waits on
+    assert todo[1:] == [
+        "t1/hdreprel-s0", "t2/hdreprel-s0",
+        "t1/hdreprel-s1", "t1/dqn-s1", "t2/hdreprel-s1", "t2/dqn-s1",
+    ]  # fmt: skip
 
 
 def test_the_progress_bar_counts_a_run_finished_earlier_once(tmp_path: Path) -> None:

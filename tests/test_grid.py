@@ -140,18 +140,23 @@ def test_a_variant_name_must_be_one_plain_folder_name(tmp_path: Path) -> None:
 
 def test_the_baselines_grid_shares_its_cells_with_the_paper_and_office_grids() -> None:
     baselines = load_grid(ROOT / "experiments" / "baselines.toml")
-    assert [a.name for a in baselines.agents] == ["sb3-ppo", "sb3-dqn", "planner-only"]
-    assert len(baselines.runs) == 4 * 3 * 5 and all(t.why for t in baselines.tasks)
-    assert ("planner-only", "hdreprel") in baselines.pairs
+    assert [a.name for a in baselines.agents] == [
+        "sb3-ppo", "sb3-dqn", "planner-only", "no-grounding",
+    ]  # fmt: skip
+    assert len(baselines.runs) == 4 * 4 * 5 and all(t.why for t in baselines.tasks)
+    assert {("planner-only", "hdreprel"), ("no-grounding", "hdreprel")} <= set(baselines.pairs)
     others = [load_grid(ROOT / "experiments" / f"{n}.toml") for n in ("paper", "office")]
     for task in baselines.tasks:
         (same,) = [t for g in others for t in g.tasks if t.name == task.name]
         assert (task.domain, task.task, task.steps, task.train, task.source) == (
             same.domain, same.task, same.steps, same.train, same.source,
         )  # fmt: skip
-    # the ablation is HDRePReL with one flag changed, so its curves compare with the paper's
+    # each rung is HDRePReL with one flag changed, so its curves compare with the paper's
     paper = others[0]
-    ablation = baselines.run("taxi-1/planner-only-s3").config
-    assert ablation.differences(paper.run("taxi-1/hdreprel-s3").config) == {
+    hdreprel = paper.run("taxi-1/hdreprel-s3").config
+    assert baselines.run("taxi-1/planner-only-s3").config.differences(hdreprel) == {
         "abstraction": ("full", "closure")
+    }
+    assert baselines.run("taxi-1/no-grounding-s3").config.differences(hdreprel) == {
+        "ground_latents": (False, True)
     }

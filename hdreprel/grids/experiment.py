@@ -180,7 +180,10 @@ def _runs_to_do(
     """The runs to submit; the others are recorded as finished. A finished run whose folder
     is gone (only its results are here) runs again if a +T run still needs its networks.
     +T runs whose source is finished come first: they are ready, and the next +T run of
-    their chain waits on them."""
+    their chain waits on them. The others go seed by seed (every cell's seed 0, then every
+    cell's seed 1, ...): a grid stopped half-way has measured every cell it will report, on
+    fewer seeds, not half its cells on all of them. Within a seed, a task comes after the
+    task it starts from, as in the grid."""
     done: set[str] = set()
     for run in runs:
         if _finished(run, out / run.name) or (
@@ -193,8 +196,8 @@ def _runs_to_do(
             done.discard(name)
     for name in done:
         result.outcomes[name] = Outcome(name, "finished", "finished earlier")
-    todo = [r for r in runs if r.name not in done]
-    return sorted(todo, key=lambda r: r.source is None or r.source not in done)
+    by_seed = sorted((r for r in runs if r.name not in done), key=lambda r: r.seed)
+    return sorted(by_seed, key=lambda r: r.source is None or r.source not in done)
 
 
 def _finished(run: GridRun, folder: Path) -> bool:
