@@ -97,13 +97,16 @@ figures: setup
 	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
 	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
 	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
-	$(VENV)/bin/hdreprel report results/paper results/office results/baselines --out docs/baselines
+	$(MAKE) baselines
 
 # docs/baselines/: Q1 against the SB3 baselines and the ablation ladder, the runs of
 # experiments/baselines.toml (make reproduce GRID=experiments/baselines.toml) reported with
-# the paper's and the office grid's HDRePReL and DQN runs of the same tasks.
+# the paper's and the office grid's HDRePReL and DQN runs of the same tasks, on its tasks
+# alone (tests/test_grid.py checks that BASELINE_TASKS are the grid file's).
+BASELINE_TASKS := taxi-1,taxi-2,make_bread,deliver_both
 baselines: setup
-	$(VENV)/bin/hdreprel report results/paper results/office results/baselines --out docs/baselines
+	$(VENV)/bin/hdreprel report results/paper results/office results/baselines \
+		--tasks $(BASELINE_TASKS) --out docs/baselines
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).

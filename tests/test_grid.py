@@ -145,6 +145,10 @@ def test_the_baselines_grid_shares_its_cells_with_the_paper_and_office_grids() -
     ]  # fmt: skip
     assert len(baselines.runs) == 4 * 4 * 5 and all(t.why for t in baselines.tasks)
     assert {("planner-only", "hdreprel"), ("no-grounding", "hdreprel")} <= set(baselines.pairs)
+    # make baselines reports these tasks alone
+    makefile = (ROOT / "Makefile").read_text()
+    (tasks,) = [line for line in makefile.splitlines() if line.startswith("BASELINE_TASKS :=")]
+    assert tasks.split(":=")[1].strip().split(",") == [t.name for t in baselines.tasks]
     others = [load_grid(ROOT / "experiments" / f"{n}.toml") for n in ("paper", "office")]
     for task in baselines.tasks:
         (same,) = [t for g in others for t in g.tasks if t.name == task.name]

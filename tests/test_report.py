@@ -380,6 +380,44 @@ def test_a_cell_two_folders_hold_with_different_configs_counts_from_the_first(
     assert (docs / "results.md").read_text().startswith(text)
 
 
+def test_tasks_narrow_a_report_to_those_tasks_in_every_folder(
+    two_folders: tuple[Path, Path], tmp_path: Path
+) -> None:
+    paper, baselines = two_folders
+    docs = tmp_path / "docs"
+    assert main(["report", str(paper), str(baselines), "--tasks", "t1,t3", "--out", str(docs)]) == 0
+    text = (docs / "results.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith(("| t1 ", "| t2 ", "| t3 "))]
+    assert rows and not any(r.startswith("| t2 ") for r in rows)
+    assert "Budgets: t1 2K, t3 2K." in text
+    # paper/ on t1: HDRePReL's 3 seeds and DQN's seeds 0 and 1 (its seed 2 is another config)
+    # of its 6 runs; baselines/ names t1 and t3 only; the 15 runs the two name on t1 and t3,
+    # 10 counted (DQN's seed 2 from baselines/)
+    assert f"| `{paper}` | paper | `{paper.parent / 'paper.toml'}` | 5 of 6 |" in text
+    assert f"| `{baselines}` | baselines | `{baselines.parent / 'baselines.toml'}` | 5 of 12 |" in (
+        text
+    )
+    assert "10 of 15 runs are finished and counted" in text
+    assert "not run yet: t2" not in text
+    # only the episodes of the tasks reported: t1's
+    assert sorted(p.name for p in (docs / "episodes").iterdir()) == sorted(
+        ["t1-hdreprel-s0.gif", "t1-hdreprel-s0.txt"]
+    )
+    only_t3 = tmp_path / "t3"
+    assert main(["report", str(paper), str(baselines), "--tasks", "t3", "--out", str(only_t3)]) == 0
+    assert not (only_t3 / "episodes").exists()
+
+
+def test_a_task_no_folder_has_is_refused_before_anything_is_written(
+    two_folders: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    paper, baselines = two_folders
+    out = tmp_path / "docs"
+    assert main(["report", str(paper), str(baselines), "--tasks", "t1,t9", "--out", str(out)]) == 2
+    assert "--tasks: no task 't9' (the tasks: t1, t2, t3)" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_a_folder_given_twice_is_refused(
     two_folders: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -59,6 +59,13 @@ def add_report_command(sub: Commands) -> None:
         "--out", type=Path, default=Path("docs"), help="where results.md and figures/ go (docs)"
     )
     report.add_argument(
+        "--tasks",
+        type=lambda text: [t for t in text.split(",") if t],
+        metavar="TASK[,TASK]",
+        help="report only these tasks of the grids (docs/baselines: the baselines grid's, "
+        "not every task of results/paper that it shares cells with)",
+    )
+    report.add_argument(
         "--readme",
         type=Path,
         help="also write the grid's summary table into this file, between its two marker "
@@ -113,6 +120,8 @@ def report(args: argparse.Namespace) -> int:
     from hdreprel.grids.results import Folder, read_folders
 
     results = read_folders(args.runs)
+    if args.tasks is not None:
+        results = results.only(args.tasks)
     written = write_report(args.runs, args.out, args.readme, results)
     # results.md lists every run left out, these too
     for folder in results.folders or (Folder(args.runs[0], results),):

@@ -118,6 +118,32 @@ class Results:
         """The pairs to compare: those given whose agents both have runs named here."""
         return [(a, b) for a, b in self.given_pairs if a in self.agents and b in self.agents]
 
+    def only(self, tasks: Sequence[str]) -> Results:
+        """These results on ``tasks`` alone, as if the grids named no other task (each folder
+        of a report of several too). A ValueError names a task no grid read has."""
+        known = [t["name"] for t in self.grid["tasks"]]
+        for name in tasks:
+            if name not in known:
+                raise ValueError(f"--tasks: no task {name!r} (the tasks: {', '.join(known)})")
+        keep = set(tasks)
+        return self._on(keep)
+
+    def _on(self, keep: set[str]) -> Results:
+        specs = self.grid["runs"]
+        grid = {
+            **self.grid,
+            "tasks": [t for t in self.grid["tasks"] if t["name"] in keep],
+            "runs": {name: spec for name, spec in specs.items() if spec["task"] in keep},
+        }
+        return Results(
+            grid,
+            {cell: runs for cell, runs in self.runs.items() if cell[0] in keep},
+            [(name, why) for name, why in self.excluded if specs[name]["task"] in keep],
+            [(name, why) for name, why in self.damaged if specs[name]["task"] in keep],
+            tuple(Folder(f.root, f.results._on(keep)) for f in self.folders),
+            [c for c in self.conflicts if c.task in keep],
+        )
+
 
 @dataclass(frozen=True)
 class Folder:
