@@ -208,12 +208,13 @@ def test_report_writes_the_summary_table_between_the_readme_markers(
     assert text.startswith("# A project\n\nSome prose that stays.\n\n<!-- results of the grid")
     assert text.endswith("<!-- end of the results of the grid grid -->\n\nMore prose that stays.\n")
     assert "an old table" not in text and text.count("| t1 |") == 1
+    assert "| task | seeds | HDRePReL | DQN | P(HDRePReL > DQN) |\n|---|---|---|---|---|\n" in text
     final = interval([1.0, 1.0, 0.9])
     assert (
-        f"| t1 | 3 + 2 | ≥ 1.5K (1 never) | {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}] "
-        "| ≥ 2K (2 never) | 0.00 | 1.00 |" in text
+        f"| t1 | 3 + 2 | {final[0]:.2f} [{final[1]:.2f}, {final[2]:.2f}]; ≥ 1.5K (1 never) "
+        "| 0.00; ≥ 2K (2 never) | 1.00 |" in text
     )
-    assert "| t2 | 3 + 0 | 0K | 1.00 | - | - | - |" in text
+    assert "| t2 | 3 + 0 | 1.00; 0K | - | - |" in text
     assert "8 of 12 runs of `" in text and "[docs/results.md](docs/results.md)" in text
 
 
@@ -406,6 +407,10 @@ def test_tasks_narrow_a_report_to_those_tasks_in_every_folder(
     only_t3 = tmp_path / "t3"
     assert main(["report", str(paper), str(baselines), "--tasks", "t3", "--out", str(only_t3)]) == 0
     assert not (only_t3 / "episodes").exists()
+    # the same report into the first one's folder: t1's episodes go with t1's rows
+    (docs / "episodes" / "notes.md").write_text("a user's file")
+    assert main(["report", str(paper), str(baselines), "--tasks", "t3", "--out", str(docs)]) == 0
+    assert [p.name for p in (docs / "episodes").iterdir()] == ["notes.md"]
 
 
 def test_a_task_no_folder_has_is_refused_before_anything_is_written(

@@ -308,8 +308,11 @@ def results_markdown(results: Results) -> str:
 
 def copy_episodes(results: Results, out: Path) -> list[str]:
     """Copy each task's recorded greedy episodes (trace and GIF of its first seed's counted
-    run, per agent) to ``out/episodes/`` and return the markdown that shows them."""
+    run, per agent) to ``out/episodes/`` and return the markdown that shows them. The
+    episodes of an earlier report that this one does not show (a task left out by
+    ``--tasks``, a run no longer counted) are removed: the folder is the report's own."""
     lines: list[str] = []
+    written: set[Path] = set()
     counted = {r.name: r for runs in results.runs.values() for r in runs}
     for name, spec in results.grid["runs"].items():
         if name not in counted or not (counted[name].folder / "episode.gif").exists():
@@ -319,10 +322,9 @@ def copy_episodes(results: Results, out: Path) -> list[str]:
         (out / "episodes").mkdir(parents=True, exist_ok=True)
         for suffix in ("gif", "txt"):
             if (folder / f"episode.{suffix}").exists():
-                write_atomic(
-                    out / "episodes" / f"{stem}.{suffix}",
-                    (folder / f"episode.{suffix}").read_bytes(),
-                )
+                target = out / "episodes" / f"{stem}.{suffix}"
+                write_atomic(target, (folder / f"episode.{suffix}").read_bytes())
+                written.add(target)
         lines += [
             f"- {spec['task']}, {results.label(spec['agent'])}, seed {spec['seed']} "
             f"([trace](episodes/{stem}.txt)):",
@@ -330,6 +332,9 @@ def copy_episodes(results: Results, out: Path) -> list[str]:
             f"  ![{stem}](episodes/{stem}.gif)",
             "",
         ]
+    for stale in sorted((out / "episodes").glob("*")):
+        if stale.suffix in (".gif", ".txt") and stale not in written:
+            stale.unlink()
     if lines:
         lines = ["", "Greedy episodes of the final networks (`hdreprel explain`) on the first "
                  f"evaluation seed, cut off after {EPISODE_STEPS} steps:", "", *lines]  # fmt: skip
@@ -337,19 +342,20 @@ def copy_episodes(results: Results, out: Path) -> list[str]:
 
 
 def summary_markdown(results: Results, details: str) -> list[str]:
-    """The README's table of a grid: per task, each agent's seeds, mean steps to the first
-    evaluation >= 95% and final success, and P(agent > baseline) of each pair; ``details``
-    is the path of the full results.md."""
+    """The README's table of a grid: per task, each agent's seeds, final success and mean
+    steps to the first evaluation >= 95% (one cell an agent, so that a grid of six agents
+    still reads), and P(agent > baseline) of each pair; ``details`` is the path of the full
+    results.md."""
     agents = results.agents
     names = [results.label(a) for a in agents]
     _, found = _comparison(results)
     pairs = [p for p in results.pairs if found.get(p)]
     lines = [
         "| task | seeds | "
-        + " | ".join(f"{n}: first ≥ 95% | {n}: final success" for n in names)
+        + " | ".join(names)
         + "".join(f" | P({results.label(a)} > {results.label(b)})" for a, b in pairs)
         + " |",
-        "|---|---|" + "---|---|" * len(agents) + "---|" * len(pairs),
+        "|---|---|" + "---|" * len(agents) + "---|" * len(pairs),
     ]
     for task in results.grid["tasks"]:
         seeds, cells = [], []
@@ -357,10 +363,10 @@ def summary_markdown(results: Results, details: str) -> list[str]:
             runs = results.of(task["name"], agent)
             seeds.append(str(len(runs)))
             if not runs:
-                cells += ["-", "-"]
+                cells.append("-")
                 continue
             row = TaskRow(task["name"], agent, runs)
-            cells += [first_text(row, short=True), with_ci(row.final())]
+            cells.append(f"{with_ci(row.final())}; {first_text(row, short=True)}")
         ps = [found[pair].get(task["name"]) for pair in pairs]
         lines.append(
             f"| {task['name']} | {' + '.join(seeds)} | "
@@ -372,8 +378,10 @@ def summary_markdown(results: Results, details: str) -> list[str]:
     return [
         *lines,
         "",
-        f"{counted} of {len(results.grid['runs'])} runs of {_files(results)} counted; "
-        f"means over seeds [95% CI]; seeds given as {' + '.join(names)}. Per-seed steps, "
+        f"{counted} of {len(results.grid['runs'])} runs of {_files(results)} counted. Each "
+        "agent's cell: final greedy success; mean steps to the first evaluation ≥ 95% (≥: "
+        "some seeds never got there, counted at the budget); means over seeds [95% CI]; "
+        f"seeds given as {' + '.join(names)}. Per-seed steps, "
         f"areas under the curve and the answers to Q1 and Q2: "
         f"[{details}]({details}).",
     ]
