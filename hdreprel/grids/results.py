@@ -125,8 +125,7 @@ class Results:
         for name in tasks:
             if name not in known:
                 raise ValueError(f"--tasks: no task {name!r} (the tasks: {', '.join(known)})")
-        keep = set(tasks)
-        return self._on(keep)
+        return self._on(set(tasks))
 
     def _on(self, keep: set[str]) -> Results:
         specs = self.grid["runs"]

@@ -257,9 +257,9 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
             end = "gave_up"
             break
         facts = frozenset(episode.info["facts"])
-        dqn, image, vector = controller.policy_input(episode.obs)
-        scores = dqn.score_name
-        q = dqn.action_scores([image], [vector])
+        network, image, vector = controller.policy_input(episode.obs)
+        scores = network.score_name
+        q = network.action_scores([image], [vector])
         mask = episode.mask
         action = int(masked_argmax(q, [mask])[0])
         inputs, latent = controller.read_input(vector, facts)
