@@ -152,8 +152,8 @@ def test_the_baselines_grid_shares_its_cells_with_the_paper_and_office_grids() -
     others = [load_grid(ROOT / "experiments" / f"{n}.toml") for n in ("paper", "office")]
     for task in baselines.tasks:
         (same,) = [t for g in others for t in g.tasks if t.name == task.name]
-        assert (task.domain, task.task, task.steps, task.train, task.source) == (
-            same.domain, same.task, same.steps, same.train, same.source,
+        assert (task.domain, task.task, task.steps, task.train, task.source, task.zero_shot) == (
+            same.domain, same.task, same.steps, same.train, same.source, same.zero_shot,
         )  # fmt: skip
     # each rung is HDRePReL with one flag changed, so its curves compare with the paper's
     paper = others[0]
