@@ -97,6 +97,7 @@ figures: setup
 	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
 	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
 	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
+	$(VENV)/bin/hdreprel report results/sb3-ppo-settings --out docs/sb3-ppo-settings
 	$(MAKE) baselines
 
 # docs/baselines/: Q1 against the SB3 baselines and the ablation ladder, the runs of
