@@ -86,6 +86,10 @@ def test_an_sb3_agent_trains_resumes_after_sigterm_and_is_evaluated(
     reply = json.loads(capsys.readouterr().out)
     assert reply["episodes"] == 3 and reply["checkpoint_step"] == STEPS
     assert 0.0 <= reply["success_rate"] <= 1.0
+    # five passengers need more object slots than its network has: one line that says so
+    assert main(["eval", str(whole), "--passengers", "5", "--episodes", "1"]) == 4
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "do not fit this environment (size mismatch for " in line
     # explain names the scores it shows: a DQN's Q-values, PPO's action logits
     assert main(["explain", str(whole), "--steps", "2"]) == 0
     scores = "Q-values" if agent == "sb3-dqn" else "logits"

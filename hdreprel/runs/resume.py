@@ -131,5 +131,7 @@ def load_run(
         state = folder.load_checkpoint(path)
         agent.transfer_from(state["networks"])
     except RuntimeError as e:  # a network of another shape (the baseline's whole vector)
-        raise CheckpointError(f"the networks of {run} do not fit this environment: {e}") from e
+        raise CheckpointError(
+            f"the networks of {run} do not fit this environment ({size_mismatch(e)})"
+        ) from e
     return config, agent, envs, int(state["step"])
