@@ -59,10 +59,12 @@ def write_grid(
     success: dict[str, list[float]],
     name: str = "grid",
     other_config: tuple[str, ...] = ("t1/dqn-s2",),
+    no_zero_shot: tuple[str, ...] = (),
 ) -> Path:
     """A results folder of the grid ``text`` (its file ``name``.toml) holding the runs of
     ``success``, each with that greedy-success curve; those of ``other_config`` trained with
-    another learning rate than the grid's."""
+    another learning rate than the grid's, those of ``no_zero_shot`` finished before the grid
+    asked for zero-shot evaluations (none recorded)."""
     (tmp_path / f"{name}.toml").write_text(text)
     grid = load_grid(tmp_path / f"{name}.toml")
     root = tmp_path / name
@@ -83,7 +85,7 @@ def write_grid(
         if run.name == "t1/hdreprel-s0":  # the greedy episode the grid records
             (folder / "episode.gif").write_bytes(b"GIF89a...")
             (folder / "episode.txt").write_text("step 1 ...\n")
-        if run.task.name == "t1":
+        if run.task.name == "t1" and run.name not in no_zero_shot:
             ours = config.run.agent == "hdreprel"
             results: list[dict[str, object]] = [
                 {"passengers": 2, "success_rate": 1.0 if ours else 0.0}
@@ -138,7 +140,7 @@ def test_runs_of_another_config_or_unfinished_are_listed_not_counted(text: str) 
 def test_zero_shot_and_transfer_are_reported(text: str) -> None:
     assert "| HDRePReL | 3 | 1.00 | 0.90 |" in text
     assert "| DQN | 2 | 0.00 | cannot take them (its input has fewer slots) |" in text
-    assert "- HDRePReL trained on t1, zero-shot on 3 passengers: 0.90." in text
+    assert "- HDRePReL trained on t1, zero-shot on 3 passengers: 0.90 (3 seeds)." in text
     start = "HDRePReL +T starts at 1.00"
     assert f"- t2: {start}, area " in text and "(from scratch on" not in text.split(start)[1][:60]
 
@@ -276,7 +278,10 @@ BASELINE_SUCCESS: dict[str, list[float]] = {
 def two_folders(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     tmp = tmp_path_factory.mktemp("two")
     paper = write_grid(tmp, GRID, SUCCESS, name="paper")
-    baselines = write_grid(tmp, BASELINES, BASELINE_SUCCESS, name="baselines", other_config=())
+    baselines = write_grid(
+        tmp, BASELINES, BASELINE_SUCCESS, name="baselines", other_config=(),
+        no_zero_shot=("t1/slow-s2",),
+    )  # fmt: skip
     return paper, baselines
 
 
@@ -348,9 +353,22 @@ def test_two_folders_compare_every_pair_their_grids_name(merged: str) -> None:
         "| HDRePReL, slow | 3 | 0.88 | 0.5K | 1.00 |\n" in ablation  # fmt: skip
     assert "t3:\n\n| agent | seeds |" in ablation and "t2:\n" not in ablation
     assert "| DQN | 0 | - | - | - |\n| HDRePReL, slow | 1 | 0.62 | 1K | 1.00 |" in ablation
-    # zero-shot: DQN's three seeds, two folders
+    # zero-shot: DQN's three seeds, two folders; slow's seed 2 finished without zero-shot
+    # evaluations, so its means are over seeds 0 and 1, and say so
     assert "| DQN | 3 | 0.00 | cannot take them (its input has fewer slots) |" in merged
-    assert "| HDRePReL, slow | 3 | 1.00 | 0.90 |" in merged
+    assert "| HDRePReL, slow | 2 | 1.00 | 0.90 |" in merged
+    assert "- HDRePReL, slow trained on t1, zero-shot on 3 passengers: 0.90 (2 seeds)." in merged
+
+
+def test_zero_shot_without_transfer_tasks_has_its_own_heading(
+    two_folders: tuple[Path, Path],
+) -> None:
+    _, baselines = two_folders  # t1 runs zero-shot, and no task starts from another
+    text = results_markdown(read_results(baselines))
+    heading = "**Q2, generalization** (zero-shot: a task's final networks on more objects"
+    assert heading in text and "+T" not in text
+    after = text.split(heading)[1]
+    assert "- HDRePReL, slow trained on t1, zero-shot on 2 passengers: 1.00 (2 seeds)." in after
 
 
 def test_a_cell_two_folders_hold_with_different_configs_counts_from_the_first(

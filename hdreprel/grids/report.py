@@ -26,7 +26,7 @@ from hdreprel.files import FileWriteError, write_atomic
 from hdreprel.grids.figures import plot_figure
 from hdreprel.grids.grid import EPISODE_STEPS
 from hdreprel.grids.readme import readme_lines, update_readme
-from hdreprel.grids.results import Results, read_folders, read_results, zero_shot_of
+from hdreprel.grids.results import Results, Run, read_folders, read_results, zero_shot_of
 from hdreprel.grids.rows import TaskRow, first_text, first_with_ci, thousands, with_ci
 from hdreprel.grids.sections import ablation_section, folders_section, variants_section
 from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
@@ -131,7 +131,7 @@ def _zero_shot(results: Results) -> list[str]:
         for agent in results.agents:
             if not results.named(task["name"], agent):
                 continue
-            runs = results.of(task["name"], agent)
+            runs = _evaluated(results, task["name"], agent)
             cells = []
             for n in counts:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
@@ -144,6 +144,12 @@ def _zero_shot(results: Results) -> list[str]:
             lines.append(f"| {results.label(agent)} | {len(runs)} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
+
+
+def _evaluated(results: Results, task: str, agent: str) -> list[Run]:
+    """The counted runs of a cell that hold zero-shot evaluations (a run finished before its
+    grid asked for them has none): the seeds a zero-shot mean is over."""
+    return [r for r in results.of(task, agent) if r.zero_shot]
 
 
 def _q1(results: Results, pair: Pair, found: dict[str, tuple[float, float, float]]) -> list[str]:
@@ -180,10 +186,14 @@ def _answers(results: Results, found: Found) -> list[str]:
         lines += ([""] if lines else []) + _q1(results, pair, found.get(pair, {}))
     scratch = [t for t in results.grid["tasks"] if not t.get("source")]
     transfers = [t for t in results.grid["tasks"] if t.get("source")]
+    zero = [t for t in scratch if t.get("zero_shot")]
     if transfers:
         lines += ["", "**Q2, generalization** (+T: each seed's run starts from the same seed's "
                   "run on the task before; step 0 is its zero-shot evaluation on the new task):",
                   ""]  # fmt: skip
+    elif zero:
+        lines += ["", "**Q2, generalization** (zero-shot: a task's final networks on more "
+                  "objects, untrained):", ""]  # fmt: skip
     for task in transfers:
         name = task["name"]
         same = [
@@ -209,18 +219,18 @@ def _answers(results: Results, found: Found) -> list[str]:
                     )
             parts.append(text)
         lines.append(f"- {name}: " + ("; ".join(parts) if parts else "no finished runs yet") + ".")
-    zero = [t for t in scratch if t.get("zero_shot")]
     for task in zero:
         for agent in results.agents:
-            runs = results.of(task["name"], agent)
+            runs = _evaluated(results, task["name"], agent)
             zero_shot = zero_shot_of(task)
             for n in zero_shot.sizes:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
                 if values and all(v is not None for v in values):
                     success = with_ci(interval([float(v) for v in values if v is not None]))
+                    seeds = f"{len(values)} seed" + ("s" if len(values) > 1 else "")
                     lines.append(
                         f"- {results.label(agent)} trained on {task['name']}, zero-shot on "
-                        f"{n} {zero_shot.parameter}: {success}."
+                        f"{n} {zero_shot.parameter}: {success} ({seeds})."
                     )
     return lines
 
