@@ -10,6 +10,7 @@ from pathlib import Path
 
 from hdreprel.files import replacing
 from hdreprel.grids.results import Results
+from hdreprel.grids.rows import seeds_text
 from hdreprel.grids.statistics import curve
 
 AGENT_COLOURS = {
@@ -69,7 +70,7 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
                     continue
                 style = "--" if task.get("source") else "-"
                 label = results.label(agent) + (" +T" if task.get("source") else "")
-                label += f" ({len(runs)} seeds)"
+                label += f" ({seeds_text(len(runs))})"
                 for ax, metric in ((top, lambda r: r.success), (bottom, lambda r: r.returns)):
                     steps, mean, low, high = curve(runs, metric)
                     colour = colours[agent]

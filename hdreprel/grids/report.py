@@ -27,7 +27,14 @@ from hdreprel.grids.figures import plot_figure
 from hdreprel.grids.grid import EPISODE_STEPS
 from hdreprel.grids.readme import readme_lines, update_readme
 from hdreprel.grids.results import Results, Run, read_folders, read_results, zero_shot_of
-from hdreprel.grids.rows import TaskRow, first_text, first_with_ci, thousands, with_ci
+from hdreprel.grids.rows import (
+    TaskRow,
+    first_text,
+    first_with_ci,
+    seeds_text,
+    thousands,
+    with_ci,
+)
 from hdreprel.grids.sections import ablation_section, folders_section, variants_section
 from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
 
@@ -227,10 +234,9 @@ def _answers(results: Results, found: Found) -> list[str]:
                 values = [r.zero_shot.get(n) for r in runs if n in r.zero_shot]
                 if values and all(v is not None for v in values):
                     success = with_ci(interval([float(v) for v in values if v is not None]))
-                    seeds = f"{len(values)} seed" + ("s" if len(values) > 1 else "")
                     lines.append(
                         f"- {results.label(agent)} trained on {task['name']}, zero-shot on "
-                        f"{n} {zero_shot.parameter}: {success} ({seeds})."
+                        f"{n} {zero_shot.parameter}: {success} ({seeds_text(len(values))})."
                     )
     return lines
 

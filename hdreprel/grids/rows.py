@@ -57,6 +57,11 @@ def first_with_ci(row: TaskRow) -> str:
     return ("≥ " if censored else "") + with_ci(mean, fmt=thousands)
 
 
+def seeds_text(n: int) -> str:
+    """A count of seeds in words: 1 seed, 5 seeds."""
+    return f"{n} seed" + ("" if n == 1 else "s")
+
+
 def first_text(row: TaskRow, short: bool = False) -> str:
     """Mean steps to the first evaluation >= 95%, and how many seeds never got there
     (``short``: "(1 never)", for the README's table)."""
