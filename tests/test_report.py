@@ -468,6 +468,29 @@ def test_a_figure_of_many_agents_gives_each_its_own_colour(
     assert [six.label(a) for a in six.agents] == ["HDRePReL", "DQN", "v1", "v2", "v3", "v4"]
 
 
+def test_many_agents_share_one_legend_below_the_figure(
+    two_folders: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import matplotlib.pyplot as plt
+
+    from hdreprel.grids.figures import draw_figure
+
+    # three agents: each panel's legend inside it, none below
+    fig = draw_figure(read_folders(list(two_folders)), "taxi")
+    assert not fig.legends and all(ax.get_legend() for ax in fig.axes[: len(fig.axes) // 2])
+    plt.close(fig)
+    # six: one legend below every panel, each line named once, no panel's own legend
+    fig = draw_figure(_six(tmp_path), "taxi")
+    (legend,) = fig.legends
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert labels == [f"{n} (3 seeds)" for n in ("HDRePReL", "DQN", "v1", "v2", "v3", "v4")]
+    assert not any(ax.get_legend() for ax in fig.axes)
+    fig.canvas.draw()
+    box = legend.get_window_extent()
+    assert all(box.y1 <= ax.get_window_extent().y0 for ax in fig.axes)  # below the curves
+    plt.close(fig)
+
+
 def _six(tmp_path: Path) -> Results:
     """A grid of six agents, four of them variants of DQN, each with SUCCESS's t1 curves."""
     folder = tmp_path / "six"

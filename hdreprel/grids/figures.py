@@ -7,11 +7,16 @@ from __future__ import annotations
 import zlib
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hdreprel.files import replacing
 from hdreprel.grids.results import Results
 from hdreprel.grids.rows import seeds_text
 from hdreprel.grids.statistics import curve
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.figure import Figure
 
 AGENT_COLOURS = {
     "hdreprel": "tab:blue",
@@ -24,7 +29,13 @@ AGENT_COLOURS = {
 OTHER_COLOURS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 """The colours of any other agent, picked by its name."""
 LEGEND_INSIDE = 4
-"""Lines a panel's legend may hold inside its axes; more go below the panel."""
+"""Lines a panel's legend may hold inside its axes; with more, one legend goes below the
+figure."""
+PANEL_WIDTH = 4.2
+"""A panel's width, inches."""
+LEGEND_COLUMN_WIDTH = 2.8
+"""Inches a column of the legend below the figure takes: its longest label, "HDRePReL, no
+latent grounding (5 seeds)", at 8 points, and the line before it."""
 
 
 def agent_colours(agents: Iterable[str]) -> dict[str, str]:
@@ -45,8 +56,24 @@ def agent_colours(agents: Iterable[str]) -> dict[str, str]:
 
 
 def plot_figure(results: Results, figure: str, path: Path) -> None:
+    """Write ``draw_figure(results, figure)`` to ``path`` (a PNG), grown to hold a legend
+    below the figure."""
+    import matplotlib.pyplot as plt
+
+    fig = draw_figure(results, figure)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with replacing(path, ".tmp.png") as tmp:  # matplotlib reads the format off the name
+            fig.savefig(tmp, dpi=100, bbox_inches="tight" if fig.legends else None)
+    finally:
+        plt.close(fig)
+
+
+def draw_figure(results: Results, figure: str) -> Figure:
     """One figure of the grid: a column per panel, greedy success above and return below;
-    a line per (task, agent) with its 95% band, +T runs dashed."""
+    a line per (task, agent) with its 95% band, +T runs dashed. A panel of up to
+    LEGEND_INSIDE lines has its legend inside; with more, one legend below the whole figure
+    names every line once, in as many columns as its width holds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -58,8 +85,9 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
     tasks = [t for t in results.grid["tasks"] if t["figure"] == figure]
     panels = list(dict.fromkeys(t["panel"] for t in tasks))
     colours = agent_colours(results.agents)
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False)
-    below = False
+    width = PANEL_WIDTH * len(panels)
+    fig, axes = plt.subplots(2, len(panels), figsize=(width, 6.4), squeeze=False)
+    tops = axes[0]
     for column, panel in enumerate(panels):
         top, bottom = axes[0][column], axes[1][column]
         top.set_title(panel)
@@ -83,22 +111,24 @@ def plot_figure(results: Results, figure: str, path: Path) -> None:
             ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(steps_label))
             if not ax.lines:
                 ax.text(0.5, 0.5, "no finished runs yet", ha="center", transform=ax.transAxes)
-        if len(top.lines) > LEGEND_INSIDE:  # below the panel, clear of the curves
-            bottom.legend(
-                *top.get_legend_handles_labels(),
-                fontsize=8,
-                loc="upper center",
-                bbox_to_anchor=(0.5, -0.18),
-                ncol=2,
-            )
-            below = True
-        elif top.lines:
-            top.legend(fontsize=8, loc="lower right")
     fig.suptitle(f"{figure}: mean over seeds, 95% bootstrap confidence band (rliable)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with replacing(path, ".tmp.png") as tmp:  # matplotlib reads the format off the name
-            fig.savefig(tmp, dpi=100, bbox_inches="tight" if below else None)
-    finally:
-        plt.close(fig)
+    if any(len(top.lines) > LEGEND_INSIDE for top in tops):  # below, clear of the curves
+        lines: dict[str, Artist] = {}
+        for top in tops:
+            for handle, label in zip(*top.get_legend_handles_labels(), strict=True):
+                lines.setdefault(label, handle)
+        columns = max(1, int(width // LEGEND_COLUMN_WIDTH))
+        fig.legend(
+            handles=list(lines.values()),
+            labels=list(lines),
+            fontsize=8,
+            loc="upper center",
+            bbox_to_anchor=(0.5, 0.0),
+            ncol=min(columns, len(lines)),
+        )
+    else:
+        for top in tops:
+            if top.lines:
+                top.legend(fontsize=8, loc="lower right")
+    return fig
