@@ -107,7 +107,7 @@ figures: setup
 BASELINE_TASKS := taxi-1,taxi-2,make_bread,deliver_both
 baselines: setup
 	$(VENV)/bin/hdreprel report results/paper results/office results/baselines \
-		--tasks $(BASELINE_TASKS) --out docs/baselines --readme README.md
+		--tasks $(BASELINE_TASKS) --out docs/baselines
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).
