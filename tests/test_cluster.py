@@ -3,6 +3,7 @@ local default never attaches to a cluster it was not given."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from hdreprel.grids.experiment import Outcome, RunSpec, execute, final_networks
 from hdreprel.grids.grid import load_grid
+from hdreprel.runs.folder import LOCK_FILE
 from hdreprel.train_flags import config_arguments
 
 GRID = """
@@ -59,6 +61,18 @@ def _metrics(out: Path, names: list[str]) -> dict[str, bytes]:
     return {n: (out / n / "metrics.csv").read_bytes() for n in names}
 
 
+def _trainer(folder: Path) -> int | None:
+    """The pid of the process training the run in ``folder`` (its lock file names it)."""
+    try:
+        return int((folder / LOCK_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _parent(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
 def test_a_lost_node_costs_no_run(tmp_path: Path) -> None:
     from ray.cluster_utils import Cluster
 
@@ -70,17 +84,34 @@ def test_a_lost_node_costs_no_run(tmp_path: Path) -> None:
         cluster.wait_for_nodes()
         faulty = tmp_path / "faulty"
         run = _experiment(grid, faulty, "--address", cluster.address)
+        paused: dict[int, int] = {}  # trainer pid: the pid of its Ray worker
         try:
-            # both t1 runs train, one on each node; once each has a checkpoint, the worker goes
-            checkpoints = [faulty / n / "checkpoints" / "step_500.pt" for n in names]
+            # both runs train, one on each node: each trainer is paused at its first
+            # checkpoint, so that neither can finish before the worker node goes, however
+            # far apart the two started
             deadline = time.monotonic() + 300
-            while not all(p.exists() for p in checkpoints):
+            while len(paused) < len(names):
                 assert run.poll() is None, run.communicate()[1]
                 assert time.monotonic() < deadline, "no checkpoints"
-                time.sleep(0.5)
+                for n in names:
+                    pid = _trainer(faulty / n)
+                    first = faulty / n / "checkpoints" / "step_250.pt"
+                    if pid is not None and pid not in paused and first.exists():
+                        os.kill(pid, signal.SIGSTOP)
+                        paused[pid] = _parent(pid)
+                time.sleep(0.05)
             cluster.remove_node(worker, allow_graceful=False)
+            # the lost node's Ray worker dies, and its paused trainer is sent SIGTERM
+            while not any(_parent(pid) != worker_pid for pid, worker_pid in paused.items()):
+                assert time.monotonic() < deadline, "the lost node's Ray worker lives on"
+                time.sleep(0.1)
+            for pid in paused:
+                os.kill(pid, signal.SIGCONT)
             _, err = run.communicate(timeout=600)
         finally:
+            for pid in paused:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGCONT)
             run.kill()
         assert run.returncode == 0, err
         assert "2 finished of 2 runs" in err
