@@ -68,5 +68,5 @@ def first_text(row: TaskRow, short: bool = False) -> str:
     mean, censored = row.first_mean()
     never = sum(f is None for f in row.firsts)
     text = ("≥ " if censored else "") + thousands(mean[0])
-    seeds = "" if short else f" of {len(row.runs)} seeds"
+    seeds = "" if short else f" of {seeds_text(len(row.runs))}"
     return text + (f" ({never}{seeds} never)" if never else "")
