@@ -12,6 +12,8 @@ which says what environment supplies the facts and how each task is built from i
     size = "passengers"                  # optional: the argument that scales the object vector
     python_path = "."                    # optional: folders (relative to this file) that hold
                                          # the environment's code, for a domain of your own
+    actions = ["up", "down", "left", "right", "pick", "drop"]
+                                         # optional: the name of each action (explain's trace)
 
     [tasks.1]                            # task names as `hdreprel train --task` takes them
     goal = "deliver_all"                 # the domain file's task/2 the planner is given
@@ -42,7 +44,7 @@ from hdreprel.paths import domains_dir
 from hdreprel.tomlcheck import TomlFile, is_int
 
 DECLARATION_KEYS = ("env", "tasks", "train")
-ENV_KEYS = ("entry_point", "id", "max_episode_steps", "size", "python_path")
+ENV_KEYS = ("entry_point", "id", "max_episode_steps", "size", "python_path", "actions")
 TASK_KEYS = ("goal", "max_episode_steps", "kwargs")
 _ENTRY_POINT = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
 _ENV_ID = re.compile(r"([\w:.-]+/)?[\w:.-]+-v\d+")
@@ -114,11 +116,20 @@ class Declaration:
     """The task presets in file order (read-only)."""
     train: Mapping[str, Any]
     """Training flags of new runs on this domain, as written (checked by hdreprel.config)."""
+    actions: tuple[str, ...] | None = None
+    """The name of each action, in action order (``env.actions``); None where the
+    declaration names none (hdreprel.envs.action_names gives the default names then). That
+    there are as many as the environment's actions is checked where it is made."""
 
     @property
     def name(self) -> str:
         """The domain's name in messages: the file's stem (``taxi``)."""
         return self.domain_file.stem
+
+    @property
+    def default_task(self) -> str:
+        """The task a new run trains without ``--task``: the first one the file declares."""
+        return next(iter(self.tasks))
 
     def task(self, name: str | int) -> TaskPreset:
         """The preset of task ``name`` (an int for a numbered task: ``1`` means ``"1"``); a
@@ -268,6 +279,7 @@ def _declaration(toml: TomlFile, domain: str, knowledge: Path, data: dict[str, A
         "a constructor argument's name",
     )
     python_path = _python_path(toml, env.get("python_path", []))
+    actions = _actions(toml, env.get("actions"))
     tasks_table = toml.table("tasks", data.get("tasks"))
     if not tasks_table:
         toml.fail("tasks", "the domain declares no task")
@@ -281,7 +293,7 @@ def _declaration(toml: TomlFile, domain: str, knowledge: Path, data: dict[str, A
     train = toml.table("train", data.get("train", {}))
     return Declaration(
         toml.path, domain, knowledge, entry_point, env_id, env_limit, size, python_path,
-        MappingProxyType(tasks), MappingProxyType(dict(train)),
+        MappingProxyType(tasks), MappingProxyType(dict(train)), actions,
     )  # fmt: skip
 
 
@@ -326,6 +338,28 @@ def _python_path(toml: TomlFile, value: Any) -> tuple[Path, ...]:
             toml.fail(key, f"{folder!r} is no folder (looked for {path})")
         paths.append(path)
     return tuple(paths)
+
+
+def _actions(toml: TomlFile, value: Any) -> tuple[str, ...] | None:
+    """``env.actions``: a list of distinct names, each with something besides spaces (None:
+    none declared)."""
+    if value is None:
+        return None
+    key = "env.actions"
+    toml.expect(
+        key,
+        value,
+        isinstance(value, list) and bool(value) and all(isinstance(a, str) for a in value),
+        "a list of action names, one per action",
+    )
+    for i, name in enumerate(value):
+        if not name.strip():
+            toml.fail(key, f"action {i} has an empty name ({name!r})")
+    repeated = sorted({a for a in value if value.count(a) > 1})
+    if repeated:
+        twice = ", ".join(map(repr, repeated))
+        toml.fail(key, f"names {twice} more than once: each action needs a name of its own")
+    return tuple(value)
 
 
 def _derived_id(entry_point: str) -> str:

@@ -45,7 +45,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             if f.name in preset
         )
         kwargs: dict[str, Any] = {
-            "help": f"{f.metadata['help']} (default {f.default}{presets})",
+            "help": f"{f.metadata['help']} (default {f.metadata['shown'] or f.default}{presets})",
             "default": None,
             "dest": f.name,
         }

@@ -41,10 +41,14 @@ A domain may also say how a grounding network should read its latent facts off t
     latent_field(-Codec)
 
 with `cell(Var, Template, Scale)`: two entries ((R+1)/Scale, (C+1)/Scale) for the cell
-where Template with Var = cell(R, C) holds, (0, 0) when it holds nowhere. The latent fields
-of an option are those whose template an `img:` literal of its lifted closure names:
-option_latent_fields/3. Training reads the true values from the facts, acting reads the
-network's prediction; the image alone is what the agent sees.
+where Template with Var = cell(R, C) holds, (0, 0) when it holds nowhere; with `flag(Fact)`
+(a ground fact): one entry, 1 when Fact holds; with `one_hot(Var, Values, Template)`: one
+entry per value, 1 for the value with which Template holds (at most one at a time). The
+latent fields of an option are those whose template an `img:` literal of its lifted
+closure names: option_latent_fields/3. Training reads the true values from the facts,
+acting reads the network's prediction; the image alone is what the agent sees. A latent/1
+fact that no latent_field/1 reads is never read off the image by a network: its `img:`
+literal reaches an option only through the CNN's embedding of the whole image.
 */
 
 :- use_module(library(lists)).

@@ -86,6 +86,24 @@ def test_abstraction_craftworld_text(capsys: pytest.CaptureFixture[str]) -> None
     assert "then 15 argument marks, 1 for fields [9, 10, 11]" in out
 
 
+GARDEN = Path(__file__).parent / "data" / "garden" / "garden.pl"
+"""A domain of a user's own (tests/test_garden.py): fill has no argument, pour(P) one."""
+
+
+def test_abstraction_input_of_an_option_without_argument(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    status, out, _ = run(capsys, "abstraction", str(GARDEN), "fill")
+    assert status == 0
+    assert out.endswith(
+        "structured input: field [0]\n  then 1 argument mark, 0: fill has no argument\n"
+    )
+    _, out, _ = run(capsys, "abstraction", str(GARDEN), "pour(p1)")
+    assert out.endswith("structured input, role first: fields [1, 3]\n")  # marks: none
+    _, out, _ = run(capsys, "abstraction", "craftworld", "go_to(wheat)")
+    assert "\n  then 15 argument marks, all 0: none of these fields is its argument's\n" in out
+
+
 def test_abstraction_json_gives_the_input(capsys: pytest.CaptureFixture[str]) -> None:
     _, out, _ = run(capsys, "abstraction", "craftworld", "go_to(wheat)", "--json")
     given = json.loads(out)["input"]

@@ -634,7 +634,7 @@ def test_craftworld_bad_arguments(kwargs: dict[str, Any], message: str) -> None:
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"taxis": (0, 0)}, "unknown reset option(s) 'taxis'"),
+        ({"taxis": (0, 0)}, "unknown reset option 'taxis'"),
         ({"taxi": (0, 3)}, "options['taxi'] (0, 3) is a wall cell"),
         ({"taxi": (8, 0)}, "(8, 0) is off the 8x8 grid"),
         ({"taxi": "a1"}, "must be a (row, col) pair, got 'a1'"),
@@ -656,7 +656,7 @@ def test_taxi_bad_reset_options(options: dict[str, Any], message: str) -> None:
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"agents": (0, 0)}, "unknown reset option(s) 'agents'"),
+        ({"agents": (0, 0)}, "unknown reset option 'agents'"),
         ({"agent": (10, 0)}, "options['agent'] (10, 0) is off the 10x10 grid"),
         ({"objects": {"gold": [(0, 0)]}}, "unknown type 'gold'"),
         ({"objects": {"rock": (1, 2)}}, "options['objects']['rock'][0] must be a (row, col) pair"),

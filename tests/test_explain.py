@@ -16,7 +16,7 @@ from PIL import Image
 from test_train import tiny
 
 from hdreprel.agents import HDRePReLAgent, greedy_actions
-from hdreprel.agents.readback import option_input
+from hdreprel.agents.readback import InputLiteral, option_input
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_RUN, main
 from hdreprel.config import EVAL_SEED_BASE
 from hdreprel.envs import make_task
@@ -26,7 +26,15 @@ from hdreprel.knowledge import Option, load_domain
 from hdreprel.runs.build import make_env
 from hdreprel.runs.evaluate import evaluate
 from hdreprel.runs.loop import train
-from hdreprel.watch.explain import Trace, WatchedRun, open_run, trace_episode
+from hdreprel.watch.explain import (
+    Trace,
+    TraceHeader,
+    TraceStep,
+    WatchedRun,
+    format_step,
+    open_run,
+    trace_episode,
+)
 from hdreprel.watch.probe import option_graph, probe
 
 STEPS = 40  # traced steps: enough for the option and its input to be checked many times
@@ -319,3 +327,47 @@ def test_bad_input_says_one_line(
         capsys, ["explain", str(taxi_run), "--gif", str(tmp_path)], EXIT_BAD_INPUT
     )
     assert "is a folder" in err
+
+
+def _step(option: str, inputs: tuple[InputLiteral, ...]) -> TraceStep:
+    """A traced step of ``option`` with ``inputs``, the rest made up."""
+    return TraceStep(
+        0, "", (), (option,), 0, inputs, (), (0.0,) * 6, None, 4, -1.0, "running", None, None
+    )
+
+
+HEADER = TraceHeader(
+    "run", "garden", "water_all", "hdreprel", "latest", 0, 0, {}, False,
+    ("up", "down", "left", "right", "fill", "pour"), "Q-values",
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("option", "inputs", "lines"),
+    [
+        # the argument's own fields, then the others that hold and how many do not
+        ("pour(p1)", (InputLiteral(1, "at(p1,cell(2,3))", True, True),
+                      InputLiteral(3, "watered(p1)", False, True),
+                      InputLiteral(0, "at(well,cell(0,0))", True, False),
+                      InputLiteral(4, "watered(p2)", False, False)),
+         ["input of pour(p1): at(p1,cell(2,3))  watered(p1)=0",
+          "  and: at(well,cell(0,0))  (1 absent)"]),
+        # no argument: the other fields on the first line
+        ("fill", (InputLiteral(0, "at(well,cell(0,0))", True, False),),
+         ["input of fill: at(well,cell(0,0))"]),
+        ("fill", (InputLiteral(0, "at(well,cell(0,0))", True, False),
+                  InputLiteral(3, "watered(p1)", False, False)),
+         ["input of fill: at(well,cell(0,0))  (1 absent)"]),
+        ("fill", (InputLiteral(3, "watered(p1)", False, False),),
+         ["input of fill: (1 absent)"]),
+        ("fill", (), ["input of fill: (no structured input)"]),
+    ],
+)  # fmt: skip
+def test_the_input_line_of_an_option_with_or_without_arguments(
+    option: str, inputs: tuple[InputLiteral, ...], lines: list[str]
+) -> None:
+    text = format_step(_step(option, inputs), HEADER).splitlines()
+    start = text.index(f"plan: [{option}]") + 1
+    assert text[start : start + len(lines)] == lines
+    assert text[start + len(lines)].startswith("Q-values: ")
+    assert text[-1] == "action fill, reward -1.00; " + option + ": running"

@@ -12,10 +12,11 @@ import torch
 import torch.nn.functional as F
 
 from hdreprel.agents import DQNAgent, HDRePReLAgent, Step
+from hdreprel.agents.readback import latent_readings
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
-from hdreprel.knowledge import Option, load_domain
-from hdreprel.learning.grounding import GroundingNetwork, LatentGrounder
+from hdreprel.knowledge import Field, ObservationLayout, Option, load_domain
+from hdreprel.learning.grounding import GroundingNetwork, LatentGrounder, LatentHead
 from hdreprel.runs.build import build_agent, make_env
 from hdreprel.runs.loop import train
 
@@ -51,7 +52,8 @@ def test_grounding_network_is_a_3x3_convolution_as_unfold_computes_it(
 ) -> None:
     torch.manual_seed(0)
     _, h, w = image_shape
-    network = GroundingNetwork(image_shape, (h,) * 2)
+    cell = LatentHead(Field(0, 0, 2, "cell", cell=("a(", ")"), scale=h))
+    network = GroundingNetwork(image_shape, (cell, cell))
     images = torch.rand(3, *image_shape)
     # the textbook version: F.unfold's neighbourhoods through the same layers
     patches = F.unfold(images, 3, padding=1).transpose(1, 2)
@@ -62,6 +64,67 @@ def test_grounding_network_is_a_3x3_convolution_as_unfold_computes_it(
         assert x.shape == (3, h * w + 1)
         assert torch.equal(x[:, :-1], maps[..., f])
         assert torch.equal(x[:, -1], network.absent[f].expand(3))
+
+
+GARDEN = ObservationLayout(
+    5,
+    (
+        Field(0, 0, 2, "cell", cell=("gardener_at(", ")"), scale=7),
+        Field(1, 2, 1, "flag", entries=("can_full",)),
+        Field(2, 3, 2, "one_hot", entries=("level(low)", "level(high)")),
+    ),
+)
+"""A garden's latent layout: the gardener's cell, a flag (a full can) and a one-hot value."""
+
+
+def test_flag_and_one_hot_latent_fields_have_their_classes_and_entries() -> None:
+    grounder = LatentGrounder(GARDEN, (1, 7, 7), batch_size=4, capacity=10)
+    assert [h.width for h in grounder.heads] == [14, 1, 2] and grounder.dim == 17
+    facts = ["gardener_at(cell(2,3))", "can_full", "level(high)", "watered(p1)"]
+    # the cell, the flag's one value (0: its fact holds), the second level
+    np.testing.assert_array_equal(grounder.classes(facts), [2 * 7 + 3, 0, 1])
+    np.testing.assert_array_equal(np.flatnonzero(grounder.truth(facts)), [2, 7 + 3, 14, 16])
+    # nothing holds: each field's last class, all zeros as input
+    np.testing.assert_array_equal(grounder.classes([]), [49, 1, 2])
+    np.testing.assert_array_equal(grounder.truth([]), np.zeros(17))
+    np.testing.assert_array_equal(grounder.entries([2, 1]), [15, 16, 14])
+    logits = grounder.network(torch.zeros(3, 1, 7, 7))
+    assert [tuple(x.shape) for x in logits] == [(3, 50), (3, 2), (3, 3)]
+    # read back: the facts the entries stand for, beside the facts' own
+    readings = latent_readings(GARDEN, [1, 2], np.asarray([0, 1, 0], np.float32), facts)
+    assert [str(r) for r in readings] == [
+        "img:can_full: read can_full=0 != true can_full  <-- MISREAD",
+        "img:level(_): read level(low) != true level(high)  <-- MISREAD",
+    ]
+    assert str(latent_readings(GARDEN, [1], np.ones(1, np.float32), facts)[0]) == (
+        "img:can_full: read can_full = true"
+    )
+
+
+def test_the_grounding_network_learns_a_flag_off_the_image() -> None:
+    """A full can is drawn as the gardener's brighter pixel (1 instead of 0.5): the flag's
+    class is read off whichever pixel shows it, beside the cell read off the same pixel."""
+    layout = ObservationLayout(3, GARDEN.fields[:2])
+    torch.manual_seed(0)
+    grounder = LatentGrounder(layout, (1, 7, 7), lr=3e-3, capacity=2000)
+    rng = np.random.default_rng(0)
+
+    def example(cell: int, full: bool) -> tuple[np.ndarray, list[str]]:
+        image = np.zeros((1, 7, 7), dtype=np.float32)
+        image[0, cell // 7, cell % 7] = 1.0 if full else 0.5
+        facts = [f"gardener_at(cell({cell // 7},{cell % 7}))"] + (["can_full"] if full else [])
+        return image, facts
+
+    for _ in range(1000):
+        image, facts = example(int(rng.integers(49)), bool(rng.integers(2)))
+        grounder.add(image, grounder.classes(facts))
+    losses = [grounder.update(rng) for _ in range(300)]
+    assert losses[0] is not None and losses[-1] is not None and losses[-1] < 0.1 * losses[0]
+    every = [example(cell, full) for cell in range(49) for full in (False, True)]
+    images = np.stack([image for image, _ in every])
+    truths = np.stack([grounder.classes(facts) for _, facts in every])
+    accuracy = np.mean(grounder.read_classes(images) == truths, axis=0)
+    assert accuracy.min() >= 0.95, accuracy
 
 
 def test_options_read_the_latent_entries_their_closure_names() -> None:

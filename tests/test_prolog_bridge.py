@@ -434,7 +434,12 @@ def test_groundings_no_operator_allows_need_no_input() -> None:
         ),
         (
             ("latent_field(cell(L, taxi_at(L), 8)).", "latent_field(cell(L, taxi_at(L), 0))."),
-            r"latent_field\(.*\) is not cell\(Var, Template, Scale\)",
+            r"latent_field\(.*\) is none of cell\(Var, Template, Scale\) \(Var once in "
+            r"Template, Scale a positive integer\), flag\(Fact\)",
+        ),
+        (
+            ("latent_field(cell(L, taxi_at(L), 8)).", "latent_field(flag(taxi_at(_)))."),
+            r"latent_field\(flag\(taxi_at\(_\)\)\) is none of .* flag\(Fact\) \(Fact ground\)",
         ),
         (
             ("influence(pick(P) : [in_taxi(P)] -> reward).", "influence(pick(_) -> reward)."),

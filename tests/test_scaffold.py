@@ -67,6 +67,11 @@ def test_new_domain_writes_the_three_files_and_says_what_to_run(
         "fetch_both": "fetch_both",
     }
     assert dict(declaration.train) == {"bound_targets": True, "gamma": 0.95}
+    assert declaration.actions == ("up", "down", "left", "right", "pick", "drop")
+    # what the files say of a typed option and of the image's values
+    text = " ".join(pl.read_text().replace("%", " ").split())
+    assert "a type among its conditions: a literal declared static/1" in text
+    assert "image values are multiples of 1/2 in [0, 127.5]" in " ".join(env.read_text().split())
     # the environment's docstring is its spec, section by section
     sections = re.findall(r"^    ## (.+)$", env.read_text(), re.MULTILINE)
     assert sections == [

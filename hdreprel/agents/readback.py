@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.knowledge import Field, ObservationLayout, Option
-from hdreprel.learning.grounding import LatentGrounder
+from hdreprel.learning.grounding import LatentGrounder, LatentHead
 
 Vector = npt.NDArray[np.float32]
 
@@ -123,28 +123,20 @@ def latent_readings(
     latent: Vector | None,
     facts: Iterable[str],
 ) -> tuple[LatentReading, ...]:
-    """Each latent field of ``fields``: the cell the latent entries ``latent`` hold (a one-hot
-    row, then a one-hot column, per field, in the order of ``fields``; None: not read) beside
-    the one the facts give."""
+    """Each latent field of ``fields``: the fact its latent entries in ``latent`` stand for
+    (each field's entries in the order of ``fields``, as ``LatentHead`` writes them: a cell's
+    one-hot row and column, a flag's or a one-hot field's value; None: not read) beside the
+    one the facts give."""
     truth = layout.encode(facts)
     readings = []
     offset = 0
     for index in fields:
         f = layout.fields[index]
-        true = f.decode(truth[f.offset : f.offset + f.width])
+        head = LatentHead(f)
+        true = head.fact(head.truth_class(truth[f.offset : f.offset + f.width]))
         read = None
         if latent is not None:
-            scale = f.scale
-            rows, cols = (
-                latent[offset : offset + scale],
-                latent[offset + scale : offset + 2 * scale],
-            )
-            offset += 2 * scale
-            read = (
-                f.cell_fact(int(rows.argmax()), int(cols.argmax()))
-                if rows.max() > 0.5
-                else "nowhere"
-            )
-        literal = "img:" + f.template
-        readings.append(LatentReading(literal, read, min(true) if true else "nowhere"))
+            read = head.fact(head.read_class(latent[offset : offset + head.width]))
+            offset += head.width
+        readings.append(LatentReading("img:" + f.template, read, true))
     return tuple(readings)

@@ -7,7 +7,8 @@
   "deliver_both"``.
 
 The ids, and each domain's task presets, are declared beside its domain file
-(``domains/NAME.toml``, read by hdreprel.declarations); :func:`make_task` builds a task from them.
+(``domains/NAME.toml``, read by hdreprel.declarations); :func:`make_task` builds a task from them,
+and :func:`action_names` names its actions.
 
 :class:`GridEnv` and the helpers beside it (``hdreprel.envs.base``) are public: the base of
 every grid world here, and of a domain of your own (``hdreprel new-domain`` writes one).
@@ -42,7 +43,7 @@ from hdreprel.envs.base import (
     parse_cell,
     reward_constant,
 )
-from hdreprel.envs.presets import make_task
+from hdreprel.envs.presets import action_names, make_task
 from hdreprel.envs.registration import register_declaration, register_envs
 
 if TYPE_CHECKING:
@@ -85,6 +86,7 @@ __all__ = [
     "OfficeEnv",
     "TaskPreset",
     "action_mask",
+    "action_names",
     "bordered",
     "cell_term",
     "check_option_keys",

@@ -15,6 +15,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from hdreprel.text import plural
+
 Cell = tuple[int, int]
 Observation = dict[str, NDArray[np.float32]]
 """What every env returns: ``{"image": (C, H, W) float32, "objects": (D,) float32}``."""
@@ -98,7 +100,7 @@ def check_option_keys(options: Mapping[str, Any], allowed: Collection[str]) -> N
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise ValueError(
-            f"unknown reset option(s) {', '.join(map(repr, unknown))}; "
+            f"unknown reset {plural(len(unknown), 'option')} {', '.join(map(repr, unknown))}; "
             f"known options: {', '.join(sorted(allowed))}"
         )
 

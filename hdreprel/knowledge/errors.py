@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from hdreprel.text import counted
+
 if TYPE_CHECKING:
     from hdreprel.knowledge.values import Problem
 
@@ -26,7 +28,8 @@ class DomainLoadError(PrologError):
         self.file = file
         self.problems = tuple(problems)
         lines = "\n".join(f"  {p}" for p in self.problems)
-        super().__init__(f"domain file {file} has {len(self.problems)} problem(s):\n{lines}")
+        count = counted(len(self.problems), "problem")
+        super().__init__(f"domain file {file} has {count}:\n{lines}")
 
 
 class DomainWarning(UserWarning):
