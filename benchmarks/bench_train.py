@@ -3,7 +3,8 @@
 Trains each agent for a short run past ``learning_starts`` and prints environment steps/s,
 updates/s, and where the time went: the environment, Prolog (plans, closures, option status
 checks), action selection (forward passes), the grounding network (its reads while acting and
-its updates), storing transitions, and the double-DQN updates. ``--update-dtype`` and
+its updates), storing transitions, the double-DQN updates, and the watch on the environment's
+dynamics (its Prolog calls included; target: under 5% of a training step). ``--update-dtype`` and
 ``--updates-per-step`` override the defaults (to compare).
 """
 
@@ -19,6 +20,7 @@ from typing import Any
 from machine import machine_line, update_dtypes
 
 from hdreprel.config import TrainConfig
+from hdreprel.knowledge import Domain
 from hdreprel.knowledge.engine import Engine
 from hdreprel.learning.grounding import LatentGrounder
 from hdreprel.runs import loop as training
@@ -56,7 +58,10 @@ def main() -> None:
         if v is not None
     }
     prolog_seconds, read_seconds, ground_seconds = [0.0], [0.0], [0.0]
+    watch_prolog = [0.0]
     _timed(Engine, "request", prolog_seconds)
+    for request in ("moved", "explain_step", "effects_unmet"):  # the watch's alone
+        _timed(Domain, request, watch_prolog)
     _timed(LatentGrounder, "read_one", read_seconds)
     _timed(LatentGrounder, "update", ground_seconds)
     evaluate = training.evaluate
@@ -77,7 +82,7 @@ def main() -> None:
         f"updates per step, {base.learner.update_dtype} updates, {base.run.threads} torch thread(s)"
     )
     for agent in ("hdreprel", "dqn"):
-        prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = 0.0
+        prolog_seconds[0] = read_seconds[0] = ground_seconds[0] = watch_prolog[0] = 0.0
         config = TrainConfig.of(
             agent=agent, steps=STEPS, eval_every=STEPS, eval_episodes=5, **overrides
         )
@@ -92,12 +97,13 @@ def main() -> None:
         train_wall = wall - seconds.get("eval", 0.0)
         split = {
             "env": seconds.get("env", 0.0),
-            "prolog": prolog_seconds[0],
+            "prolog": prolog_seconds[0] - watch_prolog[0],
             "act": seconds.get("act", 0.0) - read_seconds[0],
             "grounding": read_seconds[0] + ground_seconds[0],
             "store": seconds.get("observe", 0.0)
             - (prolog_seconds[0] if agent == "hdreprel" else 0.0),
             "updates": seconds.get("update", 0.0) - ground_seconds[0],
+            "dynamics watch": seconds.get("dynamics", 0.0),
         }
         print(
             f"  {agent:<9} {STEPS / train_wall:7.0f} env steps/s  "
@@ -106,6 +112,11 @@ def main() -> None:
         print(
             "            time split: "
             + ", ".join(f"{k} {v / train_wall:.0%}" for k, v in split.items())
+        )
+        watch = split["dynamics watch"] / train_wall
+        print(
+            f"            dynamics watch {watch:.2%} of training time "
+            f"({'ok' if watch < 0.05 else 'MISSED'}: target < 5%)"
         )
 
 

@@ -72,6 +72,17 @@ terminates(go_to(X), [agent_at(L), at(X, L)]).
 terminates(pick(X), [holding(X)]).
 terminates(drop(X), [\+ holding(X)]).
 
+% --- what the environment does by itself ------------------------------------------------------
+
+%!  event(?Event, ?Conditions, ?Deletes, ?Adds) is nondet.
+%
+%   The changes of paper eq. 3, which no option's operator names: the agent walks into the
+%   cell (agent_at(L) is where the step took it) and the object there changes.
+event(chop(L), [at(tree, L), agent_at(L), holding(hammer)], [at(tree, L)], [at(wood, L)]).
+event(bake(L), [at(wheat, L), agent_at(L), holding(axe)], [at(wheat, L)], [at(bread, L)]).
+event(build(L), [at(wood, L), agent_at(L), holding(hammer)], [at(wood, L)], [at(house, L)]).
+event(break(L), [at(rock, L), agent_at(L), holding(hammer)], [at(rock, L)], []).
+
 % --- D-FOCI statements (paper eq. 3) ----------------------------------------------------------
 
 %!  influence(?Statement) is nondet.

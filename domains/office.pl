@@ -46,6 +46,15 @@ method(deliver_mail, bring, [\+ delivered(mail)], [fetch(mail), go_to(office)]).
 method(deliver_both, delivered, [delivered(coffee), delivered(mail)], []).
 method(deliver_both, bring, [\+ (delivered(coffee), delivered(mail))],
        [fetch(coffee), fetch(mail), go_to(office)]).
+% Other ways, after the first: the planner tries methods in file order, so its first plan
+% stays the one above, and --plan-choice learned ranks them all (hdreprel.agents.plans): the
+% mail first, or each in a trip of its own.
+method(deliver_both, bring_mail_first, [\+ (delivered(coffee), delivered(mail))],
+       [fetch(mail), fetch(coffee), go_to(office)]).
+method(deliver_both, in_turn, [\+ (delivered(coffee), delivered(mail))],
+       [deliver_coffee, deliver_mail]).
+method(deliver_both, in_turn_mail_first, [\+ (delivered(coffee), delivered(mail))],
+       [deliver_mail, deliver_coffee]).
 
 method(fetch(T), in_hand, [holding(T)], []).
 method(fetch(T), done, [delivered(T)], []).
@@ -70,6 +79,14 @@ operator(pick(X), [holdable(X), \+ holding(X), at(X, L), agent_at(L)],
 %   beta(o): go_to(X) ends when the agent stands on X; pick(X) once X is carried.
 terminates(go_to(X), [agent_at(L), at(X, L)]).
 terminates(pick(X), [holding(X)]).
+
+% --- what the environment does by itself ------------------------------------------------------
+
+%!  event(?Event, ?Conditions, ?Deletes, ?Adds) is nondet.
+%
+%   Walking into the office delivers what the agent carries (agent_at(L) is where the step
+%   took it), which no option's operator names.
+event(deliver(T), [at(office, L), agent_at(L), holding(T)], [holding(T)], [delivered(T)]).
 
 % --- D-FOCI statements ---------------------------------------------------------------------------
 

@@ -31,6 +31,7 @@ from hdreprel.declarations import (
     bundled_domains,
     domain_key,
     is_domain_path,
+    load_declaration,
 )
 from hdreprel.errors import ConfigError
 from hdreprel.files import read_text, write_atomic
@@ -49,10 +50,17 @@ LEGACY_DEFAULTS = {
     "update_dtype": "float32",
     "abstraction": "closure",
     "sb3": "",
+    "watch_dynamics": False,
+    "plan_choice": "first",
 }
 """What a saved config that lacks a field was trained with (the field came later)."""
 ABSTRACTIONS = ("closure", "full")
 """What an HDRePReL option's network may see (``AgentConfig.abstraction``)."""
+PLAN_CHOICES = ("first", "learned")
+"""Which of the planner's plans an HDRePReL executor runs (``AgentConfig.plan_choice``)."""
+RECORDING_ONLY = ("watch_dynamics",)
+"""Fields that change what a run records, never what it learns: two configs that differ in
+them alone are the same run (a grid's committed cell, a resume)."""
 NOT_PRESETS = ("domain", "task", "agent", "seed")
 """Config fields that say which run it is: no domain declaration may preset them."""
 MAX_WIDTH = 65_536
@@ -61,10 +69,12 @@ MAX_LAYERS = 16
 """The most hidden layers a config may ask for."""
 
 
-def _f(default: Any, help: str, *, none: bool = False) -> Any:
+def _f(default: Any, help: str, *, none: bool = False, shown: str | None = None) -> Any:
     """A flag field: a flag of ``hdreprel train`` and a key of config.json (``none``: its
-    section also takes None, which no flag can say)."""
-    return field(default=default, metadata={"help": help, "flag": True, "none": none})
+    section also takes None, which no flag can say; ``shown``: what ``--help`` says the
+    default of a new run is, where that is not the field's default alone)."""
+    metadata = {"help": help, "flag": True, "none": none, "shown": shown}
+    return field(default=default, metadata=metadata)
 
 
 def _fixed(default: Any, help: str) -> Any:
@@ -85,6 +95,7 @@ class RunConfig:
     task: str = _f(
         "1",
         "task preset: taxi 1, 2, 3 (passengers); craftworld make_bread, build_house, break_rock",
+        shown="the first task the domain's .toml declares: taxi 1, craftworld make_bread",
     )
     agent: str = _f(
         "hdreprel",
@@ -111,6 +122,12 @@ class RunConfig:
     eval_episodes: int = _f(20, "episodes per evaluation, on fixed evaluation seeds")
     checkpoint_every: int = _f(10_000, "environment steps between checkpoints")
     threads: int = _f(1, "torch CPU threads (one is fastest for networks this small)")
+    watch_dynamics: bool = _f(
+        True,
+        "check each training step's change of facts against the domain file's operators and "
+        "events, as hdreprel check does: what they do not explain is counted in dynamics.json "
+        "and metrics.csv's unexplained column, the first also on the console",
+    )
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -167,6 +184,12 @@ class AgentConfig:
     )
     epsilon_decay_steps: int = _f(50_000, "environment steps of linear epsilon decay")
     option_step_limit: int = _f(100, "steps an option may run before the executor replans")
+    plan_choice: str = _f(
+        "first",
+        "which of the planner's plans the executor runs: first (methods in file order) or "
+        "learned (of up to 24 alternatives, the cheapest by the steps the agent's own options "
+        "took; a tenth of training plans drawn at random; hdreprel.agents.plans)",
+    )
     # --- ours: what each step teaches ---
     all_groundings: bool = _f(
         True,
@@ -219,6 +242,11 @@ class AgentConfig:
                 ),
                 ("epsilon_decay_steps", self.epsilon_decay_steps >= 1, "at least 1"),
                 ("option_step_limit", self.option_step_limit >= 1, "at least 1"),
+                (
+                    "plan_choice",
+                    self.plan_choice in PLAN_CHOICES,
+                    f"one of {', '.join(PLAN_CHOICES)}",
+                ),
                 (
                     "abstraction",
                     self.abstraction in ABSTRACTIONS,
@@ -397,10 +425,15 @@ class TrainConfig:
     @classmethod
     def for_domain(cls, domain: str, **changes: Any) -> TrainConfig:
         """A new run's config on ``domain``: the defaults, then the domain's preset (the
-        ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``."""
+        ``[train]`` table of its declaration: :func:`domain_presets`), then ``changes``; with
+        no ``task`` among them, the domain's first declared task (taxi's ``1``)."""
         from hdreprel.train_flags import domain_presets  # it reads declarations, made of these
 
-        return cls.of(domain=domain, **{**domain_presets(domain), **changes})
+        presets = domain_presets(domain)
+        task = changes.pop("task", None)
+        if task is None:
+            task = load_declaration(domain).default_task
+        return cls.of(domain=domain, task=task, **{**presets, **changes})
 
     def replace(self, **changes: Any) -> TrainConfig:
         """This config with flat field ``changes`` (``lr=3e-4, steps=300``), each made in the
@@ -419,10 +452,11 @@ class TrainConfig:
     def differences(
         self, other: TrainConfig, ignore: Iterable[str] = ()
     ) -> dict[str, tuple[Any, Any]]:
-        """The flag fields, other than those of ``ignore``, in which this config and ``other``
-        differ, each with its two values (this one's first), in config.json's order; empty
-        where they are the same config (``ignore=("steps",)``: the same run, trained on)."""
-        mine, theirs, skipped = self.to_json(), other.to_json(), set(ignore)
+        """The flag fields, other than those of ``ignore`` and RECORDING_ONLY, in which this
+        config and ``other`` differ, each with its two values (this one's first), in
+        config.json's order; empty where they are the same run (``ignore=("steps",)``: the
+        same run, trained on)."""
+        mine, theirs, skipped = self.to_json(), other.to_json(), {*ignore, *RECORDING_ONLY}
         return {
             name: (mine[name], theirs[name])
             for name in mine

@@ -17,10 +17,17 @@ Requests (`op` and its fields) and their replies:
 
   - load {file}                   -> {domain, problems: [{kind, file, line, message}]} (kind
                                       error or warning: only errors make the domain unusable)
-  - describe {domain}             -> {domain, file, tasks, options, default_slots}
+  - describe {domain}             -> {domain, file, tasks: [{name, description, ends}],
+                                      options, default_slots, events} (ends: a method of
+                                      the task has no subtasks, so a plan can say it is done)
   - plan {domain, facts, task, time_limit, explain?} -> {status: plan | no_plan |
                                       time_limit_exceeded, plan: [option], seconds,
                                       expansion: [text] (the methods used, when explain)}
+  - plans {domain, facts, task, max, time_limit} -> {status: plans | no_plan |
+                                      time_limit_exceeded, complete: bool, plans: [{options:
+                                      [option], contexts: [[text]]}]} (htn:htn_alternatives/6;
+                                      contexts: per option, the facts of the predicted state
+                                      before it that name its arguments, as roles P1, P2, ...)
   - closure {domain, option}      -> {option, ground: bool (false: given with variables,
                                       the lifted option), literals: [literal], fired: [id]}
   - lifted_closure {domain, name, arity} -> {option, ground: false, literals: [literal],
@@ -47,6 +54,13 @@ Requests (`op` and its fields) and their replies:
   - fact_kinds {domain, slots, facts} -> {kinds: [latent | structured | derived | static |
                                       unknown], one per fact}
   - statements {domain}           -> {statements: [{id, option, influents, resultants, timing}]}
+  - moved {domain, facts}         -> {moved: [bool], one per fact} (dynamics:moved_fact/2)
+  - explain_step {domain, before, after} -> {explained: bool, option: option | null,
+                                      events: [option], changes: [{fact, pattern, change:
+                                      added | deleted, others: [option], blocked: [{option,
+                                      condition}]}], best: {option, deletes: [text], adds:
+                                      [text]} | null} (dynamics:step_explanation/4)
+  - effects_unmet {domain, option, start, facts} -> {unmet: [{effect: add | delete, fact}]}
 
 An option is `{name, args: [text], text}`; a literal `{text, kind, fields}`, kind one of
 action, latent, structured, derived, static, unknown.
@@ -63,6 +77,7 @@ action, latent, structured, derived, static, unknown.
 :- use_module(htn).
 :- use_module(dfoci).
 :- use_module(observation).
+:- use_module(dynamics).
 :- use_module(domain, [load_domain/4]).
 :- use_module(source, [message_text/2]).
 
@@ -162,12 +177,16 @@ request("load", Req, _{domain: D, problems: Ps}) :-
     load_domain(FileAtom, D, Problems, Options),
     maplist(problem_json, Problems, Ps).
 request("describe", Req, _{domain: D, file: File, tasks: Tasks, options: Options,
-                           default_slots: Slots}) :-
+                           default_slots: Slots, events: Events}) :-
     domain_of(Req, D),
     module_property(D, file(File)),
-    findall(_{name: N, description: Desc}, D:task(N, Desc), Tasks),
+    findall(_{name: N, description: Desc, ends: Ends},
+            ( D:task(N, Desc),
+              goal_truth(task_can_end(D, N), Ends)
+            ), Tasks),
     findall(_{name: N, arity: A}, domain_operator(D, N/A), Options),
-    domain_slots(D, Slots).
+    domain_slots(D, Slots),
+    findall(_{name: N, arity: A}, domain_event(D, N/A), Events).
 request("plan", Req, Reply) :-
     domain_of(Req, D),
     facts_of(Req, Facts),
@@ -184,6 +203,20 @@ request("plan", Req, Reply) :-
     ;   Explain = false
     ),
     plan_reply(Result, Explain, D, Facts, Task, Seconds, Reply).
+request("plans", Req, _{status: Status, complete: Complete, plans: Plans}) :-
+    domain_of(Req, D),
+    facts_of(Req, Facts),
+    field(Req, task, TaskText),
+    parse_term(TaskText, task, Task),
+    known_task(D, Task),
+    field(Req, max, Max),
+    field(Req, time_limit, Limit),
+    htn_alternatives(D, Facts, [Task], Max, Limit, Result),
+    (   Result = plans(Found, Complete)
+    ->  Status = plans,
+        maplist(alternative_json, Found, Plans)
+    ;   Status = Result, Complete = true, Plans = []
+    ).
 request("closure", Req, _{option: OJ, ground: Ground, literals: Ls, fired: Fired}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
@@ -272,6 +305,98 @@ request("statements", Req, _{statements: Ss}) :-
               maplist(shared_text, R0, Rs)
             ),
             Ss).
+
+request("moved", Req, _{moved: Moved}) :-
+    domain_of(Req, D),
+    facts_of(Req, Facts),
+    maplist(moved_truth(D), Facts, Moved).
+request("explain_step", Req, Reply) :-
+    domain_of(Req, D),
+    field(Req, before, Before0),
+    field(Req, after, After0),
+    facts_of(_{facts: Before0}, Before),
+    facts_of(_{facts: After0}, After),
+    step_explanation(D, Before, After, Explanation),
+    explanation_json(Explanation, Reply).
+request("effects_unmet", Req, _{unmet: Unmet}) :-
+    domain_of(Req, D),
+    option_of(Req, D, Option),
+    field(Req, start, Start0),
+    facts_of(_{facts: Start0}, Start),
+    facts_of(Req, Facts),
+    option_effects_unmet(D, Start, Facts, Option, Unmet0),
+    maplist(unmet_json, Unmet0, Unmet).
+
+task_can_end(D, Task) :-
+    D:method(Task, _, _, Subtasks),
+    Subtasks == [],
+    !.
+
+moved_truth(D, Fact, Moved) :-
+    goal_truth(moved_fact(D, Fact), Moved).
+
+% A plan as JSON: its options, and for each the facts of the planner's predicted state before
+% it that name one of its arguments, the arguments written as roles (P1, P2, ...): what an
+% agent ranking plans keys an option's cost on (at(P1,r), dest(P1,g) for pick(p1)).
+alternative_json(plan(Options, States), _{options: Os, contexts: Cs}) :-
+    maplist(option_json, Options, Os),
+    maplist(option_context, Options, States, Cs).
+
+option_context(Option, State, Texts) :-
+    Option =.. [_|Args],
+    findall(Text, ( member(F, State),
+                    once(( member(A, Args), sub_term(A, F) )),
+                    foldl(role_for, Args, F-1, F1-_),
+                    template_text(F1, Text)
+                  ), Texts0),
+    sort(Texts0, Texts).
+
+role_for(Arg, F0-I, F-I1) :-
+    mapsubterms(argument_role(Arg, I), F0, F),
+    succ(I, I1).
+
+argument_role(Arg, I, T, '$role'(I)) :-
+    T == Arg.
+
+% The events of D, as name/arity (none where it declares no event/4).
+domain_event(D, Name/Arity) :-
+    current_predicate(D:event/4),
+    findall(N/A, (D:event(E, _, _, _), functor(E, N, A)), Events0),
+    list_to_set(Events0, Events),
+    member(Name/Arity, Events).
+
+explanation_json(explained(Op, Events),
+                 _{explained: true, option: OJ, events: Es, changes: [], best: null}) :-
+    (   Op == none
+    ->  OJ = null
+    ;   option_json(Op, OJ)
+    ),
+    maplist(option_json, Events, Es).
+explanation_json(unexplained(Changes, Best),
+                 _{explained: false, option: null, events: [], changes: Cs, best: BJ}) :-
+    maplist(change_json, Changes, Cs),
+    (   Best = best(Op, Ds, As)
+    ->  option_json(Op, OJ),
+        maplist(template_text, Ds, DTs),
+        maplist(template_text, As, ATs),
+        BJ = _{option: OJ, deletes: DTs, adds: ATs}
+    ;   BJ = null
+    ).
+
+change_json(change(F, Sign, Others, Blocked),
+            _{fact: Text, pattern: Pattern, change: Sign, others: Os, blocked: Bs}) :-
+    template_text(F, Text),
+    functor(F, Name, Arity),
+    functor(General, Name, Arity),
+    template_text(General, Pattern),
+    maplist(option_json, Others, Os),
+    maplist([blocked(O, C), _{option: OJ, condition: CT}]>>( option_json(O, OJ),
+                                                            template_text(C, CT) ),
+            Blocked, Bs).
+
+unmet_json(Effect, _{effect: Kind, fact: Text}) :-
+    Effect =.. [Kind, F],
+    template_text(F, Text).
 
 fact_kind(D, Slots, Fact, Kind) :-
     (   current_predicate(D:latent/1),

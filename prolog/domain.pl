@@ -11,7 +11,8 @@ A domain file is a module (`:- module(taxi, []).`) that defines
   - method/4, operator/4, terminates/2   the HTN knowledge (see htn.pl);
   - influence/1       the D-FOCI statements (see dfoci.pl);
   - observation_field/2, default_slots/1, latent/1   the observation declaration (see
-    observation.pl); optionally derived/2, static/1 and latent_field/1.
+    observation.pl); optionally derived/2, static/1, latent_field/1 and event/4 (what the
+    environment changes by itself, see dynamics.pl).
 
 Loading is as safe as reading data. Before anything of the file is loaded, it is read
 whole, term by term, as the loader will read it (the operators its module header exports

@@ -8,13 +8,14 @@
 
 `make repl DOMAIN=taxi` runs `swipl prolog/hdreprel.pl`, loads the domain file with
 load_domain/1 and prints repl_help/1: the queries a user wants first. The planner, the D-FOCI
-reasoner and the observation declaration are all imported here.
+reasoner, the observation declaration and the dynamics check are all imported here.
 */
 
 :- reexport(state).
 :- reexport(htn).
 :- reexport(dfoci).
 :- reexport(observation).
+:- reexport(dynamics).
 :- reexport(source, [message_text/2]).
 :- reexport(lint).
 :- reexport(domain, except([load_domain/3])).

@@ -152,6 +152,14 @@ clause_problem(D, Ref, default_slots(Slots), Msg) :-
     nth_clause(D:default_slots(_), 1, Ref),
     message_of(Msg, "default_slots(~q): the number of object slots must be a positive \c
                integer", [Slots]).
+clause_problem(D, Ref, event(Event, Conds, Deletes, Adds), Msg) :-
+    current_predicate(D:event/4),
+    clause(D:event(Event, Conds, Deletes, Adds), true, Ref),
+    (   condition_problem(D, Conds, Msg)
+    ;   primitive_task(D, Event),
+        message_of(Msg, "event ~q has the name of an option (operator/4): an event is what \c
+                   the environment does by itself, an option what the agent does", [Event])
+    ).
 clause_problem(D, Ref, derived(Head, Body), Msg) :-
     current_predicate(D:derived/2),
     clause(D:derived(Head, Body), true, Ref),
@@ -215,12 +223,30 @@ literal_text(L, Text) :-
     format(string(Text), "~W", [L1, [quoted(true), numbervars(true)]]).
 
 latent_field_problem(D, Codec, Msg) :-
-    (   Codec = cell(V, T, S), var(V), callable(T), occurrences_of_var(V, T, 1),
-        integer(S), S > 0
+    (   latent_codec(Codec, T)
     ->  \+ (current_predicate(D:latent/1), \+ \+ D:latent(T)),
         message_of(Msg, "latent_field/1 reads ~q, which is not declared with latent/1", [T])
-    ;   message_of(Msg, "latent_field(~q) is not cell(Var, Template, Scale): Var once in Template, Scale a positive integer", [Codec])
+    ;   message_of(Msg, "latent_field(~q) is none of cell(Var, Template, Scale) (Var once in \c
+                   Template, Scale a positive integer), flag(Fact) (Fact ground) and \c
+                   one_hot(Var, Values, Template) (Var the only variable of Template, Values \c
+                   a list of distinct atomic values)", [Codec])
     ).
+
+% latent_codec(+Codec, -Template) is semidet: Codec is a codec a grounding network can read
+% (observation.pl, latent_layout/2), and Template the latent fact it reads: a cell, a flag
+% or a one-hot value, each of which gives one fact at a time.
+latent_codec(Codec, T) :-
+    Codec = cell(V, T, S),
+    var(V), callable(T), occurrences_of_var(V, T, 1),
+    integer(S), S > 0,
+    !.
+latent_codec(flag(T), T) :-
+    callable(T), ground(T),
+    !.
+latent_codec(one_hot(V, Values, T), T) :-
+    var(V), callable(T), term_variables(T, [V1]), V1 == V,
+    is_list(Values), Values \== [], maplist(atomic, Values), sort(Values, Sorted),
+    same_length(Values, Sorted).
 
 % Task is a compound task of D: some method/4 decomposes it.
 compound_task(D, Task) :-

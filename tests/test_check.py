@@ -3,15 +3,20 @@ disagreement in one line naming the field, the fact, the seed and the step, and 
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from hdreprel.cli import EXIT_DOMAIN, main
 from hdreprel.declarations import DeclarationError, bundled_domains
+from hdreprel.envs import make_task
 from hdreprel.envs.check import EnvironmentMismatch, check_domain, preflight
+from hdreprel.envs.contract import Contract, Findings
+from hdreprel.knowledge import load_domain
 from hdreprel.paths import domains_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,19 +78,100 @@ def test_the_shipped_domains_agree_with_their_environments(domain: str) -> None:
     assert report.disagreements == ()
 
 
-def test_swapped_fields_are_named_with_their_fact_seed_and_step(tmp_path: Path) -> None:
+def test_swapped_fields_are_one_line_naming_both(tmp_path: Path) -> None:
     pl = copy_domain("taxi", tmp_path, SWAPPED)
     report = check_domain(pl, ["1"], steps=50)
-    lines = report.lines()
-    assert lines and all("\n" not in line for line in lines)
-    first = report.disagreements[0]
-    assert (first.seed, first.step) == (0, 0)
-    # the field that now reads at(p1,_) decodes the facts' dest(p1,_) value, and back
-    whats = {d.what for d in report.disagreements}
-    assert {"field 0 dest(p1,_)", "field 2 at(p1,_)"} <= whats
-    text = "\n".join(lines)
-    assert "taxi.pl: task 1, seed 0, step 0: field 2 at(p1,_): entries 5-8" in text
-    assert 'which info["facts"] does not give; it gives at(p1,' in text
+    # one disagreement for the pair, not a decode error for each field and each fact
+    (swap,) = report.disagreements
+    assert (swap.seed, swap.step, swap.what) == (0, 0, "field 0 dest(p1,_)")
+    # seed 0: at(p1,y) dest(p1,r); the at entries where dest's are declared, and back
+    assert swap.message == (
+        "looks swapped with field 2 at(p1,_): entries 0-3 (0, 0, 1, 0) hold at(p1,y), "
+        'field 2\'s value in info["facts"], and entries 5-8 (1, 0, 0, 0) hold dest(p1,r), '
+        "field 0's"
+    )
+    (line,) = report.lines()
+    assert line.startswith(f"{pl}: task 1, seed 0, step 0: field 0 dest(p1,_): looks swapped")
+
+
+CELLS_SWAPPED = (
+    "member(Codec, [ cell(L1, at(coffee, L1), holding(coffee), 9),\n"
+    "                    cell(L2, at(mail, L2), holding(mail), 9),",
+    "member(Codec, [ cell(L2, at(mail, L2), holding(mail), 9),\n"
+    "                    cell(L1, at(coffee, L1), holding(coffee), 9),",
+)
+"""office.pl with the coffee's and the mail's cell fields swapped."""
+
+
+def test_swapped_cell_fields_are_one_line_naming_both(tmp_path: Path) -> None:
+    pl = copy_domain("office", tmp_path, CELLS_SWAPPED)
+    report = check_domain(pl, ["deliver_coffee"], steps=20)
+    (swap,) = report.disagreements
+    assert (swap.seed, swap.step, swap.what) == (0, 0, "field 0 at(mail,_)")
+    assert swap.message.startswith("looks swapped with field 1 at(coffee,_): entries 0-1 (")
+    assert ") hold at(coffee,cell(" in swap.message and ") hold at(mail,cell(" in swap.message
+
+
+def taxi_contract() -> tuple[Contract, Findings, dict[str, Any], dict[str, Any]]:
+    """A contract of taxi task 1 and the observation of its reset with seed 0 (the facts
+    at(p1,y) dest(p1,r) taxi_at(cell(6,3))), to plant mistakes in."""
+    env = make_task("taxi", "1")
+    found = Findings("1")
+    contract = Contract(load_domain("taxi"), env, "deliver_all", found)
+    found.seed, found.step = 0, 0
+    obs, info = env.reset(seed=0)
+    env.close()
+    return contract, found, obs, dict(info)
+
+
+def test_a_one_entry_field_is_said_in_the_singular() -> None:
+    contract, found, obs, info = taxi_contract()
+    obs["objects"][4] = 1.0  # in_taxi(p1), which the facts do not give
+    contract.reset(obs, info)
+    found.step = 1
+    contract.reset(obs, info)  # again: one later observation
+    (extra,) = found.result()
+    assert (extra.what, extra.more) == ("field 1 in_taxi(p1)", 1)
+    assert str(extra) == (
+        "task 1, seed 0, step 0: field 1 in_taxi(p1): entry 4 (1) decodes in_taxi(p1), which "
+        'info["facts"] does not give (and at 1 later observation)'
+    )
+    contract, found, obs, info = taxi_contract()
+    info["facts"] = info["facts"] - {"at(p1,y)"} | {"in_taxi(p1)"}
+    obs["objects"][:4] = 0.0  # in the taxi, but the flag not set
+    contract.reset(obs, info)
+    (missing,) = found.result()
+    assert missing.message == 'info["facts"] gives in_taxi(p1), but entry 4 (0) does not encode it'
+
+
+def test_a_latent_field_given_two_values_names_them() -> None:
+    contract, found, obs, info = taxi_contract()
+    info["facts"] = info["facts"] | {"taxi_at(cell(0,0))"}  # and taxi_at(cell(6,3))
+    contract.reset(obs, info)
+    (two,) = (d for d in found.result() if d.what == "latent_field taxi_at(_)")
+    assert two.message == (
+        'info["facts"] gives it 2 cells (taxi_at(cell(0,0)), taxi_at(cell(6,3))); a grounding '
+        "network reads one"
+    )
+
+
+def test_a_cell_decoded_off_its_grid_says_so(tmp_path: Path) -> None:
+    pl = office_variant(
+        tmp_path,
+        "far_office",
+        "    def _observation(self):\n"
+        "        obs = super()._observation()\n"
+        "        obs['objects'][1] = 0.0  # column -1, the row still on the map\n"
+        "        return obs\n",
+    )
+    report = check_domain(pl, ["deliver_coffee"], steps=3)
+    (off,) = report.disagreements
+    assert off.what == "field 0 at(coffee,_)"
+    assert re.fullmatch(
+        r"entries 0-1 \([\d.]+, 0\) decode at\(coffee,cell\(\d,-1\)\), off its 9x9 grid, "
+        r'which info\["facts"\] does not give; it gives at\(coffee,cell\(\d,\d\)\)',
+        off.message,
+    ), off.message
 
 
 LONGER = ("flag(delivered(mail))\n", "flag(delivered(mail)),\n                    flag(late)\n")
@@ -108,7 +194,7 @@ GREY = (
 def mismatched(case: str, folder: Path) -> tuple[Path, str, str]:
     """A domain whose environment disagrees with it, its task, and what the error says."""
     if case == "swapped":
-        return copy_domain("taxi", folder, SWAPPED), "1", "field 2 at(p1,_): entries 5-8"
+        return copy_domain("taxi", folder, SWAPPED), "1", "field 0 dest(p1,_): looks swapped with"
     if case == "longer":
         return copy_domain("office", folder, LONGER), "deliver_coffee", "declares 9 entries"
     if case == "vocabulary":
@@ -155,7 +241,9 @@ def test_a_fact_outside_the_vocabulary(tmp_path: Path) -> None:
     (only,) = report.disagreements
     assert (only.what, only.seed, only.step) == ('info["facts"]', 0, 0)
     assert "weather(sunny) is in none of office.pl's observation_field/2" in only.message
-    assert only.more == 30  # every step after the reset
+    episodes = report.tasks[0].episodes
+    assert episodes > 1  # the planned walk delivers the coffee within 30 steps
+    assert only.more == 30 + episodes - 1  # every step after the first reset, every reset after
 
 
 def test_an_image_value_the_buffers_cannot_store(tmp_path: Path) -> None:

@@ -33,19 +33,22 @@ CONFIG_JSON_KEYS = [
 ]  # fmt: skip
 """The keys of config.json (and the flags of hdreprel train) when the config was one flat
 dataclass, in its field order: every run folder written before holds these."""
-ADDED_KEYS = ["sb3", "abstraction"]
-"""Keys added since (2026-12-24: the SB3 agents' settings, the planner-only ablation): a
-config.json without them loads with LEGACY_DEFAULTS' values."""
+ADDED_KEYS = ["sb3", "abstraction", "watch_dynamics", "plan_choice"]
+"""Keys added since (2026-12-24: the SB3 agents' settings, the planner-only ablation;
+2026-12-25: the watch on the dynamics, the plan choice): a config.json without them loads
+with LEGACY_DEFAULTS' values."""
 
 OWNERS = {
     "run": {
         "domain", "task", "agent", "steps", "seed", "collect_steps", "updates_per_step",
         "learning_starts", "eval_every", "eval_episodes", "checkpoint_every", "threads",
+        "watch_dynamics",
     },
     "agent": {
         "subgoal_reward", "sb3", "abstraction", "mask_noops", "mask_targets", "epsilon_start",
         "epsilon_end",
-        "epsilon_decay_steps", "option_step_limit", "all_groundings", "argument_marks",
+        "epsilon_decay_steps", "option_step_limit", "plan_choice", "all_groundings",
+        "argument_marks",
         "hindsight", "ground_latents", "grounding_every", "grounding_lr",
     },
     "learner": {

@@ -4,16 +4,18 @@ configs, the CLI and the grid take from it."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium
 import pytest
 
 from hdreprel import declarations
 from hdreprel.cli import EXIT_BAD_INPUT, EXIT_DOMAIN, main
-from hdreprel.config import LEGACY_DEFAULTS, TrainConfig
+from hdreprel.config import LEGACY_DEFAULTS, RECORDING_ONLY, TrainConfig
 from hdreprel.declarations import (
     DeclarationError,
     Resize,
@@ -31,8 +33,11 @@ BEFORE = json.loads(
 )
 """Configs that ``hdreprel train`` built before the domains' presets moved into their
 declarations (written by the code of commit 6c70963, update dtype given)."""
-LATER = {"mask_targets": False, "sb3": "", "abstraction": "closure"}
-"""Fields that came later, at the values that keep a run as it was."""
+LATER = {
+    "mask_targets": False, "sb3": "", "abstraction": "closure", "plan_choice": "first",
+    "watch_dynamics": True,  # a new run watches its dynamics: it learns nothing else for it
+}  # fmt: skip
+"""Fields that came later, at the values that keep what a run learns as it was."""
 SINCE = {
     "taxi": LATER,
     "craftworld": {**LATER, "mask_targets": True, "buffer_size": 400_000, "lr": 3e-4},
@@ -102,13 +107,15 @@ def test_the_paper_grid_and_its_finished_runs_are_unchanged() -> None:
             run["config"]["update_dtype"] = "float32"  # "auto" is resolved per machine
             # a field that came later is what the committed run was trained with
             run["config"] = {**LEGACY_DEFAULTS, **run["config"], "update_dtype": "float32"}
+            for name in RECORDING_ONLY:  # what a run records, not what it learns
+                del run["config"][name]
     assert today["tasks"] == committed["tasks"] and today["runs"] == committed["runs"]
     saved = sorted((ROOT / "results" / "paper").glob("*/*/config.json"))
     assert saved
     for path in saved:
         config = TrainConfig.load(path)
         wanted = grid.run(f"{path.parent.parent.name}/{path.parent.name}").config
-        assert config == wanted.replace(update_dtype=config.learner.update_dtype), path
+        assert not config.differences(wanted.replace(update_dtype=config.learner.update_dtype))
 
 
 def test_presets_come_from_the_declaration_and_flags_override_them() -> None:
@@ -227,6 +234,8 @@ def test_a_grid_finds_a_domain_file_beside_it(tmp_path: Path) -> None:
 
 
 TAXI = (domains_dir() / "taxi.toml").read_text()
+ACTIONS = 'actions = ["up", "down", "left", "right", "pick", "drop"]'
+"""taxi.toml's action names."""
 
 
 @pytest.mark.parametrize(
@@ -258,6 +267,14 @@ TAXI = (domains_dir() / "taxi.toml").read_text()
          "unknown train flag"),
         (("[tasks.3]", "[train]\ngamma = 2\n\n[tasks.3]"), "train.gamma", "out of range"),
         (("[tasks.3]", "[train]\nseed = 2\n\n[tasks.3]"), "train.seed", "says which run it is"),
+        ((ACTIONS, 'actions = "up"'), "env.actions",
+         "expected a list of action names, one per action, not 'up'"),
+        ((ACTIONS, "actions = []"), "env.actions", "expected a list of action names"),
+        ((ACTIONS, 'actions = ["up", 2]'), "env.actions", "expected a list of action names"),
+        ((ACTIONS, 'actions = ["up", "down", " ", "right", "pick", "drop"]'), "env.actions",
+         "action 2 has an empty name (' ')"),
+        ((ACTIONS, 'actions = ["up", "up", "left", "left", "pick", "drop"]'), "env.actions",
+         "names 'left', 'up' more than once: each action needs a name of its own"),
     ],
 )  # fmt: skip
 def test_every_mistake_in_a_declaration_names_the_file_and_the_key(
@@ -324,3 +341,61 @@ def test_a_goal_the_domain_file_lacks_is_named_where_it_is_declared(tmp_path: Pa
         build_agent(config, make_env(config))
     assert caught.value.key == "tasks.1.goal"
     assert f"'fly' is not a task of {pl} (its tasks: deliver_all)" in str(caught.value)
+
+
+# --- the actions' names -------------------------------------------------------------------------
+
+
+def test_declared_action_names_must_be_as_many_as_the_actions(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hdreprel.envs import make_task
+
+    five = 'actions = ["north", "south", "west", "east", "board"]'
+    pl = copy_domain("taxi", tmp_path, TAXI.replace(ACTIONS, five))
+    with pytest.raises(DeclarationError) as caught:
+        make_task(str(pl), "1")
+    assert caught.value.file == pl.with_suffix(".toml") and caught.value.key == "env.actions"
+    assert str(caught.value) == (
+        f"{pl.with_suffix('.toml')}: env.actions: names 5 actions (north, south, west, east, "
+        "board), but the environment's action space is Discrete(6)"
+    )
+    assert main(["check", str(pl), "--steps", "1"]) == EXIT_DOMAIN
+    assert "env.actions: names 5 actions" in capsys.readouterr().err
+
+
+def test_action_names_are_declared_or_the_grid_worlds(tmp_path: Path) -> None:
+    from hdreprel.envs import action_names, make_task
+
+    names = '["north", "south", "west", "east", "board", "alight"]'
+    pl = copy_domain("taxi", tmp_path, TAXI.replace(ACTIONS, f"actions = {names}"))
+    env = make_task(str(pl), "1")
+    assert action_names(load_declaration(pl), env) == (
+        "north", "south", "west", "east", "board", "alight",
+    )  # fmt: skip
+    undeclared = dataclasses.replace(load_declaration(pl), actions=None)
+    assert action_names(undeclared, env) == ("up", "down", "left", "right", "pick", "drop")
+    env.close()
+    wider = gymnasium.Wrapper(make_task("taxi", "1"))
+    wider.action_space = gymnasium.spaces.Discrete(8)  # past the six: the action's number
+    assert action_names(undeclared, wider)[5:] == ("drop", "6", "7")
+    wider.close()
+
+
+# --- a new run's task -----------------------------------------------------------------------------
+
+
+def test_a_new_run_takes_the_domains_first_declared_task() -> None:
+    assert TrainConfig.for_domain("taxi", update_dtype="float32").run.task == "1"
+    assert TrainConfig.for_domain("craftworld", update_dtype="float32").run.task == "make_bread"
+    assert TrainConfig.for_domain("office", update_dtype="float32").run.task == "deliver_coffee"
+    given = TrainConfig.for_domain("office", task="deliver_mail", update_dtype="float32")
+    assert given.run.task == "deliver_mail"
+    assert parsed("--domain", "craftworld", "--update-dtype", "float32").run.task == "make_bread"
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser)
+    text = " ".join(parser.format_help().split())
+    assert (
+        "(default the first task the domain's .toml declares: taxi 1, craftworld make_bread)"
+        in text
+    )

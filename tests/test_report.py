@@ -503,3 +503,47 @@ def _six(tmp_path: Path) -> Results:
                   for a in ("hdreprel", "dqn", "v1", "v2", "v3", "v4")}  # fmt: skip
         write_grid(tmp_path, text, curves, name="six", other_config=())
     return read_results(folder)
+
+
+def test_runs_that_watched_their_dynamics_add_a_column_of_their_counts(tmp_path: Path) -> None:
+    root = write_grid(tmp_path, GRID, SUCCESS)
+    plain = results_markdown(read_results(root))
+    assert "unexplained changes" not in plain  # runs from before the watch: the old table
+    for name, count in (("t1/hdreprel-s0", 0), ("t1/hdreprel-s1", 4)):
+        (root / name / "dynamics.json").write_text(json.dumps({"unexplained": count}))
+    text = results_markdown(read_results(root))
+    header = next(line for line in text.splitlines() if line.startswith("| task | agent |"))
+    assert header.endswith("| unexplained changes, per seed |")
+    ours = next(line for line in text.splitlines() if line.startswith("| t1 | HDRePReL |"))
+    assert ours.endswith("| 0, 4, - |")  # seed 2 kept no record
+    assert "| t2 | DQN | 0 | - | - | - | - | - |" in text
+
+
+def test_lengths_are_reported_against_the_exact_shortest_episodes(tmp_path: Path) -> None:
+    text = GRID.replace("[train]", "[report]\nlengths = true\n\n[train]")
+    root = write_grid(tmp_path, text, SUCCESS)
+    for name, length in (
+        ("t1/hdreprel-s0", 30.0),
+        ("t1/hdreprel-s1", 40.0),
+        ("t1/hdreprel-s2", 50.0),
+    ):
+        metrics = root / name / "metrics.csv"
+        rows = metrics.read_text().splitlines()
+        rows = [rows[0] + ",eval_length"] + [f"{r},{length}" for r in rows[1:]]
+        metrics.write_text("\n".join(rows) + "\n")
+    from hdreprel.config import EVAL_SEED_BASE
+    from hdreprel.grids.lengths import shortest_lengths
+
+    floor = shortest_lengths("taxi", "1", tuple(EVAL_SEED_BASE + i for i in range(20)))
+    assert all(isinstance(f, int) and 5 <= f <= 40 for f in floor)
+    # one passenger: to its depot, pick, to its destination, drop; never shorter than the
+    # two depots' distance plus the two actions, which the search found exactly
+    report = results_markdown(read_results(root))
+    assert "## Greedy episode length against the shortest" in report
+    shortest = sum(floor) / len(floor)
+    section = report.split("## Greedy episode length against the shortest")[1]
+    row = next(line for line in section.splitlines() if line.startswith("| t1 | "))
+    assert row.startswith(
+        f"| t1 | {shortest:.1f} | HDRePReL | 3 | 0.97 [0.90, 1.00] | 40.0 [30.0, 50.0] "
+    )
+    assert row.endswith(f"| {40.0 / shortest:.2f} |")

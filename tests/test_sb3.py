@@ -54,7 +54,7 @@ def test_an_sb3_agent_trains_resumes_after_sigterm_and_is_evaluated(
     whole, split = tmp_path / "whole", tmp_path / "split"
     assert _train(agent, whole).wait(timeout=600) == 0
     rows = (whole / "metrics.csv").read_text().splitlines()
-    assert rows[0].split(",") == [*METRIC_COLUMNS, *LOSS_COLUMNS[agent]]
+    assert rows[0].split(",") == [*METRIC_COLUMNS, *LOSS_COLUMNS[agent], "unexplained"]
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(0, STEPS + 1, 500))
     losses = [r.split(",")[len(METRIC_COLUMNS)] for r in rows[1:]]
     assert any(losses), "SB3 logged no loss in 2K steps"

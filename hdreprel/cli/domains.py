@@ -25,6 +25,7 @@ from hdreprel.knowledge import (
     UnknownTaskError,
     load_domain,
 )
+from hdreprel.text import counted, plural
 from hdreprel.train_flags import domain_presets
 
 VOCABULARY_SLOTS = 64
@@ -77,11 +78,12 @@ def add_check_command(sub: Commands) -> None:
     check = sub.add_parser(
         "check",
         help="step a domain's environment and check it against its domain file",
-        description="Step the environment of each task with random legal actions and check "
-        "every observation against the domain file: vector length, each field's decoding "
-        "against info['facts'], the vocabulary, image values, latent cells, the action mask, "
-        "plans at reset and termination (docs/environments.md). Exit 0 when they agree, 3 "
-        "with one line per disagreement.",
+        description="Step the environment of each task, along the planner's plans and with "
+        "random legal actions, and check every observation against the domain file: vector "
+        "length, each field's decoding against info['facts'], the vocabulary, image values, "
+        "latent cells, the action mask, plans at reset and termination, and every step's "
+        "change of facts against the operators' and events' effects (docs/environments.md). "
+        "Exit 0 when they agree, 3 with one line per disagreement.",
     )
     check.add_argument("domain", help="bundled domain name or a domain file")
     check.add_argument("--task", help="check only this task (default: every declared task)")
@@ -239,10 +241,32 @@ def _abstraction(domain: Domain, args: argparse.Namespace) -> int:
         for i in closure.fired:
             print(f"  {i}. {statements[i]}")
         if ground:
-            print(f"structured input, role first: fields {list(fields)}")
-            if marks:
-                print(f"  then {len(marks)} argument marks, 1 for fields {marked}")
+            for line in _input_text(closure.option, fields, marks, marked):
+                print(line)
     return 0
+
+
+def _input_text(
+    option: str, fields: tuple[int, ...], marks: tuple[int, ...], marked: list[int]
+) -> list[str]:
+    """A ground option's network input as ``abstraction`` prints it: its fields (those of its
+    arguments first), then its argument marks and the fields they mark."""
+    arguments = "(" in option  # a ground option's text: fill, pick(p1)
+    if not fields:
+        return ["structured input: none (no field of the object vector)"]
+    order = ", role first" if arguments else ""
+    lines = [f"structured input{order}: {plural(len(fields), 'field')} {list(fields)}"]
+    if not marks:
+        return lines
+    zeros = "0" if len(marks) == 1 else "all 0"
+    if marked:
+        which = f"1 for {plural(len(marked), 'field')} {marked}"
+    elif arguments:
+        which = f"{zeros}: none of these fields is its argument's"
+    else:
+        which = f"{zeros}: {option} has no argument"
+    lines.append(f"  then {counted(len(marks), 'argument mark')}, {which}")
+    return lines
 
 
 def check(args: argparse.Namespace) -> int:
@@ -256,12 +280,18 @@ def check(args: argparse.Namespace) -> int:
             f"seeds {task.seeds[0]}-{task.seeds[-1]}" if task.seeds else "no seed"
         )  # fmt: skip
         found = len(task.disagreements)
-        verdict = "agrees" if not found else f"{found} disagreement{'s' * (found != 1)}"
+        verdict = "agrees" if not found else counted(found, "disagreement")
+        steps = f"{task.steps:,} {plural(task.steps, 'step')}"
         print(
-            f"{report.declaration.name} task {task.task}: {task.steps:,} steps, "
-            f"{task.episodes} episode{'s' * (task.episodes != 1)} ({seeds}): {verdict} "
+            f"{report.declaration.name} task {task.task}: {steps}, "
+            f"{counted(task.episodes, 'episode')} ({seeds}): {verdict} "
             f"({task.seconds:.1f} s)"
         )
+        if task.unchecked:
+            print(
+                f"  note: no step showed the effects of {', '.join(task.unchecked)}, so "
+                "they were not compared with the environment's (more --steps may reach them)"
+            )
     for line in report.lines():
         print(line, file=sys.stderr)
     return EXIT_DOMAIN if report.disagreements else 0

@@ -42,8 +42,10 @@ import numpy as np
 
 from hdreprel.declarations import Declaration, load_declaration
 from hdreprel.envs.contract import Contract, Disagreement, Findings, observation_slots
-from hdreprel.envs.presets import make_task
+from hdreprel.envs.dynamics import DynamicsMonitor, Surprise
+from hdreprel.envs.presets import action_names, make_task
 from hdreprel.envs.registration import check_entry_point
+from hdreprel.envs.walks import PlanWalk, RandomWalk, Walk
 from hdreprel.errors import FileKeyError
 from hdreprel.knowledge import Domain, load_domain
 from hdreprel.train_flags import domain_presets
@@ -52,11 +54,15 @@ DEFAULT_STEPS = 10_000
 """Environment steps per task of a full ``hdreprel check``."""
 PREFLIGHT_STEPS = 300
 """Environment steps of the short check that ``train`` and ``experiment --check`` run first."""
+PLANNED_STEPS = 1_500
+"""The most steps of a task's check that walk along the planner's plans (the first half of
+them, up to this): enough for every option of a plan to run in many episodes, and the
+searches that steer them cost ten times a random step."""
 TWIN_AT = 5
 """The step of the first episode at which the environment is pickled (a checkpoint keeps it
 that way) and its copy stepped beside it, which must then behave exactly as it does."""
 TWIN_STEPS = 20
-DOMAIN_FILE_WHATS = ("field ", "latent_field ", "task ", "terminated")
+DOMAIN_FILE_WHATS = ("field ", "latent_field ", "task ", "terminated", "dynamics", "effects")
 """What a disagreement concerns where the domain file declares it (its line names that file)."""
 
 
@@ -70,6 +76,8 @@ class TaskCheck:
     seeds: tuple[int, ...]
     seconds: float
     disagreements: tuple[Disagreement, ...]
+    unchecked: tuple[str, ...] = ()
+    """lifted operators and events whose effects no step of the walk showed (so unchecked)"""
 
 
 @dataclass(frozen=True)
@@ -159,29 +167,45 @@ def _check_task(
         )
         return TaskCheck(task, 0, 0, (), time.perf_counter() - started, found.result())
     env = make_task(declaration.domain, task)
+    monitor = DynamicsMonitor(domain)
+    names = action_names(declaration, env)
     try:
         _gymnasium_checker(declaration.domain, task, found)
         contract = Contract(domain, env, preset.goal, found)
-        done, episodes, seed = 0, 0, first_seed
-        seeds = []
+        done, seed = 0, first_seed
+        seeds: list[int] = []
         rng = np.random.default_rng(first_seed)
         twin: _Twin | None = None
+        planned, random_walk = PlanWalk(domain, preset.goal, rng), RandomWalk(rng)
         while done < steps and not contract.broken:
+            # the first half of the steps (at most PLANNED_STEPS) along the planner's plans,
+            # the rest at random
+            walk: Walk = planned if done < min(steps // 2, PLANNED_STEPS) else random_walk
             found.seed, found.step = seed, 0
             obs, info = env.reset(seed=seed)
             seeds.append(seed)
-            episodes += 1
-            contract.reset(obs, info)
+            facts = contract.reset(obs, info)
+            walk.reset(env, facts)
             for step in range(1, steps - done + 1):
                 if contract.broken:
                     break
                 if step == TWIN_AT and twin is None:
                     twin = _Twin.of(env, found)
-                action = int(rng.choice(contract.legal))
+                running = getattr(walk, "option", None)
+                action = walk.act(env, contract.legal)
                 obs, reward, terminated, truncated, info = env.step(action)
                 done += 1
                 found.step = step
-                contract.step(obs, reward, terminated, truncated, info)
+                before, facts = facts, contract.step(obs, reward, terminated, truncated, info)
+                if before is not None and facts is not None:
+                    _note(found, monitor.observe(before, facts, action, seed, step, running), names)
+                ended = walk.stepped(facts, bool(terminated))
+                if ended is not None and facts is not None:
+                    _note(
+                        found,
+                        monitor.option_ended(ended.option, ended.start, facts, action, seed, step),
+                        names,
+                    )
                 if twin is not None:
                     twin.step(action, (obs, reward, terminated, truncated, info))
                 if terminated or truncated or contract.broken:
@@ -190,8 +214,22 @@ def _check_task(
     finally:
         env.close()
     return TaskCheck(
-        task, done, episodes, tuple(seeds), time.perf_counter() - started, found.result()
+        task,
+        done,
+        len(seeds),
+        tuple(seeds),
+        time.perf_counter() - started,
+        found.result(),
+        monitor.unchecked(),
     )
+
+
+def _note(found: Findings, surprise: Surprise | None, names: Sequence[str]) -> None:
+    """A surprise of the dynamics monitor as a disagreement, its action named by ``names``;
+    repeats are counted by what changed and what was predicted, whichever option ran (a
+    walk's option is no agent's)."""
+    if surprise is not None:
+        found.add(surprise.what, surprise.message(names), repr(surprise.key[1:]))
 
 
 class _Twin:

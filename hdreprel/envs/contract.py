@@ -21,6 +21,7 @@ from hdreprel.envs.base import IMAGE_SCALE, image_codes
 from hdreprel.knowledge import Domain, MalformedFactError, NoPlanError
 from hdreprel.knowledge.errors import PlanTimeoutError
 from hdreprel.knowledge.layout import Field, ObservationLayout
+from hdreprel.text import counted, plural
 
 PLAN_SECONDS = 5.0
 """The planner's time for each reset and terminal state the check plans from."""
@@ -45,7 +46,7 @@ class Disagreement:
         where = f"task {self.task}"
         if self.seed is not None:
             where += f", seed {self.seed}, step {self.step}"
-        again = f" (and at {self.more} later observations)" if self.more else ""
+        again = f" (and at {counted(self.more, 'later observation')})" if self.more else ""
         return f"{where}: {self.what}: {self.message}{again}"
 
 
@@ -114,12 +115,12 @@ class Contract:
             self._fatal(
                 "observation_space['objects']",
                 f"has shape {self.vector_shape}, but observation_field/2 of "
-                f"{domain.file.name} declares {self.layout.size} entries",
+                f"{domain.file.name} declares {counted(self.layout.size, 'entry', 'entries')}",
             )
         self.latent = domain.latent_layout()
         if self.image_shape is not None and len(self.image_shape) == 3:
             for f in self.latent.fields:
-                if self.image_shape[1:] != (f.scale, f.scale):
+                if f.codec == "cell" and self.image_shape[1:] != (f.scale, f.scale):
                     self.found.add(
                         f"latent_field {f.template}",
                         f"names a {f.scale}x{f.scale} grid, one pixel per cell, but the image "
@@ -138,12 +139,17 @@ class Contract:
 
     # -- what every observation must satisfy ---------------------------------------------------
 
-    def reset(self, obs: Any, info: Any) -> None:
+    def reset(self, obs: Any, info: Any) -> frozenset[str] | None:
+        """Check a reset's observation; its facts (None where they are not a set of texts)."""
         facts = self._observation(obs, info)
         if facts is not None:
             self._goal(facts, done=False)
+        return facts
 
-    def step(self, obs: Any, reward: Any, terminated: Any, truncated: Any, info: Any) -> None:
+    def step(
+        self, obs: Any, reward: Any, terminated: Any, truncated: Any, info: Any
+    ) -> frozenset[str] | None:
+        """Check a step's outcome; its facts (None where they are not a set of texts)."""
         for name, value in (("terminated", terminated), ("truncated", truncated)):
             if not isinstance(value, (bool, np.bool_)):
                 self.found.add(name, f"must be a bool, not {value!r}")
@@ -156,6 +162,7 @@ class Contract:
         facts = self._observation(obs, info)
         if facts is not None and terminated:
             self._goal(facts, done=True)
+        return facts
 
     def _observation(self, obs: Any, info: Any) -> frozenset[str] | None:
         if not isinstance(info, Mapping):
@@ -223,27 +230,46 @@ class Contract:
                     self.kinds[fact] = f"malformed: {e}"
 
     def _vector(self, vector: NDArray[Any], facts: frozenset[str]) -> None:
-        structured = {f for f in facts if self.kinds[f] == "structured"}
+        structured = frozenset(f for f in facts if self.kinds[f] == "structured")
         key = vector.tobytes()  # the vector of a random walk repeats: decode each once
         decoded = self.decoded.get(key)
         if decoded is None:
             decoded = self.decoded[key] = self.layout.decode(vector)
-        for fact in sorted(decoded - structured):
+        extra, missing = decoded - structured, structured - decoded
+        if not extra and not missing:
+            return
+        # the vector the facts give: a field that holds another's value there looks swapped
+        expected = self.layout.encode(structured)
+        swapped = _swapped_pairs(self.layout, vector, expected, extra, missing)
+        for a, b in swapped:
+            self.found.add(f"field {a.index} {a.template}", _swap_message(a, b, vector), "swapped")
+        paired = [f for pair in swapped for f in pair]
+        named: set[str] = set()  # facts an extra decoding's line gives instead
+        for fact in sorted(extra):
             f = _field_decoding(self.layout, vector, fact)
+            if f in paired:
+                continue  # said with its swap
+            verb = plural(f.width, "decodes", "decode")
+            instead = _given_instead(self.layout, fact, structured)
+            named.update(instead)
             self.found.add(
                 f"field {f.index} {f.template}",
-                f'{_entries(f, vector)} decode {fact}, which info["facts"] does not give'
-                + _given_instead(self.layout, fact, structured),
+                f"{_entries(f, vector)} {verb} {fact}{_off_grid_text(f, _block(f, vector))}, "
+                'which info["facts"] does not give'
+                + (f"; it gives {', '.join(instead)}" if instead else ""),
                 "extra",
             )
-        for fact in sorted(structured - decoded):
+        for fact in sorted(missing):
+            if fact in named or any(fact in f.decode(_block(f, expected)) for f in paired):
+                continue  # said above, as what the field should encode, or with its swap
             fields = _fields_of(self.layout, fact)
             if not fields:
                 continue  # reported above as unknown
             f = fields[0]
+            verb = plural(f.width, "does", "do")
             self.found.add(
                 f"field {f.index} {f.template}",
-                f'info["facts"] gives {fact}, but {_entries(f, vector)} do not encode it',
+                f'info["facts"] gives {fact}, but {_entries(f, vector)} {verb} not encode it',
                 "missing",
             )
 
@@ -261,12 +287,15 @@ class Contract:
             )
         latent = frozenset(f for f in facts if self.kinds[f] == "latent")
         for f in self.latent.fields:
-            cells = [c for c in map(f.cell_of, latent) if c is not None]
-            if len(cells) > 1:
+            held = sorted(_latent_values(f, latent))
+            if len(held) > 1:
+                noun = "cell" if f.codec == "cell" else "value"
                 self.found.add(
                     f"latent_field {f.template}",
-                    f'info["facts"] gives it {len(cells)} cells; a grounding network reads one',
+                    f'info["facts"] gives it {counted(len(held), noun)} ({", ".join(held)}); '
+                    "a grounding network reads one",
                 )
+            cells = [c for c in map(f.cell_of, held) if c is not None]
             for row, col in cells:
                 if not (0 <= row < f.scale and 0 <= col < f.scale):
                     self.found.add(
@@ -311,8 +340,9 @@ class Contract:
 
     def _goal(self, facts: frozenset[str], done: bool) -> None:
         """A reset state has a plan, and not an empty one; a terminated episode (a success)
-        leaves nothing to plan: an empty plan, or none where the domain's methods do not
-        model the finished state (Craftworld's: the wood became a house)."""
+        leaves nothing to plan: an empty plan, or, where the domain's methods do not model
+        the finished state (Craftworld's: the wood became a house, and a second wood may
+        still lie on the map), anything."""
         known = [f for f in facts if self.kinds[f] in ("structured", "latent", "static")]
         try:
             plan = self.domain.plan(known, self.goal, PLAN_SECONDS)
@@ -323,7 +353,7 @@ class Contract:
         except PlanTimeoutError:
             self.found.add(f"task {self.goal}", f"no plan within {PLAN_SECONDS:g} s")
             return
-        if done and plan:
+        if done and plan and self.domain.can_end(self.goal):
             self.found.add(
                 "terminated",
                 f"the episode ended, but {self.goal} is not done by the domain's methods: they "
@@ -339,6 +369,14 @@ class Contract:
 # --- naming what disagrees -----------------------------------------------------------------
 
 
+def _latent_values(f: Field, latent: Iterable[str]) -> list[str]:
+    """The latent facts that a latent field stands for: a cell field's at any cell, a flag's
+    or a one-hot field's among its entries."""
+    if f.codec == "cell":
+        return [x for x in latent if f.cell_of(x) is not None]
+    return [x for x in latent if x in f.entries]
+
+
 def _fields_of(layout: ObservationLayout, fact: str) -> list[Field]:
     """The fields that could encode ``fact``."""
     return [
@@ -348,22 +386,94 @@ def _fields_of(layout: ObservationLayout, fact: str) -> list[Field]:
     ]
 
 
+def _block(f: Field, vector: NDArray[Any]) -> NDArray[Any]:
+    """A field's entries in ``vector``."""
+    return vector[f.offset : f.offset + f.width]
+
+
 def _entries(f: Field, vector: NDArray[Any]) -> str:
     """``entries 5-8 (0, 1, 0, 0)``: a field's entries and their values in ``vector``."""
     first, last = f.offset, f.offset + f.width - 1
-    values = ", ".join(f"{v:g}" for v in vector[first : last + 1])
+    values = ", ".join(f"{v:g}" for v in _block(f, vector))
     return f"entries {first}-{last} ({values})" if last > first else f"entry {first} ({values})"
+
+
+def _value_text(f: Field, block: NDArray[Any]) -> str:
+    """What a field's entries ``block`` say under its codec: its facts, or ``at(p1,_)=0``
+    (the notation of ``hdreprel explain``) where they give none."""
+    return ", ".join(sorted(f.decode(block))) or f"{f.template}=0"
+
+
+def _off_grid(f: Field, block: NDArray[Any]) -> bool:
+    """Whether a cell field's entries ``block`` decode a cell off its grid."""
+    cells = [c for c in map(f.cell_of, f.decode(block)) if c is not None]
+    return f.codec == "cell" and any(not (0 <= r < f.scale and 0 <= c < f.scale) for r, c in cells)
+
+
+def _off_grid_text(f: Field, block: NDArray[Any]) -> str:
+    return f", off its {f.scale}x{f.scale} grid" if _off_grid(f, block) else ""
+
+
+def _swapped_pairs(
+    layout: ObservationLayout,
+    vector: NDArray[Any],
+    expected: NDArray[Any],
+    extra: frozenset[str],
+    missing: frozenset[str],
+) -> list[tuple[Field, Field]]:
+    """Pairs of disagreeing fields of one width whose entries each hold the other's value of
+    the facts (``expected``: the vector the facts give): they look swapped. A field is in one
+    pair at most, in vector order. The disagreeing fields are those that decode a fact the
+    facts do not give (``extra``), or that should encode one the vector does not
+    (``missing``)."""
+    suspects = [
+        f
+        for f in layout.fields
+        if not np.array_equal(_block(f, vector), _block(f, expected))
+        and (f.decode(_block(f, vector)) & extra or f.decode(_block(f, expected)) & missing)
+    ]
+    pairs: list[tuple[Field, Field]] = []
+    taken: set[int] = set()
+    for i, a in enumerate(suspects):
+        for b in suspects[i + 1 :]:
+            if a.index in taken or b.index in taken or a.width != b.width:
+                continue
+            if np.array_equal(_block(a, vector), _block(b, expected)) and np.array_equal(
+                _block(b, vector), _block(a, expected)
+            ):
+                pairs.append((a, b))
+                taken |= {a.index, b.index}
+    return pairs
+
+
+def _swap_message(a: Field, b: Field, vector: NDArray[Any]) -> str:
+    """``looks swapped with field 2 at(p1,_): entries 0-3 (0, 0, 1, 0) hold at(p1,y), field
+    2's value in info["facts"], and entries 5-8 (1, 0, 0, 0) hold dest(p1,r), field 0's``:
+    both fields, and what each one's entries hold, in one line (a cell field's entries that
+    decode a cell off its grid say so)."""
+    parts: list[str] = []
+    for x, y in ((a, b), (b, a)):
+        here = _block(x, vector)
+        off = _off_grid(x, here)
+        where = f", a cell off its {x.scale}x{x.scale} grid," if off else ""
+        whose = f"field {y.index}'s" + ("" if parts else ' value in info["facts"]')
+        parts.append(
+            f"{_entries(x, vector)}{where} {plural(x.width, 'holds', 'hold')} "
+            f"{_value_text(y, here)}, {whose}"
+        )
+    return f"looks swapped with field {b.index} {b.template}: {', and '.join(parts)}"
 
 
 def _field_decoding(layout: ObservationLayout, vector: NDArray[Any], fact: str) -> Field:
     """The field whose entries decode ``fact`` in ``vector``."""
-    return next(f for f in layout.fields if fact in f.decode(vector[f.offset : f.offset + f.width]))
+    return next(f for f in layout.fields if fact in f.decode(_block(f, vector)))
 
 
-def _given_instead(layout: ObservationLayout, fact: str, structured: Iterable[str]) -> str:
-    """``; it gives at(p1,r)``: what the facts say for the decoded fact's field, if anything."""
+def _given_instead(layout: ObservationLayout, fact: str, structured: Iterable[str]) -> list[str]:
+    """What the facts say for the decoded fact's field (``at(p1,r)`` for ``at(p1,y)``), in
+    order, each once."""
     fields = _fields_of(layout, fact)
     rivals = sorted(
         s for s in structured for f in fields if s in f.entries or f.cell_of(s) is not None
     )
-    return f"; it gives {', '.join(dict.fromkeys(rivals))}" if rivals else ""
+    return list(dict.fromkeys(rivals))

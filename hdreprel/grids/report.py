@@ -25,6 +25,7 @@ from pathlib import Path
 from hdreprel.files import FileWriteError, write_atomic
 from hdreprel.grids.figures import plot_figure
 from hdreprel.grids.grid import EPISODE_STEPS
+from hdreprel.grids.lengths import lengths_section
 from hdreprel.grids.readme import readme_lines, update_readme
 from hdreprel.grids.results import Results, Run, read_folders, read_results, zero_shot_of
 from hdreprel.grids.rows import (
@@ -44,10 +45,14 @@ Found = dict[Pair, dict[str, tuple[float, float, float]]]
 
 
 def _table(results: Results) -> list[str]:
+    # runs that watched their environment's dynamics add a column: what their domain file
+    # did not explain (older grids, whose runs kept no such record, read as before)
+    watched = any(r.unexplained is not None for cell in results.runs.values() for r in cell)
+    extra = " unexplained changes, per seed |" if watched else ""
     lines = [
         "| task | agent | seeds | first evaluation ≥ 95%, per seed | its mean [95% CI] "
-        "| final success | area under the success curve |",
-        "|---|---|---|---|---|---|---|",
+        f"| final success | area under the success curve |{extra}",
+        "|---|---|---|---|---|---|---|" + "---|" * watched,
     ]
     for task in results.grid["tasks"]:
         for agent in results.agents:
@@ -55,13 +60,19 @@ def _table(results: Results) -> list[str]:
                 continue
             runs = sorted(results.of(task["name"], agent), key=lambda r: r.seed)
             if not runs:
-                lines.append(f"| {task['name']} | {results.label(agent)} | 0 | - | - | - | - |")
+                lines.append(
+                    f"| {task['name']} | {results.label(agent)} | 0 | - | - | - | - |"
+                    + " - |" * watched
+                )
                 continue
             row = TaskRow(task["name"], agent, runs)
             per_seed = ", ".join("never" if f is None else thousands(f) for f in row.firsts)
+            counts = ", ".join("-" if r.unexplained is None else str(r.unexplained) for r in runs)
             lines.append(
                 f"| {task['name']} | {results.label(agent)} | {len(runs)} | {per_seed} "
                 f"| {first_with_ci(row)} | {with_ci(row.final())} | {with_ci(row.auc())} |"
+                + f" {counts} |"
+                * watched
             )
     return lines
 
@@ -290,6 +301,7 @@ def results_markdown(results: Results) -> str:
         "",
         *_table(results),
         "",
+        *lengths_section(results),
     ]
     comparison, found = _comparison(results)
     if comparison:

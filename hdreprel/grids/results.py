@@ -50,6 +50,11 @@ class Run:
     """Success per passenger count; None where the agent cannot take that many."""
     folder: Path
     """Its run folder."""
+    lengths: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The greedy episodes' mean length at each evaluation."""
+    unexplained: int | None = None
+    """Changes of facts its domain file did not explain (dynamics.json; None: the run kept
+    no such record, from before the watch or with ``--no-watch-dynamics``)."""
 
     def first_success(self) -> int | None:
         """The step of the first evaluation at >= 95% greedy success, None if none is."""
@@ -250,6 +255,7 @@ def read_folders(roots: Sequence[Path]) -> Results:
             "tasks": list(tasks.values()),
             "agents": agents,
             "pairs": [list(p) for p in pairs],
+            **({"lengths": True} if any(f.results.grid.get("lengths") for f in folders) else {}),
             "runs": runs,
         },
         folders=folders,
@@ -345,6 +351,14 @@ def _read_run(
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             why = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
             raise _NotCounted(f"zero_shot.json is unreadable: {why}", damaged=True) from e
+    unexplained = None
+    path = folder / "dynamics.json"
+    if path.exists():
+        try:
+            unexplained = int(json.loads(read_text(path, "a dynamics.json"))["unexplained"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            why = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
+            raise _NotCounted(f"dynamics.json is unreadable: {why}", damaged=True) from e
     return Run(
         name=name,
         task=spec["task"],
@@ -353,9 +367,11 @@ def _read_run(
         steps=np.array([int(r["step"]) for r in rows]),
         success=np.array([float(r["eval_success"]) for r in rows]),
         returns=np.array([float(r["eval_return"]) for r in rows]),
+        lengths=np.array([float(r.get("eval_length") or "nan") for r in rows]),
         budget=int(spec["config"]["steps"]),
         zero_shot=zero_shot,
         folder=folder,
+        unexplained=unexplained,
     )
 
 

@@ -27,7 +27,10 @@ from hdreprel.knowledge.errors import (
 from hdreprel.knowledge.handle import Domain, load_domain
 from hdreprel.knowledge.layout import Field, ObservationLayout
 from hdreprel.knowledge.values import (
+    Alternative,
+    Change,
     Closure,
+    Effects,
     Hindsight,
     Literal,
     Option,
@@ -35,15 +38,19 @@ from hdreprel.knowledge.values import (
     PlanResult,
     Problem,
     Statement,
+    StepExplanation,
 )
 
 __all__ = [
     "DEFAULT_QUERY_LIMIT",
+    "Alternative",
+    "Change",
     "Closure",
     "Domain",
     "DomainLoadError",
     "DomainReplacedError",
     "DomainWarning",
+    "Effects",
     "Field",
     "Hindsight",
     "Literal",
@@ -58,6 +65,7 @@ __all__ = [
     "PrologError",
     "QueryTimeoutError",
     "Statement",
+    "StepExplanation",
     "UnknownOptionError",
     "UnknownTaskError",
     "load_domain",

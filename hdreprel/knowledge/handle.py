@@ -25,7 +25,10 @@ from hdreprel.knowledge.errors import (
 )
 from hdreprel.knowledge.layout import ObservationLayout, layout_from_json
 from hdreprel.knowledge.values import (
+    Alternative,
+    Change,
     Closure,
+    Effects,
     Hindsight,
     Literal,
     Option,
@@ -33,6 +36,7 @@ from hdreprel.knowledge.values import (
     PlanResult,
     Problem,
     Statement,
+    StepExplanation,
 )
 
 
@@ -118,10 +122,21 @@ class Domain:
         """The top-level tasks, name to description."""
         return {t["name"]: t["description"] for t in self._description["tasks"]}
 
+    def can_end(self, task: str) -> bool:
+        """Whether the methods of ``task`` say when it is done (one of them has no subtasks):
+        then the plan from a state where it is done is empty. Craftworld's do not (a house
+        on the map is no sign that one was built), so a plan there never is."""
+        return any(t["ends"] for t in self._description["tasks"] if t["name"] == task)
+
     @property
     def options(self) -> tuple[str, ...]:
         """The lifted options, as ``name/arity``."""
         return tuple(f"{o['name']}/{o['arity']}" for o in self._description["options"])
+
+    @property
+    def events(self) -> tuple[str, ...]:
+        """The events (event/4: what the environment changes by itself), as ``name/arity``."""
+        return tuple(f"{e['name']}/{e['arity']}" for e in self._description["events"])
 
     @property
     def default_slots(self) -> int:
@@ -141,8 +156,30 @@ class Domain:
             raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
         if reply["status"] == "time_limit_exceeded":
             raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
-        plan = tuple(Option(o["name"], tuple(o["args"])) for o in reply["plan"])
+        plan = tuple(_option(o) for o in reply["plan"])
         return PlanResult(plan, tuple(reply["expansion"]), float(reply["seconds"]))
+
+    def alternatives(
+        self, facts: Iterable[str], task: str, most: int, time_limit: float = 1.0
+    ) -> tuple[tuple[Alternative, ...], bool]:
+        """The first ``most`` distinct plans for ``task`` from ``facts``, in the planner's order
+        (the first is ``plan``'s), each with its predicted contexts; and whether they are all
+        there are (False: ``most`` or ``time_limit`` cut the search). Raises NoPlanError or
+        PlanTimeoutError as ``solve`` does."""
+        if not time_limit > 0:
+            raise ValueError(f"time_limit must be positive, not {time_limit!r}")
+        reply = self._request(
+            "plans", facts=list(facts), task=task, max=most, time_limit=time_limit
+        )
+        if reply["status"] == "no_plan":
+            raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
+        if reply["status"] == "time_limit_exceeded":
+            raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
+        found = tuple(
+            Alternative(tuple(map(_option, p["options"])), tuple(tuple(c) for c in p["contexts"]))
+            for p in reply["plans"]
+        )
+        return found, bool(reply["complete"])
 
     def plan(self, facts: Iterable[str], task: str, time_limit: float = 1.0) -> tuple[Option, ...]:
         """The plan, a tuple of ground options, for ``task`` from ``facts`` (replanning is the
@@ -172,6 +209,47 @@ class Domain:
             Option(name, tuple(args)): OptionStatus(bool(done), bool(fits))
             for name, args, done, fits in reply["groundings"]
         }
+
+    def moved(self, facts: Iterable[str]) -> dict[str, bool]:
+        """Whether primitive actions may change each fact at any step (a latent fact a
+        D-FOCI statement ``any : [action, ...] +1> img:F`` names: the agent's cell)."""
+        listed = list(facts)
+        moved = self._request("moved", facts=listed)["moved"]
+        return dict(zip(listed, map(bool, moved), strict=True))
+
+    def explain_step(self, before: Iterable[str], after: Iterable[str]) -> StepExplanation:
+        """Whether the knowledge explains the change from the facts ``before`` a step to
+        those ``after`` it (prolog/dynamics.pl says the rule), and if not, what it predicted."""
+        reply = self._request("explain_step", before=list(before), after=list(after))
+        best = reply["best"]
+        return StepExplanation(
+            bool(reply["explained"]),
+            None if reply["option"] is None else _option(reply["option"]),
+            tuple(map(_option, reply["events"])),
+            tuple(
+                Change(
+                    c["fact"],
+                    c["pattern"],
+                    c["change"] == "added",
+                    tuple(map(_option, c["others"])),
+                    tuple((_option(b["option"]), b["condition"]) for b in c["blocked"]),
+                )
+                for c in reply["changes"]
+            ),
+            None
+            if best is None
+            else Effects(_option(best["option"]), tuple(best["deletes"]), tuple(best["adds"])),
+        )
+
+    def effects_unmet(
+        self, option: Option | str, start: Iterable[str], facts: Iterable[str]
+    ) -> tuple[str, ...]:
+        """The effects of ``option`` (its operator bound over ``start``, the facts where it
+        began) that do not hold over ``facts``, each as ``adds F`` or ``deletes F``."""
+        reply = self._request(
+            "effects_unmet", option=_option_text(option), start=list(start), facts=list(facts)
+        )
+        return tuple(f"{u['effect']}s {u['fact']}" for u in reply["unmet"])
 
     def closure(self, option: Option | str) -> Closure:
         """The relevant literals of an option (``drop(p1)``; ``drop(P)`` for the lifted one)."""
@@ -283,6 +361,10 @@ class Domain:
         listed = list(facts)
         kinds = self._request("fact_kinds", facts=listed, slots=n)["kinds"]
         return dict(zip(listed, kinds, strict=True))
+
+
+def _option(reply: dict[str, Any]) -> Option:
+    return Option(reply["name"], tuple(reply["args"]))
 
 
 def _closure(reply: dict[str, Any]) -> Closure:

@@ -131,3 +131,55 @@ class PlanResult:
     plan: tuple[Option, ...]
     expansion: tuple[str, ...]
     seconds: float
+
+
+@dataclass(frozen=True)
+class Effects:
+    """An operator grounding's STRIPS effects, written back as text."""
+
+    option: Option
+    deletes: tuple[str, ...]
+    adds: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Change:
+    """A fact one environment step changed, which the knowledge does not explain."""
+
+    fact: str
+    pattern: str
+    """the fact with every argument a variable (``watered(_)``): what repeats are counted by"""
+    added: bool
+    """True: it became true; False: it became false"""
+    others: tuple[Option, ...]
+    """applicable operator groundings that would explain this fact alone"""
+    blocked: tuple[tuple[Option, str], ...]
+    """operator or event groundings whose effects name it but whose conditions did not
+    hold: each with its first condition that failed"""
+
+
+@dataclass(frozen=True)
+class StepExplanation:
+    """What the knowledge says of one step's change of facts (prolog/dynamics.pl)."""
+
+    explained: bool
+    option: Option | None = None
+    """the operator grounding whose effects cover the change (None: events or moved facts
+    alone do, or it is unexplained)"""
+    events: tuple[Option, ...] = ()
+    """the events (event/4) that took part of the change, as name and arguments"""
+    changes: tuple[Change, ...] = ()
+    """what is unexplained (empty where it is explained)"""
+    best: Effects | None = None
+    """the applicable grounding that covers most of an unexplained change (None: none
+    covers any of it)"""
+
+
+@dataclass(frozen=True)
+class Alternative:
+    """One of the plans the planner finds for a task, with what it predicts along it."""
+
+    plan: tuple[Option, ...]
+    contexts: tuple[tuple[str, ...], ...]
+    """per option, the facts of the planner's predicted state before it that name its
+    arguments, written with roles (``at(P1,r)``, ``dest(P1,g)`` for ``pick(p1)``)"""

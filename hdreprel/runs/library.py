@@ -1,16 +1,19 @@
 """Training an agent whose library runs its own loop: Stable-Baselines3's ``learn`` trains
 an sb3-* agent (hdreprel.agents.sb3), and a callback gives the run what every run has.
 
-The callback sees each environment step SB3 takes. At every ``eval_every`` steps it runs the
-package's one greedy evaluation (hdreprel.runs.evaluate) and logs its metrics row, as the
-project's own loop does; the training columns come from SB3's steps (episodes, their return
-and success, SB3's exploration rate and update count, the losses it logs). Checkpoints are
-written where SB3's state is whole, at the start of a rollout (every step so far stored and
-trained on): the first one at or after each checkpoint step, and there a signal stops the run
-(within one rollout: DQN's ``collect_steps``, PPO's ``n_steps``), so ``--resume`` continues
-it as if it had never stopped. The run ends at exactly its last step, with a final
-evaluation and checkpoint mid-rollout: extending a finished run (``--resume --steps N``)
-starts SB3's next rollout there (PPO's steps of the cut rollout are not trained on).
+The callback sees each environment step SB3 takes, and hands it to the run's watch on the
+dynamics (hdreprel.runs.dynamics) but for the first step of each episode: SB3's vectorised
+environment resets itself and keeps the reset's info from the callback. At every
+``eval_every`` steps it runs the package's one greedy evaluation (hdreprel.runs.evaluate)
+and logs its metrics row, as the project's own loop does; the training columns come from
+SB3's steps (episodes, their return and success, SB3's exploration rate and update count,
+the losses it logs). Checkpoints are written where SB3's state is whole, at the start of a
+rollout (every step so far stored and trained on): the first one at or after each
+checkpoint step, and there a signal stops the run (within one rollout: DQN's
+``collect_steps``, PPO's ``n_steps``), so ``--resume`` continues it as if it had never
+stopped. The run ends at exactly its last step, with a final evaluation and checkpoint
+mid-rollout: extending a finished run (``--resume --steps N``) starts SB3's next rollout
+there (PPO's steps of the cut rollout are not trained on).
 """
 
 from __future__ import annotations
@@ -75,6 +78,8 @@ class _Hooks(BaseCallback):
         self.signum: int | None = None
         self.updates_seen = agent.model._n_updates
         self.next_checkpoint = self._checkpoint_after(at.step)
+        self.before: dict[str, Any] | None = at.info if at.step else None
+        """the info before the step SB3 takes next, for the watch on the dynamics"""
 
     def epsilon(self) -> float:
         """SB3's exploration rate at the run's step (DQN's ε, from its schedule over the
@@ -89,6 +94,10 @@ class _Hooks(BaseCallback):
         reward, done = float(self.locals["rewards"][0]), bool(self.locals["dones"][0])
         info: dict[str, Any] = self.locals["infos"][0]
         at.step = self.agent.model.num_timesteps
+        if self.before is not None:  # None: SB3 reset the episode, and kept its first info
+            action = int(np.asarray(self.locals["actions"]).reshape(-1)[0])
+            run.watch.step(self.before, info, action, None, done, at.step)
+        self.before = None if done else info
         at.obs, at.info = self.locals["new_obs"], info
         at.episode_return += reward
         at.episode_length += 1

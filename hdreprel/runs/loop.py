@@ -165,9 +165,11 @@ def _collect_step(run: Run, agent: SteppedAgent, at: Position, log: Log, epsilon
     with timers.time("env"):
         next_obs, reward, terminated, truncated, next_info = env.step(action)
     with timers.time("observe"):
-        agent.observe(
+        option_step = agent.observe(
             Step(at.obs, action, float(reward), next_obs, next_info, terminated, truncated)
         )
+    with timers.time("dynamics"):
+        run.watch.step(at.info, next_info, action, option_step, bool(terminated), at.step + 1)
     at.obs, at.info = next_obs, next_info
     at.step += 1
     at.episode_return += float(reward)

@@ -17,8 +17,12 @@ import numpy as np
 import torch
 
 from hdreprel.config import TrainConfig
+from hdreprel.declarations import load_declaration
+from hdreprel.envs.presets import action_names
+from hdreprel.knowledge import load_domain
 from hdreprel.learning.dqn import configure_torch
 from hdreprel.runs.build import Agent, build_agent, make_env, seed_everything
+from hdreprel.runs.dynamics import DynamicsWatch, NoWatch, Watch
 from hdreprel.runs.evaluate import EvalResult, evaluate
 from hdreprel.runs.folder import METRIC_COLUMNS, RunFolder
 from hdreprel.runs.log import ProgressLine, TensorBoard, Timers, plot_learning_curve
@@ -37,6 +41,8 @@ class Run:
     rng: np.random.Generator
     columns: tuple[str, ...]
     """the columns of metrics.csv"""
+    watch: Watch
+    """the watch on the environment's dynamics (NoWatch: none)"""
     timers: Timers = field(default_factory=Timers)
 
 
@@ -83,7 +89,13 @@ def build_run(config: TrainConfig, out: Path) -> Run:
     columns = METRIC_COLUMNS + tuple(f"loss_{n}" for n in agent.loss_names)
     if agent.grounder is not None:
         columns += ("grounding_error",)  # training steps whose latent reading was wrong
-    return Run(config, RunFolder(out), agent, env, eval_envs, rng, columns)
+    folder = RunFolder(out)
+    watch: Watch = NoWatch()
+    if config.run.watch_dynamics:
+        domain = agent.domain or load_domain(config.run.domain)
+        names = action_names(load_declaration(config.run.domain), env)
+        watch = DynamicsWatch(domain, folder, config.run.seed, names)
+    return Run(config, folder, agent, env, eval_envs, rng, columns + watch.columns, watch)
 
 
 def start(run: Run, create: bool) -> Position:
@@ -105,6 +117,7 @@ def restore(run: Run, checkpoint: dict[str, Any]) -> Position:
     torch.set_rng_state(checkpoint["rng"]["torch"])
     # the seconds spent before the checkpoint, so that summary.json counts the whole run
     run.timers.seconds = dict(checkpoint["seconds"])
+    run.watch.load_state_dict(checkpoint.get("dynamics"))  # none before the watch existed
     step = checkpoint["step"]
     rows = [r for r in run.folder.metric_rows() if int(r["step"]) <= step]
     run.folder.write_metrics(rows, run.columns)
@@ -145,6 +158,7 @@ def evaluate_and_log(run: Run, at: Position, log: Log, epsilon: float | None = N
     epsilon = config.agent.epsilon(at.step) if epsilon is None else epsilon
     at.rows.append({k: _format(v) for k, v in _metrics_row(run, at, result, epsilon).items()})
     run.folder.write_metrics(at.rows, run.columns)
+    run.watch.write()
     # the best is judged on the rounded figures the metrics keep, as a resume reads them
     if _better(_score(at.rows[-1]), log.best):
         log.best = _score(at.rows[-1])
@@ -186,6 +200,7 @@ def _metrics_row(run: Run, at: Position, result: EvalResult, epsilon: float) -> 
     if agent.grounder is not None:
         error = agent.grounder.error_rate()
         row["grounding_error"] = "" if error is None else error
+    row.update(run.watch.row())
     recent.clear()
     return row
 
@@ -204,6 +219,7 @@ def checkpoint(run: Run, at: Position) -> None:
             "losses": at.losses,
             "seconds": dict(run.timers.seconds),
             "agent": run.agent.state_dict(),
+            "dynamics": run.watch.state_dict(),
             "networks": run.agent.network_states(),
             "env": pickle.dumps(run.env),
             "obs": at.obs,
@@ -235,6 +251,7 @@ def _better(score: tuple[float, float], best: tuple[float, float] | None) -> boo
 
 def finish(run: Run, at: Position, log: Log, last: EvalResult) -> None:
     """The run has trained all its steps: summary.json says so, with its last evaluation."""
+    run.watch.write()
     run.folder.finish(
         {
             "status": "finished",

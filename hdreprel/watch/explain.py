@@ -33,12 +33,15 @@ from hdreprel.agents.executor import OptionStep
 from hdreprel.agents.readback import InputLiteral, LatentReading
 from hdreprel.config import TrainConfig
 from hdreprel.declarations import Resize, load_declaration
-from hdreprel.envs.base import ACTION_NAMES
+from hdreprel.envs.dynamics import DynamicsMonitor
+from hdreprel.envs.presets import action_names
+from hdreprel.knowledge import load_domain
 from hdreprel.learning.dqn import masked_argmax
 from hdreprel.runs.build import make_env
 from hdreprel.runs.evaluate import GreedyEpisode
 from hdreprel.runs.folder import RunFolder
 from hdreprel.runs.resume import load_run
+from hdreprel.text import counted
 from hdreprel.watch.gif import check_writable, frame_captions, write_gif
 
 __all__ = [  # the GIF's parts live in hdreprel.watch.gif; ``hdreprel explain`` finds them here
@@ -87,6 +90,9 @@ class TraceStep:
     replan: str | None
     """why the executor replanned after this step"""
     new_plan: tuple[str, ...] | None
+    unexplained: str | None = None
+    """what the step did that the domain file's operators and events do not explain, in
+    ``hdreprel check``'s words (None: nothing; hdreprel.envs.dynamics)"""
 
     @property
     def option(self) -> str | None:
@@ -109,6 +115,8 @@ class TraceHeader:
     where it ran the run's own task."""
     mask_noops: bool
     actions: tuple[str, ...]
+    """the name of each action: the declaration's ``env.actions``, else the default names
+    (hdreprel.envs.action_names)"""
     scores: str | None
     """what the steps' scores are: ``Q-values`` (a DQN) or ``logits`` (PPO's policy); None
     where the episode took no step"""
@@ -125,6 +133,9 @@ class TraceFooter:
     replans: int | None
     render: str
     facts: tuple[str, ...]
+    unrun: tuple[str, ...] = ()
+    """the options of the plan that never ran: those after the running one where the task
+    ended (an environment that did more than its domain file predicts ends early)"""
 
 
 @dataclass(frozen=True)
@@ -249,6 +260,8 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
     env, config = watched.env, watched.config
     episode = GreedyEpisode.start(env, watched.agent.greedy(), seed, config.masks_actions)
     controller = episode.controller
+    names = action_names(load_declaration(config.run.domain), env)
+    monitor = DynamicsMonitor(watched.agent.domain or load_domain(config.run.domain))
     steps: list[TraceStep] = []
     scores = None
     end = "cut"
@@ -266,6 +279,9 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         plan, running = tuple(map(str, controller.plan)), controller.running
         render = str(env.render())
         step, outcome = episode.step(action)
+        option = None if outcome is None else outcome.option
+        surprise = monitor.observe(facts, frozenset(episode.info["facts"]), action, seed,
+                                   len(steps) + 1, option)  # fmt: skip
         steps.append(
             TraceStep(
                 len(steps),
@@ -280,11 +296,15 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
                 action,
                 step.reward,
                 *_option_end(controller, outcome),
+                None if surprise is None else surprise.message(names),
             )
         )
         if step.terminated or step.truncated:
             end = "done" if step.terminated else "truncated"
             break
+    unrun: tuple[str, ...] = ()
+    if end == "done" and running is not None:
+        unrun = plan[running + 1 :]
     footer = TraceFooter(
         len(steps),
         episode.episode_return,
@@ -292,6 +312,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         controller.replans,
         str(env.render()),
         tuple(sorted(episode.info["facts"])),
+        unrun,
     )
     header = TraceHeader(
         str(watched.run),
@@ -303,7 +324,7 @@ def trace_episode(watched: WatchedRun, seed: int, max_steps: int | None = None) 
         seed,
         watched.size,
         config.masks_actions,
-        ACTION_NAMES,
+        names,
         scores,
     )
     return Trace(header, tuple(steps), footer)
@@ -339,13 +360,7 @@ def format_step(step: TraceStep, header: TraceHeader) -> str:
     if step.plan:
         marked = [f"[{o}]" if i == step.running else o for i, o in enumerate(step.plan)]
         lines.append("plan: " + " ; ".join(marked))
-        own = [str(i) for i in step.inputs if i.role]
-        rest = [str(i) for i in step.inputs if not i.role and i.holds]
-        lines.append(f"input of {step.option}: " + "  ".join(own))
-        if rest:
-            absent = sum(1 for i in step.inputs if not i.role and not i.holds)
-            tail = f"  ({absent} absent)" if absent else ""
-            lines.append("  and: " + "  ".join(rest) + tail)
+        lines.extend(_input_lines(step))
     lines.extend(f"latent {r}" for r in step.latent)
     q = []
     for a, value in enumerate(step.scores):
@@ -363,7 +378,25 @@ def format_step(step: TraceStep, header: TraceHeader) -> str:
     if step.replan is not None:
         plan = " ; ".join(step.new_plan or ()) or "none (the agent gives up)"
         lines.append(f"REPLAN: {step.replan}; new plan: {plan}")
+    if step.unexplained is not None:
+        lines.append(f"UNEXPLAINED by the domain file: {step.unexplained}")
     return "\n".join(lines)
+
+
+def _input_lines(step: TraceStep) -> list[str]:
+    """The running option's input: the literals of its argument's fields (role first), then,
+    after ``and:``, those of the other fields that hold and how many do not. An option with no
+    argument (or no field of its own) has the second part alone, on the first line."""
+    own = [str(i) for i in step.inputs if i.role]
+    rest = [str(i) for i in step.inputs if not i.role and i.holds]
+    absent = sum(1 for i in step.inputs if not i.role and not i.holds)
+    others = rest + ([f"({absent} absent)"] if absent else [])
+    head = f"input of {step.option}: "
+    if not step.inputs:
+        return [head + "(no structured input)"]
+    if not own:
+        return [head + "  ".join(others)]
+    return [head + "  ".join(own)] + (["  and: " + "  ".join(others)] if rest else [])
 
 
 def format_footer(footer: TraceFooter) -> str:
@@ -374,10 +407,18 @@ def format_footer(footer: TraceFooter) -> str:
         "cut": "cut off by --steps",
     }
     replans = "" if footer.replans is None else f", {footer.replans} replans"
+    unrun = ""
+    if footer.unrun:
+        unrun = (
+            f"\nthe task ended with {counted(len(footer.unrun), 'planned option')} never run: "
+            f"{' ; '.join(footer.unrun)} (the environment did more than the domain file's "
+            "operators say: see the UNEXPLAINED steps, or hdreprel check)"
+        )
     return (
         "--- end " + "-" * 42 + "\n" + footer.render.rstrip("\n") + "\n"
-        f"{ends[footer.end]} after {footer.steps} steps: return {footer.episode_return:.2f}"
-        f"{replans}"
+        f"{ends[footer.end]} after {counted(footer.steps, 'step')}: return "
+        f"{footer.episode_return:.2f}"
+        f"{replans}{unrun}"
     )
 
 

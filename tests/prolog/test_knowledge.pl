@@ -437,6 +437,86 @@ test(go_to_hindsight) :-
 
 :- end_tests(office).
 
+:- begin_tests(dynamics).
+
+% The agent's cell is moved by every primitive action (a D-FOCI statement for any option with
+% the action among its influents); a passenger's facts are not.
+test(moved_facts) :-
+    moved_fact(taxi, taxi_at(cell(3, 4))),
+    \+ moved_fact(taxi, in_taxi(p1)),
+    moved_fact(office, agent_at(cell(0, 0))),
+    \+ moved_fact(office, holding(coffee)).
+
+test(a_pick_is_its_operator, [true(E == explained(pick(p1), []))]) :-
+    step_explanation(taxi, [taxi_at(cell(0, 0)), at(p1, r), dest(p1, g)],
+                     [taxi_at(cell(0, 0)), in_taxi(p1), dest(p1, g)], E).
+
+test(a_move_alone_changes_nothing_to_explain, [true(E == explained(none, []))]) :-
+    step_explanation(taxi, [taxi_at(cell(0, 0)), at(p1, r)], [taxi_at(cell(1, 0)), at(p1, r)], E).
+
+% Walking into the office delivers the coffee: an event, with the agent where the step took it.
+test(an_event_in_the_state_between, [true(E == explained(none, [deliver(coffee)]))]) :-
+    step_explanation(office, [agent_at(cell(0, 6)), at(office, cell(0, 7)), holding(coffee)],
+                     [agent_at(cell(0, 7)), at(office, cell(0, 7)), delivered(coffee)], E).
+
+test(craftworld_chops_a_tree, [true(E == explained(none, [chop(cell(1, 2))]))]) :-
+    step_explanation(craftworld, [agent_at(cell(1, 1)), holding(hammer), at(tree, cell(1, 2))],
+                     [agent_at(cell(1, 2)), holding(hammer), at(wood, cell(1, 2))], E).
+
+% One step realises one option's effects: two passengers boarding at once is unexplained,
+% the best grounding covering half of it and the other grounding named for the rest.
+test(two_boardings_are_unexplained,
+     [true(E == unexplained([change(in_taxi(p2), added, [pick(p2)], []),
+                             change(at(p2, r), deleted, [pick(p2)], [])],
+                            best(pick(p1), [at(p1, r)], [in_taxi(p1)])))]) :-
+    step_explanation(taxi, [taxi_at(cell(0, 0)), at(p1, r), at(p2, r), dest(p1, g), dest(p2, g)],
+                     [taxi_at(cell(0, 0)), in_taxi(p1), in_taxi(p2), dest(p1, g), dest(p2, g)],
+                     E).
+
+% An operator that names the fact but does not apply is given with its failing condition.
+test(a_blocked_operator_names_its_condition,
+     [true(Blocked == [blocked(pick(coffee), agent_at(cell(1, 2)))])]) :-
+    step_explanation(office, [agent_at(cell(5, 5)), at(coffee, cell(1, 2))],
+                     [agent_at(cell(5, 5)), holding(coffee)],
+                     unexplained(Changes, _)),
+    memberchk(change(holding(coffee), added, [], Blocked), Changes).
+
+test(a_fact_nothing_names, [true(C == change(delivered(mail), added, [], []))]) :-
+    step_explanation(taxi, [taxi_at(cell(0, 0))], [taxi_at(cell(0, 0)), delivered(mail)],
+                     unexplained([C], none)).
+
+test(effects_met_where_beta_holds, [true(U == [])]) :-
+    option_effects_unmet(taxi, [at(p1, r), dest(p1, g)], [in_taxi(p1), dest(p1, g)], pick(p1), U).
+
+% beta(drop(p1)) holds once p1 has left, but dest(p1, g), a delete, is still a fact.
+test(effects_unmet_where_beta_holds, [true(U == [delete(dest(p1, g))])]) :-
+    option_effects_unmet(taxi, [in_taxi(p1), dest(p1, g)], [dest(p1, g)], drop(p1), U).
+
+% go_to(wood) bound to another wood than the one the agent reached: one binding is enough.
+test(any_binding_of_the_operator, [true(U == [])]) :-
+    option_effects_unmet(craftworld, [agent_at(cell(0, 0)), at(wood, cell(5, 5))],
+                         [agent_at(cell(2, 2)), at(wood, cell(5, 5)), at(wood, cell(2, 2))],
+                         go_to(wood), U).
+
+% A latent full can that primitive actions move and a pour empties: pour's condition held
+% before the step, not after it.
+test(a_moved_fact_the_step_used_up, [true(E == explained(pour(p1), []))]) :-
+    tmp_file_stream(text, File, S),
+    forall(member(L, [ ':- module(dyn_can, []).', 'task(water, "w").', 'method(water, m, [], [pour(p1)]).',
+                           'operator(pour(P), [full, at(P)], [], [watered(P)]).',
+                           'terminates(pour(P), [watered(P)]).',
+                           'influence(any : [action, img:full] +1> img:full).',
+                           'influence(pour(P) : [watered(P)] -> reward).',
+                           'observation_field(_, flag(watered(p1))).',
+                           'observation_field(_, flag(at(p1))).',
+                           'default_slots(1).', 'latent(full).' ]),
+           format(S, "~w~n", [L])),
+    close(S),
+    domain:load_domain(File, D, []),
+    step_explanation(D, [full, at(p1)], [at(p1), watered(p1)], E).
+
+:- end_tests(dynamics).
+
 :- begin_tests(applicability).
 
 test(pick_applicable) :-
@@ -613,6 +693,49 @@ test(unequal_slots_for_a_lifted_option) :-
                 ], File),
     first_problem(File, 9, Message),
     contains(Message, "gives go_to(a) 2 input entries and go_to(b) 1").
+
+% A garden: the gardener's cell, a full can and the water's level are latent, and a
+% grounding network reads each off the image: a cell, a flag and a one-hot latent field.
+garden_lines([ 'task(water, "w").', 'method(water, m, [], [fill, pour(p1)]).',
+               'operator(fill, [\\+ can_full], [], [can_full]).',
+               'operator(pour(P), [plant(P), can_full], [can_full], [watered(P)]).',
+               'terminates(fill, [can_full]).', 'terminates(pour(P), [watered(P)]).',
+               'influence(any : [action, img:gardener_at(X)] +1> img:gardener_at(X)).',
+               'influence(fill : [img:can_full, img:gardener_at(_)] -> reward).',
+               'influence(pour(P) : [watered(P), img:level(_)] -> reward).',
+               'latent(gardener_at(_)).', 'latent(can_full).', 'latent(level(_)).',
+               'static(plant(_)).', 'plant(p1).', 'default_slots(1).',
+               'observation_field(_, flag(watered(p1))).',
+               'latent_field(cell(L, gardener_at(L), 7)).'
+             ]).
+
+test(flag_and_one_hot_latent_fields, [true(Problems == [])]) :-
+    garden_lines(Lines),
+    append(Lines, ['latent_field(flag(can_full)).',
+                   'latent_field(one_hot(V, [low, high], level(V))).'], All),
+    domain_file(garden_latents, All, File),
+    domain:load_domain(File, D, Problems),
+    latent_layout(D, [field(0, 0, 2, cell(_, gardener_at(_), 7)),
+                      field(1, 2, 1, flag(can_full)),
+                      field(2, 3, 2, one_hot(_, [low, high], level(_)))]),
+    option_latent_fields(D, fill, [0, 1]),
+    option_latent_fields(D, pour(p1), [2]).
+
+test(a_latent_flag_must_be_a_declared_ground_fact) :-
+    garden_lines(Lines),
+    append(Lines, ['latent_field(flag(can_empty)).'], Undeclared),
+    domain_file(garden_undeclared, Undeclared, File),
+    first_problem(File, 19, Message),
+    contains(Message, "latent_field/1 reads can_empty, which is not declared with latent/1"),
+    append(Lines, ['latent_field(flag(level(_))).'], Open),
+    domain_file(garden_open_flag, Open, File2),
+    first_problem(File2, 19, Message2),
+    contains(Message2, "latent_field(flag(level(_))) is none of"),
+    contains(Message2, "flag(Fact) (Fact ground)"),
+    append(Lines, ['latent_field(one_hot(V, [low, low], level(V))).'], Twice),
+    domain_file(garden_twice, Twice, File3),
+    first_problem(File3, 19, Message3),
+    contains(Message3, "Values a list of distinct atomic values").
 
 % A test file of this folder.
 here_file(Base, File) :-
