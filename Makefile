@@ -18,7 +18,7 @@ PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
 .PHONY: setup demo test test-prolog test-python lint bench repl train resume eval explain \
-	transfer reproduce figures baselines clean
+	transfer reproduce figures baselines plan-choice clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -108,6 +108,14 @@ BASELINE_TASKS := taxi-1,taxi-2,make_bread,deliver_both
 baselines: setup
 	$(VENV)/bin/hdreprel report results/paper results/office results/baselines \
 		--tasks $(BASELINE_TASKS) --out docs/baselines
+
+# docs/plan-choice/: --plan-choice learned against the planner's first plan, the runs of
+# experiments/plan-choice.toml reported with the paper's and the office grid's HDRePReL runs of
+# the same tasks, with the greedy episode lengths against the shortest possible.
+PLAN_CHOICE_TASKS := taxi-2,taxi-3,deliver_both
+plan-choice: setup
+	$(VENV)/bin/hdreprel report results/paper results/office results/plan-choice \
+		--tasks $(PLAN_CHOICE_TASKS) --out docs/plan-choice
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).

@@ -1,6 +1,7 @@
 :- module(htn,
           [ htn_plan/4,                 % +Domain, +Facts, +Tasks, -Plan
             htn_solve/5,                % +Domain, +Facts, +Tasks, +TimeLimit, -Result
+            htn_alternatives/6,         % +Domain, +Facts, +Tasks, +Max, +TimeLimit, -Result
             htn_expansion/4,            % +Domain, +Facts, +Tasks, -Steps
             primitive_task/2,           % +Domain, +Task
             domain_operator/2,          % +Domain, ?Name/Arity
@@ -32,6 +33,8 @@ ground options. The planner never names a domain: Domain is the module of a doma
 :- use_module(library(lists)).
 :- use_module(library(error)).
 :- use_module(library(time)).
+:- use_module(library(solution_sequences)).
+:- use_module(library(apply)).
 :- use_module(state).
 
 %!  htn_plan(+Domain:atom, +Facts:list, +Tasks:list, -Plan:list) is semidet.
@@ -59,6 +62,50 @@ htn_solve(D, Facts, Tasks, TimeLimit, Result) :-
     catch(call_with_time_limit(TimeLimit, solve_(D, Facts, Tasks, Result)),
           time_limit_exceeded,
           Result = time_limit_exceeded).
+
+%!  htn_alternatives(+Domain:atom, +Facts:list, +Tasks:list, +Max:integer,
+%!                   +TimeLimit:number, -Result) is det.
+%
+%   Result is `plans(Plans, Complete)`: Plans the first Max distinct plans of Tasks from the
+%   state of Facts, in the order the planner finds them (the first is htn_plan/4's: methods
+%   in file order, then their bindings), each `plan(Options, States)` with States the
+%   planner's predicted state before each option; Complete is `true` when the search space
+%   held no more, `false` when Max or TimeLimit cut it (then Plans is the first plan alone
+%   if the time ran out). `no_plan` or `time_limit_exceeded` as htn_solve/5's.
+htn_alternatives(D, Facts, Tasks, Max, TimeLimit, Result) :-
+    must_be(positive_integer, Max),
+    htn_solve(D, Facts, Tasks, TimeLimit, First),
+    (   First = plan(_)
+    ->  state_from_facts(Facts, S),
+        Bound is Max + 1,               % one more than asked tells a cut search from a done one
+        catch(( call_with_time_limit(TimeLimit,
+                                     findall(P, limit(Bound, distinct(P, seek(D, S, Tasks, 0,
+                                                                              P, untraced))),
+                                             Found)),
+                TimedOut = false
+              ),
+              time_limit_exceeded,
+              ( First = plan(P1), Found = [P1], TimedOut = true )),
+        length(Found, N),
+        (   TimedOut == true
+        ->  Complete = false, Kept = Found
+        ;   N > Max
+        ->  Complete = false, length(Kept, Max), append(Kept, _, Found)
+        ;   Complete = true, Kept = Found
+        ),
+        maplist(predicted_plan(D, S), Kept, Plans),
+        Result = plans(Plans, Complete)
+    ;   Result = First
+    ).
+
+% A plan with the state the planner predicts before each of its options.
+predicted_plan(D, S0, Options, plan(Options, States)) :-
+    foldl(predicted_step(D), Options, States, S0, _).
+
+predicted_step(D, Option, S0, S0, S) :-
+    once(( D:operator(Option, Conditions, Deletes, Adds),
+           holds(D, S0, Conditions) )),
+    state_apply(S0, Deletes, Adds, S).
 
 solve_(D, Facts, Tasks, Result) :-
     (   htn_plan(D, Facts, Tasks, Plan)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, NamedTuple
 
+from hdreprel.agents.plans import FirstPlan, PlanChoice
 from hdreprel.knowledge import Domain, NoPlanError, Option, OptionStatus
 
 
@@ -73,6 +74,9 @@ class OptionExecutor:
     subgoal_reward: float = 30.0
     option_step_limit: int = 100
     plan_time_limit: float = 1.0
+    choice: PlanChoice = field(default_factory=FirstPlan)
+    """which of the planner's plans it runs (hdreprel.agents.plans), told how long each of
+    its options took"""
     plan: list[Option] = field(default_factory=list)
     index: int = 0
     option_steps: int = 0
@@ -131,6 +135,8 @@ class OptionExecutor:
             terminated,
             self.subgoal_reward,
         )
+        if end not in (OptionEnd.RUNNING, OptionEnd.EPISODE_END):
+            self.choice.ended(self.index, self.option_steps)
         replan = None
         if end is not OptionEnd.RUNNING and not (terminated or truncated):
             replan = self._advance(facts, end)
@@ -177,7 +183,9 @@ class OptionExecutor:
         self.index = 0
         self.option_steps = 0
         try:
-            self.plan = list(self.domain.plan(facts, self.task, self.plan_time_limit))
+            self.plan = list(
+                self.choice.choose(self.domain, facts, self.task, self.plan_time_limit)
+            )
             self.stuck = False
         except NoPlanError:
             self.plan = []

@@ -26,6 +26,7 @@ from hdreprel.agents.inputs import AbstractionInputs
 from hdreprel.agents.latents import latents_for, make_grounder
 from hdreprel.agents.learners import Learner, OptionLearners
 from hdreprel.agents.options import LiftedOption
+from hdreprel.agents.plans import PlanChoice, plan_choice_for
 from hdreprel.agents.readback import InputReading, option_input
 from hdreprel.config import TrainConfig
 from hdreprel.knowledge import Domain, Option
@@ -80,8 +81,9 @@ class HDRePReLAgent:
         self.siblings, self.sources = experience_parts(
             config.agent, domain, self.option_learners, self._rules
         )
-        self._parts: tuple[Part, ...] = (self.latents, self.siblings, *self.sources)
-        self.episode = GreedyHDRePReL(self)  # runs the training episode's plan
+        self.plans = plan_choice_for(config.agent.plan_choice, config.run.seed)
+        self._parts: tuple[Part, ...] = (self.latents, self.siblings, *self.sources, self.plans)
+        self.episode = GreedyHDRePReL(self, self.plans)  # runs the training episode's plan
         self._acted: _Acted | None = None
 
     @property
@@ -104,12 +106,13 @@ class HDRePReLAgent:
         names = tuple(lifted.name for lifted in self.lifted_options)
         return (*names, *self.latents.loss_names)
 
-    def new_executor(self) -> OptionExecutor:
+    def new_executor(self, choice: PlanChoice) -> OptionExecutor:
         return OptionExecutor(
             self.domain,
             self.goal,
             self.config.agent.subgoal_reward,
             self.config.agent.option_step_limit,
+            choice=choice,
         )
 
     def learner(self, option: Option) -> Learner:
@@ -211,7 +214,7 @@ class HDRePReLAgent:
         return {**losses, **self.latents.train(rng)}
 
     def greedy(self) -> GreedyHDRePReL:
-        return GreedyHDRePReL(self)
+        return GreedyHDRePReL(self, self.plans.greedy())
 
     def state_dict(self) -> dict[str, Any]:
         """Everything a resume needs; each part saves its own entries."""
@@ -247,11 +250,11 @@ class HDRePReLAgent:
 
 class GreedyHDRePReL:
     """The HDRePReL greedy policy (a ``Controller``): shares the networks, has its own
-    executor."""
+    executor, whose plans ``choice`` chooses."""
 
-    def __init__(self, agent: HDRePReLAgent) -> None:
+    def __init__(self, agent: HDRePReLAgent, choice: PlanChoice) -> None:
         self.agent = agent
-        self.executor = agent.new_executor()
+        self.executor = agent.new_executor(choice)
 
     def reset(self, obs: Observation, info: dict[str, Any]) -> None:
         self.executor.reset(info["facts"])

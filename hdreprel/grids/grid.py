@@ -40,7 +40,8 @@ its key is the size parameter that the domain's declaration names (taxi: ``passe
 A variant's flags come last: over the domain's preset, ``[train]`` and the task's own table.
 ``[report] pairs`` names the agents (the grid's, or any of AGENTS, which another grid's
 results folder may hold) whose probability of improvement the report gives; without it,
-HDRePReL against each other agent of the grid.
+HDRePReL against each other agent of the grid. ``[report] lengths = true`` adds each cell's
+greedy episode length at the end, against the shortest episodes possible.
 Every mistake is a GridError that names the file and the key, raised before any run starts.
 Reading a grid starts nothing: Ray is ``hdreprel.grids.experiment``'s.
 """
@@ -182,6 +183,9 @@ class Grid:
     agents: tuple[GridAgent, ...] = ()
     pairs: tuple[tuple[str, str], ...] = ()
     """The (agent, baseline) pairs whose probability of improvement the report gives."""
+    lengths: bool = False
+    """``[report] lengths``: the report adds each cell's greedy episode length at the end,
+    against the shortest episodes the evaluation seeds allow (hdreprel.grids.shortest)."""
 
     def run(self, name: str) -> GridRun:
         return next(r for r in self.runs if r.name == name)
@@ -216,6 +220,8 @@ class Grid:
             ],
             "agents": {a.name: a.to_json() for a in self.agents},
             "pairs": [list(p) for p in self.pairs],
+            # only where asked for: the grid.json of an older grid stays as it was written
+            **({"lengths": True} if self.lengths else {}),
             "runs": {
                 r.name: {
                     "task": r.task.name,
@@ -266,7 +272,11 @@ def load_grid(path: Path) -> Grid:
             toml.fail(
                 f"agents.{variant}", f"{variant!r} is not in grid.agents ({', '.join(names)})"
             )
-    pairs = _pairs(toml, data.get("report", {}), names)
+    report = toml.table("report", data.get("report", {}))
+    toml.keys("report", report, ("pairs", "lengths"))
+    pairs = _pairs(toml, report, names)
+    lengths = report.get("lengths", False)
+    toml.expect("report.lengths", lengths, isinstance(lengths, bool), "true or false")
     tasks_table = toml.table("tasks", data.get("tasks", {}))
     if not tasks_table:
         toml.fail("tasks", "the grid has no tasks")
@@ -297,7 +307,7 @@ def load_grid(path: Path) -> Grid:
                     )
                 configs[run.name] = run.config
                 runs.append(run)
-    return Grid(path, name, tuple(ordered), tuple(runs), tuple(agents), pairs)
+    return Grid(path, name, tuple(ordered), tuple(runs), tuple(agents), pairs, lengths)
 
 
 def _agent(toml: TomlFile, index: int, name: str, spec: Any, common: dict[str, Any]) -> GridAgent:
@@ -336,8 +346,6 @@ def _agent(toml: TomlFile, index: int, name: str, spec: Any, common: dict[str, A
 def _pairs(toml: TomlFile, table: Any, names: list[str]) -> tuple[tuple[str, str], ...]:
     """The ``[report]`` table's ``pairs``: two different agents each, of the grid or of
     AGENTS; without it, ``default_pairs``."""
-    table = toml.table("report", table)
-    toml.keys("report", table, ("pairs",))
     if "pairs" not in table:
         return default_pairs(names)
     value = table["pairs"]
