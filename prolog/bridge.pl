@@ -188,12 +188,7 @@ request("describe", Req, _{domain: D, file: File, tasks: Tasks, options: Options
     domain_slots(D, Slots),
     findall(_{name: N, arity: A}, domain_event(D, N/A), Events).
 request("plan", Req, Reply) :-
-    domain_of(Req, D),
-    facts_of(Req, Facts),
-    field(Req, task, TaskText),
-    parse_term(TaskText, task, Task),
-    known_task(D, Task),
-    field(Req, time_limit, Limit),
+    planning_of(Req, D, Facts, Task, Limit),
     statistics(cputime, T0),
     htn_solve(D, Facts, [Task], Limit, Result),
     statistics(cputime, T1),
@@ -204,13 +199,8 @@ request("plan", Req, Reply) :-
     ),
     plan_reply(Result, Explain, D, Facts, Task, Seconds, Reply).
 request("plans", Req, _{status: Status, complete: Complete, plans: Plans}) :-
-    domain_of(Req, D),
-    facts_of(Req, Facts),
-    field(Req, task, TaskText),
-    parse_term(TaskText, task, Task),
-    known_task(D, Task),
+    planning_of(Req, D, Facts, Task, Limit),
     field(Req, max, Max),
-    field(Req, time_limit, Limit),
     htn_alternatives(D, Facts, [Task], Max, Limit, Result),
     (   Result = plans(Found, Complete)
     ->  Status = plans,
@@ -437,6 +427,15 @@ domain_of(Req, D) :-
     ->  true
     ;   bridge_error(no_such_domain, "no domain ~w is loaded", [D])
     ).
+
+% The domain, facts, task and time limit of a planning request.
+planning_of(Req, D, Facts, Task, Limit) :-
+    domain_of(Req, D),
+    facts_of(Req, Facts),
+    field(Req, task, TaskText),
+    parse_term(TaskText, task, Task),
+    known_task(D, Task),
+    field(Req, time_limit, Limit).
 
 slots_of(Req, Slots) :-
     field(Req, slots, Slots),

@@ -147,15 +147,7 @@ class Domain:
         self, facts: Iterable[str], task: str, time_limit: float = 1.0, explain: bool = False
     ) -> PlanResult:
         """Plan ``task`` from ``facts``: raises NoPlanError (none exists) or PlanTimeoutError."""
-        if not time_limit > 0:
-            raise ValueError(f"time_limit must be positive, not {time_limit!r}")
-        reply = self._request(
-            "plan", facts=list(facts), task=task, time_limit=time_limit, explain=explain
-        )
-        if reply["status"] == "no_plan":
-            raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
-        if reply["status"] == "time_limit_exceeded":
-            raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
+        reply = self._planned("plan", facts, task, time_limit, explain=explain)
         plan = tuple(_option(o) for o in reply["plan"])
         return PlanResult(plan, tuple(reply["expansion"]), float(reply["seconds"]))
 
@@ -166,20 +158,25 @@ class Domain:
         (the first is ``plan``'s), each with its predicted contexts; and whether they are all
         there are (False: ``most`` or ``time_limit`` cut the search). Raises NoPlanError or
         PlanTimeoutError as ``solve`` does."""
-        if not time_limit > 0:
-            raise ValueError(f"time_limit must be positive, not {time_limit!r}")
-        reply = self._request(
-            "plans", facts=list(facts), task=task, max=most, time_limit=time_limit
-        )
-        if reply["status"] == "no_plan":
-            raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
-        if reply["status"] == "time_limit_exceeded":
-            raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
+        reply = self._planned("plans", facts, task, time_limit, max=most)
         found = tuple(
             Alternative(tuple(map(_option, p["options"])), tuple(tuple(c) for c in p["contexts"]))
             for p in reply["plans"]
         )
         return found, bool(reply["complete"])
+
+    def _planned(
+        self, op: str, facts: Iterable[str], task: str, time_limit: float, **fields: Any
+    ) -> dict[str, Any]:
+        """A planning request's reply; NoPlanError or PlanTimeoutError where it found none."""
+        if not time_limit > 0:
+            raise ValueError(f"time_limit must be positive, not {time_limit!r}")
+        reply = self._request(op, facts=list(facts), task=task, time_limit=time_limit, **fields)
+        if reply["status"] == "no_plan":
+            raise NoPlanError(f"no plan for {task} in {self.name} from the given facts")
+        if reply["status"] == "time_limit_exceeded":
+            raise PlanTimeoutError(f"no plan for {task} in {self.name} within {time_limit} s")
+        return reply
 
     def plan(self, facts: Iterable[str], task: str, time_limit: float = 1.0) -> tuple[Option, ...]:
         """The plan, a tuple of ground options, for ``task`` from ``facts`` (replanning is the
