@@ -15,7 +15,7 @@ from hdreprel.cli import EXIT_DOMAIN, main
 from hdreprel.config import TrainConfig
 from hdreprel.envs.check import EnvironmentMismatch, check_domain, preflight
 from hdreprel.envs.dynamics import DynamicsMonitor
-from hdreprel.knowledge import load_domain
+from hdreprel.knowledge import Option, load_domain
 from hdreprel.runs.loop import train
 from hdreprel.scaffold import write_domain
 
@@ -242,3 +242,20 @@ def test_explain_marks_the_unexplained_step_and_the_options_never_run(
     assert "the task ended with 3 planned options never run: drop(p1) ; pick(p2) ; drop(p2)" in (
         text
     )
+
+
+def test_an_option_whose_beta_holds_without_its_effects_is_named() -> None:
+    taxi = load_domain("taxi")
+    monitor = DynamicsMonitor(taxi)
+    start = frozenset({"in_taxi(p1)", "dest(p1,g)", "taxi_at(cell(0,0))"})
+    left = frozenset({"dest(p1,g)", "taxi_at(cell(0,7))"})  # p1 gone, its destination kept
+    surprise = monitor.option_ended(Option("drop", ("p1",)), start, left, 5, 3, 12)
+    assert surprise is not None and surprise.unmet == ("deletes dest(p1,g)",)
+    assert surprise.what == "effects"
+    assert surprise.message(("up", "down", "left", "right", "pick", "drop")) == (
+        "beta(drop(p1)) holds after action 5 (drop), but not its operator's effects: deletes "
+        "dest(p1,g) (the planner assumes every effect of an option holds where it ends)"
+    )
+    done = frozenset({"taxi_at(cell(0,7))"})
+    assert monitor.option_ended(Option("drop", ("p1",)), start, done, 5, 3, 14) is None
+    assert "drop/1" in monitor.seen and monitor.surprises == 1

@@ -53,8 +53,9 @@ class Surprise:
         best = self.explanation.best
         return (
             "" if self.option is None else self.option.lifted,
+            # an option ending without its effects is one kind per lifted option
             tuple(sorted((c.pattern, c.added) for c in self.explanation.changes))
-            or tuple((u.split(" ", 1)[0], True) for u in self.unmet),
+            or (("beta without effects", True),),
             "" if best is None else best.option.lifted,
         )
 
