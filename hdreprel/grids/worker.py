@@ -34,9 +34,11 @@ from hdreprel.train_flags import config_arguments
 
 RESULT_FILES = (
     "config.json", "metrics.csv", "summary.json", "zero_shot.json", "episode.txt", "episode.gif",
+    "dynamics.json",
 )  # fmt: skip
 """The small files of a finished run that go into the results folder (never checkpoints):
-episode.* is the greedy episode (``hdreprel explain``) of each task's first seed."""
+episode.* is the greedy episode (``hdreprel explain``) of each task's first seed;
+dynamics.json what its domain file did not explain (the report counts it per cell)."""
 LOCK_WAIT_SECONDS = 120.0
 """How long a retried run waits for the trainer of its earlier try to checkpoint and stop."""
 INTERRUPTED = (128 + signal.SIGINT, 128 + signal.SIGTERM)
