@@ -25,9 +25,13 @@ Requests (`op` and its fields) and their replies:
                                       expansion: [text] (the methods used, when explain)}
   - plans {domain, facts, task, max, time_limit} -> {status: plans | no_plan |
                                       time_limit_exceeded, complete: bool, plans: [{options:
-                                      [option], contexts: [[text]]}]} (htn:htn_alternatives/6;
-                                      contexts: per option, the facts of the predicted state
-                                      before it that name its arguments, as roles P1, P2, ...)
+                                      [option], contexts: [[text]], cells: [[[row, col]]],
+                                      start: [[row, col]]}]}
+                                      (htn:htn_alternatives/6; contexts: per option, the facts
+                                      of the predicted state before it that name its
+                                      arguments, as roles P1, P2, ...; cells: the cell(R, C)
+                                      those facts hold; start: those the latent facts hold
+                                      before the first option)
   - closure {domain, option}      -> {option, ground: bool (false: given with variables,
                                       the lifted option), literals: [literal], fired: [id]}
   - lifted_closure {domain, name, arity} -> {option, ground: false, literals: [literal],
@@ -204,7 +208,7 @@ request("plans", Req, _{status: Status, complete: Complete, plans: Plans}) :-
     htn_alternatives(D, Facts, [Task], Max, Limit, Result),
     (   Result = plans(Found, Complete)
     ->  Status = plans,
-        maplist(alternative_json, Found, Plans)
+        maplist(alternative_json(D), Found, Plans)
     ;   Status = Result, Complete = true, Plans = []
     ).
 request("closure", Req, _{option: OJ, ground: Ground, literals: Ls, fired: Fired}) :-
@@ -328,9 +332,35 @@ moved_truth(D, Fact, Moved) :-
 % A plan as JSON: its options, and for each the facts of the planner's predicted state before
 % it that name one of its arguments, the arguments written as roles (P1, P2, ...): what an
 % agent ranking plans keys an option's cost on (at(P1,r), dest(P1,g) for pick(p1)).
-alternative_json(plan(Options, States), _{options: Os, contexts: Cs}) :-
+alternative_json(D, plan(Options, States), _{options: Os, contexts: Cs, cells: Ps,
+                                                start: Start}) :-
     maplist(option_json, Options, Os),
-    maplist(option_context, Options, States, Cs).
+    maplist(option_context, Options, States, Cs),
+    maplist(option_cells, Options, States, Ps),
+    (   States = [S0|_]
+    ->  latent_cells(D, S0, Start)
+    ;   Start = []
+    ).
+
+% The cells the latent facts of State hold: where the agent is when the plan starts.
+latent_cells(D, State, Cells) :-
+    findall([R, C], ( member(F, State),
+                      current_predicate(D:latent/1),
+                      \+ \+ D:latent(F),
+                      sub_term(cell(R, C), F),
+                      integer(R), integer(C)
+                    ), Cells).
+
+% The cells, [Row, Col], that the facts of State naming one of Option's arguments hold, in
+% the order of the facts: where on the grid the option's argument is (go_to(mail): the
+% mail's cell), for a cost that generalises over positions.
+option_cells(Option, State, Cells) :-
+    Option =.. [_|Args],
+    findall([R, C], ( member(F, State),
+                      once(( member(A, Args), sub_term(A, F) )),
+                      sub_term(cell(R, C), F),
+                      integer(R), integer(C)
+                    ), Cells).
 
 option_context(Option, State, Texts) :-
     Option =.. [_|Args],

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from hdreprel.agents.executor import OptionEnd, OptionExecutor
-from hdreprel.agents.plans import FirstPlan, LearnedPlan, cost_keys, plan_choice_for
+from hdreprel.agents.plans import FirstPlan, LearnedPlan, OptionCosts, cost_keys, plan_choice_for
 from hdreprel.config import TrainConfig
 from hdreprel.errors import ConfigError
 from hdreprel.knowledge import Option, load_domain
@@ -100,3 +100,23 @@ def test_plan_choice_is_a_checked_config_field() -> None:
     assert TrainConfig.of(plan_choice="learned").agent.plan_choice == "learned"
     with pytest.raises(ConfigError, match="plan_choice"):
         TrainConfig.of(plan_choice="best")
+
+
+def test_where_options_name_cells_a_key_takes_their_distance() -> None:
+    office = load_domain("office")
+    facts = ["at(coffee,cell(1,2))", "at(mail,cell(7,5))", "at(office,cell(0,7))",
+             "agent_at(cell(4,4))"]  # fmt: skip
+    (first, *_), _ = office.alternatives(facts, "deliver_both", 24)
+    assert first.start == ((4, 4),) and first.cells[2] == ((7, 5),)
+    # go_to(coffee) from the agent's start: 3 + 2 cells apart
+    assert cost_keys(first, 0)[1] == ("go_to/1", "start", ("cells apart", 5))
+    # go_to(mail) after pick(coffee) at (1,2): 6 + 3 cells apart, whichever cells they are
+    assert cost_keys(first, 2)[1] == ("go_to/1", "pick/1", ("cells apart", 9))
+    # a distance measured on other cells costs this pair, before any mean of go_to's
+    costs = OptionCosts()
+    costs.add([("go_to/1", "pick/1", ("cells apart", 9))], 11)
+    costs.add([("go_to/1",)], 40)
+    assert costs.estimate(cost_keys(first, 2)) == 11.0
+    taxi = load_domain("taxi")
+    (alternative, *_), _ = taxi.alternatives(TWO, "deliver_all", 24)
+    assert len(cost_keys(alternative, 1)) == 3  # depots are no cells: no distance key

@@ -1,22 +1,24 @@
-"""Which plan the executor runs: the planner's first, or the one the agent's own options
-make cheapest (``--plan-choice first|learned``).
+"""Which plan the executor runs: the planner's first, or the one the agent's own options make
+cheapest (``--plan-choice first|learned``).
 
 The planner tries methods in file order, so its first plan is the order a domain file
 happens to list things in: taxi's passengers in the order of the facts, whatever the map.
-:class:`LearnedPlan` asks the planner for its alternatives (at most :data:`MOST_PLANS`, within
-the executor's planning time: orderings, method choices, groundings) and ranks them by a cost
-the agent learns from its own options: how many steps each option took, keyed on what the
-planner predicts for it. The key of an option in a plan is its lifted option, the facts of
-the predicted state before it that name its arguments (``pick(P1)`` with ``at(P1,r)``,
-``dest(P1,g)``), and the same of the option before it, which says where the agent will stand
-(``drop(P1)`` after a pick at r). The planner's predicted states are all it has for the
+:class:`LearnedPlan` asks the planner for its alternatives (at most :data:`MOST_PLANS`,
+within the executor's planning time: orderings, method choices, groundings) and ranks them
+by a cost the agent learns from its own options: how many steps each option took, keyed on
+what the planner predicts for it. The key of an option in a plan is its lifted option, the
+facts of the predicted state before it that name its arguments (``pick(P1)`` with
+``at(P1,r)``, ``dest(P1,g)``), and the same of the option before it, which says where the
+agent will stand (``drop(P1)`` after a pick at r). Where the option's facts and the previous
+option's (or, for the first, the agent's latent cell) hold cells, a coarser key takes the
+grid distance between them instead: on an office of 81 cells a pair of cells is rarely
+measured twice, a distance often. The planner's predicted states are all it has for the
 options after the first; docs/design.md says why the cost reads nothing else. An option's
-cost is the mean of its measured steps under the most specific key that has any, backing
-off to fewer parts of the key (an order never run costs what its options took elsewhere),
-and 0 where none has. In training one plan in ten is drawn at random among the
-alternatives, so that each is measured, and measured again as the options improve; the
-greedy policy always takes the cheapest (the first among equals, so with nothing measured
-it is the first plan).
+cost is the mean of its measured steps under the most specific key that has any, backing off
+to fewer parts of the key (an order never run costs what its options took elsewhere), and 0
+where none has. In training one plan in ten is drawn at random among the alternatives, so
+that each is measured, and measured again as the options improve; the greedy policy always
+takes the cheapest (the first among equals, so with nothing measured it is the first plan).
 """
 
 from __future__ import annotations
@@ -116,15 +118,22 @@ class OptionCosts:
 
 def cost_keys(alternative: Alternative, index: int) -> tuple[CostKey, ...]:
     """The keys of option ``index`` of ``alternative``, most specific first: with the option
-    before it, without it, and the lifted option alone."""
+    before it; where both name cells, with the grid distance between them; without the
+    option before; and the lifted option alone."""
     option = alternative.plan[index].lifted
     context = alternative.contexts[index]
-    before: CostKey = (
-        ("start",)
-        if index == 0
-        else (alternative.plan[index - 1].lifted, alternative.contexts[index - 1])
-    )
-    return (option, context, before), (option, context), (option,)
+    if index == 0:
+        before: CostKey = ("start",)
+        there = alternative.start
+    else:
+        before = (alternative.plan[index - 1].lifted, alternative.contexts[index - 1])
+        there = alternative.cells[index - 1] if alternative.cells else ()
+    keys: list[CostKey] = [(option, context, before)]
+    here = alternative.cells[index] if alternative.cells else ()
+    if here and there:
+        apart = abs(here[0][0] - there[0][0]) + abs(here[0][1] - there[0][1])
+        keys.append((option, before[0], ("cells apart", apart)))
+    return (*keys, (option, context), (option,))
 
 
 def plan_cost(costs: OptionCosts, alternative: Alternative) -> float:

@@ -160,7 +160,12 @@ class Domain:
         PlanTimeoutError as ``solve`` does."""
         reply = self._planned("plans", facts, task, time_limit, max=most)
         found = tuple(
-            Alternative(tuple(map(_option, p["options"])), tuple(tuple(c) for c in p["contexts"]))
+            Alternative(
+                tuple(map(_option, p["options"])),
+                tuple(tuple(c) for c in p["contexts"]),
+                tuple(tuple((int(r), int(c)) for r, c in cells) for cells in p["cells"]),
+                tuple((int(r), int(c)) for r, c in p["start"]),
+            )
             for p in reply["plans"]
         )
         return found, bool(reply["complete"])

@@ -183,3 +183,8 @@ class Alternative:
     contexts: tuple[tuple[str, ...], ...]
     """per option, the facts of the planner's predicted state before it that name its
     arguments, written with roles (``at(P1,r)``, ``dest(P1,g)`` for ``pick(p1)``)"""
+    cells: tuple[tuple[tuple[int, int], ...], ...] = ()
+    """per option, the cells (row, col) those facts hold, in their order: where its
+    argument is (``go_to(mail)``: the mail's cell); none for taxi's depots"""
+    start: tuple[tuple[int, int], ...] = ()
+    """the cells the latent facts hold before the first option: where the agent starts"""
