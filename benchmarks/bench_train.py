@@ -23,7 +23,7 @@ from hdreprel.config import TrainConfig
 from hdreprel.knowledge import Domain
 from hdreprel.knowledge.engine import Engine
 from hdreprel.learning.grounding import LatentGrounder
-from hdreprel.runs import loop as training
+from hdreprel.runs import session as training  # where evaluate_and_log calls evaluate
 from hdreprel.runs.folder import RunFolder
 from hdreprel.runs.loop import train
 

@@ -37,6 +37,7 @@ Requests (`op` and its fields) and their replies:
   - lifted_closure {domain, name, arity} -> {option, ground: false, literals: [literal],
                                       fired: [id]}
   - terminated {domain, option, facts} -> {terminated: bool}
+  - terminated_in {domain, option, states: [[fact]]} -> {terminated: [bool]} (one per state)
   - option_status {domain, option, facts} -> {terminated: bool, applicable: bool}
   - groundings {domain, facts, known: [option]} -> {groundings: [[name, [arg], terminated,
                                       applicable]]} (known: ground options to report too)
@@ -238,6 +239,14 @@ request("terminated", Req, _{terminated: Done}) :-
     option_of(Req, D, Option),
     facts_of(Req, Facts),
     goal_truth(option_terminated(D, Facts, Option), Done).
+request("terminated_in", Req, _{terminated: Dones}) :-
+    domain_of(Req, D),
+    option_of(Req, D, Option),
+    field(Req, states, States),
+    (   is_list(States)
+    ->  maplist(state_terminated(D, Option), States, Dones)
+    ;   bridge_error(malformed_fact, "states must be a list of lists of facts", [])
+    ).
 request("option_status", Req, _{terminated: Done, applicable: Fits}) :-
     domain_of(Req, D),
     option_of(Req, D, Option),
@@ -320,6 +329,10 @@ request("effects_unmet", Req, _{unmet: Unmet}) :-
     facts_of(Req, Facts),
     option_effects_unmet(D, Start, Facts, Option, Unmet0),
     maplist(unmet_json, Unmet0, Unmet).
+
+state_terminated(D, Option, Texts, Done) :-
+    facts_of(_{facts: Texts}, Facts),
+    goal_truth(option_terminated(D, Facts, Option), Done).
 
 task_can_end(D, Task) :-
     D:method(Task, _, _, Subtasks),

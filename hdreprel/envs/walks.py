@@ -13,8 +13,7 @@ search finds no way, the walk goes on at random. No torch here.
 from __future__ import annotations
 
 import pickle
-from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -95,7 +94,8 @@ class PlanWalk:
         option = self.option
         if option is not None and not self.path:
             ends = self.terminated
-            self.path = shortest_actions(env, legal, lambda facts: ends(option, facts)) or []
+            way = shortest_actions(env, legal, lambda states: ends.many(option, states))
+            self.path = way or []
             if not self.path:
                 self.plan = []  # no way to its subgoal: random from here on
         return self.path.pop(0) if self.path else int(self.rng.choice(legal))
@@ -130,59 +130,72 @@ class PlanWalk:
 
 
 class _Terminations:
-    """beta(o) over facts, each asked of Prolog once: the searches of one check meet the
-    same states again and again (the taxi's cells, with the passengers where they were)."""
+    """beta(o) over facts, each asked of Prolog once, and a search's whole layer in one
+    call: the searches of one check meet the same states again and again (the taxi's cells,
+    with the passengers where they were)."""
 
     def __init__(self, domain: Domain) -> None:
         self.domain = domain
         self.known: dict[tuple[Option, frozenset[str]], bool] = {}
 
     def __call__(self, option: Option, facts: frozenset[str]) -> bool:
-        key = (option, facts)
-        if key not in self.known:
-            self.known[key] = self.domain.terminated(option, facts)
-        return self.known[key]
+        return self.many(option, [facts])[0]
+
+    def many(self, option: Option, states: Sequence[frozenset[str]]) -> list[bool]:
+        asked = [f for f in dict.fromkeys(states) if (option, f) not in self.known]
+        for facts, done in zip(asked, self.domain.terminated_in(option, asked), strict=True):
+            self.known[(option, facts)] = done
+        return [self.known[(option, f)] for f in states]
+
+
+Reached = Callable[[Sequence[frozenset[str]]], Sequence[bool]]
+"""Whether each of several states (their facts) is one a search looks for."""
 
 
 def shortest_actions(
     env: gymnasium.Env[Any, Any],
     legal: NDArray[np.int64],
-    reached: Callable[[frozenset[str]], bool] = lambda facts: False,
+    reached: Reached | None = None,
     limit: int = SEARCH_STEPS,
 ) -> list[int] | None:
     """The shortest actions from ``env``'s state (whose mask allows ``legal``) to one where
-    ``reached`` holds of the facts or the episode terminates, found breadth-first over
-    pickled copies of ``env``, states told apart by their facts; None where there is none
-    within ``limit`` steps of the copies, or ``env`` does not pickle. Exact for an
-    environment whose facts are its whole state and whose steps are deterministic (every
-    bundled one): the plan-choice report's shortest episodes are measured so."""
-    try:
-        root = pickle.dumps(env)
+    the episode terminates or, given ``reached``, that it holds of, found breadth-first over
+    pickled copies of ``env``, states told apart by their facts, a layer at a time (so that
+    ``reached`` is asked once a layer); None where there is none within ``limit`` steps of
+    the copies, or ``env`` does not pickle. Exact for an environment whose facts are its
+    whole state and whose steps are deterministic (every bundled one): the plan-choice
+    report's shortest episodes are measured so."""
+    try:  # the environment itself: its wrappers' state (a time limit) is no part of a way
+        root = pickle.dumps(env.unwrapped)
     except Exception:  # whatever the user's env raises; the contract reports it
         return None
-    frontier: deque[tuple[bytes, list[int], NDArray[np.int64]]] = deque([(root, [], legal)])
+    layer: list[tuple[bytes, list[int], NDArray[np.int64]]] = [(root, [], legal)]
     seen: set[frozenset[str]] = set()
     steps = 0
-    while frontier:
-        blob, path, actions = frontier.popleft()
-        for action in actions:
-            if steps >= limit:
-                return None
-            steps += 1
-            copy = pickle.loads(blob)
-            _, _, terminated, truncated, info = copy.step(int(action))
-            given = info.get("facts") if isinstance(info, Mapping) else None
-            if terminated:
-                return [*path, int(action)]
-            if truncated or not isinstance(given, (frozenset, set)):
-                continue
-            facts = frozenset(given)
-            if facts in seen:
-                continue
-            seen.add(facts)
-            if reached(facts):
-                return [*path, int(action)]
-            frontier.append((pickle.dumps(copy), [*path, int(action)], legal_actions(info)))
+    while layer:
+        found: list[tuple[Any, list[int], frozenset[str], NDArray[np.int64]]] = []
+        for blob, path, actions in layer:
+            for action in actions:
+                if steps >= limit:
+                    return None
+                steps += 1
+                copy = pickle.loads(blob)
+                _, _, terminated, truncated, info = copy.step(int(action))
+                if terminated:
+                    return [*path, int(action)]
+                given = info.get("facts") if isinstance(info, Mapping) else None
+                if truncated or not isinstance(given, (frozenset, set)):
+                    continue
+                facts = frozenset(given)
+                if facts not in seen:
+                    seen.add(facts)
+                    found.append((copy, [*path, int(action)], facts, legal_actions(info)))
+        if reached is not None and found:
+            hits = reached([facts for _, _, facts, _ in found])
+            for hit, (_, path, _, _) in zip(hits, found, strict=True):
+                if hit:
+                    return path
+        layer = [(pickle.dumps(copy), path, actions) for copy, path, _, actions in found]
     return None
 
 

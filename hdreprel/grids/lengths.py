@@ -35,7 +35,7 @@ def shortest_lengths(domain: str, task: str, seeds: tuple[int, ...]) -> tuple[in
         found = []
         for seed in seeds:
             _, info = env.reset(seed=seed)
-            path = shortest_actions(env.unwrapped, legal_actions(info), limit=SEARCH_LIMIT)
+            path = shortest_actions(env, legal_actions(info), limit=SEARCH_LIMIT)
             found.append(None if path is None else len(path))
         return tuple(found)
     finally:

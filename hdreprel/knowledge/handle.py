@@ -193,6 +193,16 @@ class Domain:
         reply = self._request("terminated", option=_option_text(option), facts=list(facts))
         return bool(reply["terminated"])
 
+    def terminated_in(
+        self, option: Option | str, states: Iterable[Iterable[str]]
+    ) -> tuple[bool, ...]:
+        """Whether beta(option) holds over each of ``states`` (one Prolog call for all)."""
+        listed = [list(facts) for facts in states]
+        if not listed:
+            return ()
+        reply = self._request("terminated_in", option=_option_text(option), states=listed)
+        return tuple(map(bool, reply["terminated"]))
+
     def option_status(self, option: Option | str, facts: Iterable[str]) -> OptionStatus:
         """Whether beta(option) holds over ``facts``, and whether its operator still applies
         (one Prolog call, made once per environment step by the executor)."""
