@@ -347,7 +347,7 @@ def test_the_smoke_grid_runs_on_ray_and_resumes_after_a_kill_and_ctrl_c(tmp_path
         assert _steps(folder) == list(range(0, run.config.run.steps + 1, 1000))  # none twice
         assert TrainConfig.load(folder / "config.json") == run.config
         kept = sorted(p.name for p in (results / run.name).iterdir())
-        expected = ["config.json", "metrics.csv", "summary.json"]
+        expected = ["config.json", "metrics.csv", "summary.json", "dynamics.json"]
         expected += ["zero_shot.json"] if run.task.zero_shot else []
         expected += ["episode.gif", "episode.txt"] if run.seed == 0 else []
         assert kept == sorted(expected)
