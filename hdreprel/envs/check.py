@@ -191,7 +191,7 @@ def _check_task(
                     break
                 if step == TWIN_AT and twin is None:
                     twin = _Twin.of(env, found)
-                running = getattr(walk, "option", None)
+                running = walk.option
                 action = walk.act(env, contract.legal)
                 obs, reward, terminated, truncated, info = env.step(action)
                 done += 1

@@ -41,6 +41,11 @@ class Ended:
 class Walk(Protocol):
     """Chooses each action of the check's episodes."""
 
+    @property
+    def option(self) -> Option | None:
+        """The option the walk runs (None: none)."""
+        ...
+
     def reset(self, env: gymnasium.Env[Any, Any], facts: frozenset[str] | None) -> None: ...
 
     def act(self, env: gymnasium.Env[Any, Any], legal: NDArray[np.int64]) -> int: ...
@@ -53,6 +58,10 @@ class RandomWalk:
     """A uniformly random legal action at every step."""
 
     rng: np.random.Generator
+
+    @property
+    def option(self) -> Option | None:
+        return None
 
     def reset(self, env: gymnasium.Env[Any, Any], facts: frozenset[str] | None) -> None:
         pass
