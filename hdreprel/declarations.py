@@ -33,8 +33,10 @@ the file and the key.
 from __future__ import annotations
 
 import re
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -127,6 +129,14 @@ class Declaration:
         return self.domain_file.stem
 
     @property
+    def imports_own_python(self) -> bool:
+        """Whether making the environment imports Python of the domain's own, not hdreprel's:
+        an entry point outside the hdreprel package, or any ``python_path`` (folders put
+        first on ``sys.path``). Such code runs unsandboxed, as the user running it."""
+        package = self.entry_point.split(":")[0].split(".")[0]
+        return package != "hdreprel" or bool(self.python_path)
+
+    @property
     def default_task(self) -> str:
         """The task a new run trains without ``--task``: the first one the file declares."""
         return next(iter(self.tasks))
@@ -196,8 +206,29 @@ def is_domain_path(domain: str | Path) -> bool:
 
 
 def bundled_domains() -> tuple[str, ...]:
-    """The names of the domains that ship with hdreprel: the ``.pl`` files in domains/."""
-    return tuple(sorted(p.stem for p in domains_dir().glob("*.pl")))
+    """The names of the domains that ship with hdreprel: the ``.pl`` files in domains/ with
+    their ``.toml`` beside them. A ``.pl`` there without one (a copy of taxi.pl being edited
+    in place) is no bundled domain: it is skipped with a warning, so that no other domain's
+    command depends on it, and refused only where it is asked for by name."""
+    names = []
+    for path in sorted(domains_dir().glob("*.pl")):
+        if path.with_suffix(".toml").is_file():
+            names.append(path.stem)
+        else:
+            _warn_skipped(path)
+    return tuple(names)
+
+
+@cache
+def _warn_skipped(path: Path) -> None:
+    """Say once a process, on stderr as every command's warnings are, that the domain file
+    ``path`` of domains/ has no declaration beside it and is skipped."""
+    print(
+        f"hdreprel: {path}: warning: no {path.stem}.toml beside it, so it is no bundled domain "
+        "and is skipped (add its declaration, or move it out of the folder and name it by its "
+        "path)",
+        file=sys.stderr,
+    )
 
 
 def domain_key(domain: str | Path) -> str:
@@ -217,9 +248,15 @@ def domain_file(domain: str | Path) -> Path:
             raise FileNotFoundError(f"domain file {text} does not exist")
         return path.resolve()
     path = domains_dir() / f"{text}.pl"
+    known = ", ".join(bundled_domains())
     if not path.is_file():
-        known = ", ".join(bundled_domains())
         raise ValueError(f"unknown domain {text!r}; known domains: {known} (or give a path)")
+    if not path.with_suffix(".toml").is_file():
+        raise ValueError(
+            f"unknown domain {text!r}: {path} has no {text}.toml beside it, so it is no "
+            f"bundled domain (known domains: {known}); add its declaration, or move it out of "
+            "the folder and name it by its path"
+        )
     return path
 
 

@@ -16,7 +16,7 @@ from hdreprel.cli.common import (
     resize_asked,
 )
 from hdreprel.config_checks import check_seeds
-from hdreprel.declarations import load_declaration
+from hdreprel.declarations import DeclarationError, load_declaration
 from hdreprel.envs.check import DEFAULT_STEPS
 from hdreprel.knowledge import (
     Domain,
@@ -28,6 +28,10 @@ from hdreprel.knowledge import (
 from hdreprel.text import counted, plural
 from hdreprel.train_flags import domain_presets
 
+PLAN_TRUST_HELP = (
+    "; and, to plan from a reset, let it import the environment's Python of a domain of its "
+    "own (a python_path, or an entry point outside hdreprel), which is refused without it"
+)
 VOCABULARY_SLOTS = 64
 """Objects per slot that --facts may name (p64 in taxi): enough for any query by hand."""
 
@@ -59,7 +63,7 @@ def add_plan_command(sub: Commands) -> None:
         "--time-limit", type=float, default=1.0, help="planner seconds, above 0 (default 1)"
     )
     plan.add_argument("--json", action="store_true", help="print JSON")
-    plan.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
+    plan.add_argument("--trust-domain", action="store_true", help=TRUST_HELP + PLAN_TRUST_HELP)
 
 
 def add_abstraction_command(sub: Commands) -> None:
@@ -141,6 +145,14 @@ def _reset_facts(domain: Domain, task: str, args: argparse.Namespace) -> list[st
 
     declaration = load_declaration(args.domain)
     domain_presets(args.domain)  # the whole declaration is checked, its [train] table too
+    if declaration.imports_own_python and not args.trust_domain:
+        raise DeclarationError(
+            declaration.file,
+            "env.entry_point",
+            f"planning from a reset would import and run this domain's own Python "
+            f"({declaration.entry_point}); give --trust-domain if you trust the folder, or "
+            "plan from --facts, which imports none",
+        )
     preset = declaration.task_for_goal(task)
     resize = resize_asked(args)
     overrides = {} if resize is None else declaration.resized(resize)
