@@ -5,13 +5,20 @@ agents' buffers, then each learner does its share of ``updates_per_step`` update
 transition. Every ``eval_every`` steps the greedy policy is evaluated on a fixed set of seeds,
 counting the environment's return only (never t_R). SIGINT or SIGTERM finishes the current
 step, writes a checkpoint and stops; ``resume`` continues from it to the very same result an
-uninterrupted run gives.
+uninterrupted run gives. A step that does not end within ``STOP_GRACE`` seconds of the signal
+(an update or an allocation inside torch, where Python's handlers cannot run), or a second
+signal, ends the process at once: the run keeps its last checkpoint, as a killed run does.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import select
 import signal
+import sys
+import threading
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -47,13 +54,24 @@ Driver = Callable[[Run, Position, Log, Stopped], EvalResult]
 # --- training --------------------------------------------------------------------------------
 
 
+STOP_GRACE = 5.0
+"""Seconds a signal may wait for Python's handler to run before the process ends at once."""
+
+
 @contextmanager
-def _stop_on_signals() -> Iterator[Callable[[], int | None]]:
-    """While inside, SIGINT and SIGTERM only ask the loop to stop; yields a poll."""
+def _stop_on_signals(out: Path) -> Iterator[Stopped]:
+    """While inside, SIGINT and SIGTERM only ask the loop to stop; yields a poll. A signal
+    the loop does not take up in time, or a second one, ends the process (``_StopWatch``)."""
     caught: list[int] = []
+    watch = _StopWatch(out)
 
     def handler(signum: int, frame: FrameType | None) -> None:
         caught.append(signum)
+
+    def poll() -> int | None:
+        if caught:
+            watch.heard()
+        return caught[0] if caught else None
 
     signals = (signal.SIGINT, signal.SIGTERM)
     previous = {s: signal.signal(s, handler) for s in signals}
@@ -61,10 +79,79 @@ def _stop_on_signals() -> Iterator[Callable[[], int | None]]:
     # SIGINT blocked, and would never see the grid's Ctrl-C
     signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
     try:
-        yield lambda: caught[0] if caught else None
+        yield poll
     finally:
+        watch.close()
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+class _StopWatch:
+    """Ends the process when the loop does not take up a signal in time, or at a second one.
+
+    A signal only asks the loop to stop at the end of its step, and Python runs the signal's
+    handler only between bytecodes of the main thread: a step inside one long torch call (an
+    update of a huge network, an allocation) or in an environment's step that never returns
+    would keep the run going for minutes, or for ever. The signal's number is also written, at
+    once and from C, to the wakeup fd (``signal.set_wakeup_fd``), which this thread reads
+    (torch and blocking calls give up the GIL, so it runs meanwhile). If the loop has not
+    reached the end of its step within ``grace`` seconds, or a second signal comes once it has
+    (while it saves), the process ends with the signal's status and no new checkpoint: every
+    file of the run folder is written whole (hdreprel.files), so the run keeps its last
+    checkpoint and ``--resume`` continues from it, as after a kill.
+    """
+
+    def __init__(self, out: Path, grace: float = STOP_GRACE) -> None:
+        self.out, self.grace = out, grace
+        self._read, self._write = os.pipe()
+        os.set_blocking(self._write, False)
+        self._previous = signal.set_wakeup_fd(self._write, warn_on_full_buffer=False)
+        self._heard = threading.Event()
+        self._closed = threading.Event()
+        self._pending: deque[int] = deque()
+        self._thread = threading.Thread(target=self._watch, name="hdreprel-stop", daemon=True)
+        self._thread.start()
+
+    def heard(self) -> None:
+        """The loop has seen the signal at the end of its step: it saves and stops."""
+        self._heard.set()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._heard.set()
+        signal.set_wakeup_fd(self._previous)
+        os.write(self._write, b"\0")  # wakes the thread; no signal has the number 0
+        self._thread.join()
+        os.close(self._read)
+        os.close(self._write)
+
+    def _next_signal(self) -> int | None:
+        """The next signal's number, or None once closed."""
+        while not self._pending and not self._closed.is_set():
+            select.select([self._read], [], [])
+            self._pending.extend(n for n in os.read(self._read, 64) if n)
+        return None if self._closed.is_set() else self._pending.popleft()
+
+    def _watch(self) -> None:
+        signum = self._next_signal()
+        if signum is None:
+            return
+        if self._heard.wait(self.grace):
+            signum = self._next_signal()
+            why = "a second signal came before the run had saved its checkpoint"
+        else:
+            why = (
+                f"the step in progress (a long call inside torch or the environment) did "
+                f"not end within {self.grace:g} s of the signal"
+            )
+        if signum is None or self._closed.is_set():
+            return
+        sys.stderr.write(
+            f"\nhdreprel: stopped at once by signal {signum}: {why}; the run keeps its last "
+            f"checkpoint; continue with: hdreprel train --out {self.out} --resume\n"
+        )
+        sys.stderr.flush()
+        os._exit(128 + signum)
 
 
 def train(
@@ -91,7 +178,7 @@ def train(
             raise CheckpointError(refusal(out, state, why))
     preflight(config.run.domain, config.run.task)  # an env at odds with its domain never trains
     check_memory(config)  # before any buffer, network or run folder is made
-    with _stop_on_signals() as stopped:
+    with _stop_on_signals(out) as stopped:
         return _train(config, out, resume, transfer, progress, stopped)
 
 
