@@ -84,7 +84,7 @@ action, latent, structured, derived, static, unknown.
 :- use_module(observation).
 :- use_module(dynamics).
 :- use_module(domain, [load_domain/4]).
-:- use_module(source, [message_text/2]).
+:- use_module(source, [message_text/2, text_term/2, term_within_depth/2, max_term_depth/1]).
 
 %!  bridge_setup is det.
 %
@@ -144,9 +144,31 @@ answer(Request, Reply) :-
           query_timeout(Op, Req, Limit)).
 
 known_request(Op, Req, Reply) :-
+    catch(once_request(Op, Req, Reply), E, request_error(Op, Req, E)).
+
+% An error about a term nested too deep to write (reply_term/2), or one whose own term is
+% (a domain rule raised it), names the request; any other is raised on as it is.
+request_error(Op, Req, E) :-
+    (   E = bridge_error(deep_term, Msg)
+    ->  true
+    ;   max_term_depth(Max),
+        \+ term_within_depth(E, Max)
+    ->  message_text(E, Msg)
+    ;   throw(E)
+    ),
+    request_domain(Req, D),
+    bridge_error(deep_term, "~w request on ~w: ~w", [Op, D, Msg]).
+
+once_request(Op, Req, Reply) :-
     (   request(Op, Req, Reply)
     ->  true
     ;   bridge_error(bad_request, "unknown request ~w", [Op])
+    ).
+
+request_domain(Req, D) :-
+    (   get_dict(domain, Req, D) -> true
+    ;   get_dict(file, Req, D) -> true
+    ;   D = "?"
     ).
 
 %   Every request, loading included, is time-bounded: a rule of a domain file that never
@@ -164,10 +186,7 @@ query_limit(Op, Req, Limit) :-
     ).
 
 query_timeout(Op, Req, Limit) :-
-    (   get_dict(domain, Req, D) -> true
-    ;   get_dict(file, Req, D) -> true
-    ;   D = "?"
-    ),
+    request_domain(Req, D),
     bridge_error(time_limit, "~w request on ~w ran past its ~w s limit: a rule of the domain \c
                  file may never end (a static or derived fact defined by a loop?)",
                  [Op, D, Limit]).
@@ -506,15 +525,33 @@ parse_term(Text, What, Term) :-
     ->  true
     ;   bridge_error(malformed_fact, "~w must be a string, not ~w", [What, Text])
     ),
-    catch(term_string(Term, Text), E, true),
-    (   var(E)
+    text_term(Text, Read),
+    (   Read = term(Term)
     ->  true
-    ;   message_text(E, Why),
-        bridge_error(malformed_fact, "~w ~q does not parse: ~w", [What, Text, Why])
+    ;   Read = deep(_)
+    ->  max_term_depth(Max),
+        string_length(Text, Length),
+        shown_text(Text, Shown),
+        bridge_error(malformed_fact, "~w ~w (~D characters) nests deeper than ~D (brackets, \c
+                     arguments and operators): no fact, option or task may", [What, Shown, Length, Max])
+    ;   Read = error(E),
+        message_text(E, Why),
+        shown_text(Text, Shown),
+        bridge_error(malformed_fact, "~w ~w does not parse: ~w", [What, Shown, Why])
     ),
     (   callable(Term)
     ->  true
     ;   bridge_error(malformed_fact, "~w ~q is not a callable term", [What, Text])
+    ).
+
+% Text quoted as a string, its first 60 characters only for a longer one: a message about
+% a request's text is one line a person reads, never the whole of a large one.
+shown_text(Text, Shown) :-
+    string_length(Text, Length),
+    (   Length =< 60
+    ->  format(string(Shown), "~q", [Text])
+    ;   sub_string(Text, 0, 60, _, Start),
+        format(string(Shown), "~q...", [Start])
     ).
 
 option_of(Req, D, Option) :-
@@ -566,10 +603,12 @@ known_task(D, Task) :-
 % Options are ground here: their texts need none of template_text/2's work (it is most of
 % this request's time otherwise).
 grounding_json(status(O, Done, Fits), [Name, Args, Done, Fits]) :-
+    reply_term(option, O),
     O =.. [Name|Args0],
     maplist([A, T]>>format(string(T), "~q", [A]), Args0, Args).
 
 option_json(Option, _{name: Name, args: Args, text: Text}) :-
+    reply_term(option, Option),
     Option =.. [Name|Args0],
     maplist(template_text, Args0, Args),
     template_text(Option, Text).
@@ -641,6 +680,7 @@ problem_json(problem(Kind, File, Line, Msg0), _{kind: Kind, file: File, line: Li
 
 %   Prolog text of a template, variables written as _ and role markers as P1, P2, ...
 template_text(T, Text) :-
+    reply_term(term, T),
     copy_term(T, T1),
     term_variables(T1, Vars),
     maplist(=('$VAR'('_')), Vars),
@@ -653,9 +693,24 @@ role_name('$role'(I), '$VAR'(Name)) :-
 
 %   Prolog text of a whole statement or term whose variables share: A, B, ...
 shared_text(T, Text) :-
+    reply_term(term, T),
     copy_term(T, T1),
     numbervars(T1, 0, _),
     format(string(Text), "~W", [T1, [quoted(true), numbervars(true)]]).
+
+%   reply_term(+What, @Term): Term nests no deeper than source:max_term_depth/1, as every
+%   term does before it is written into a reply (writing is C recursion, and the engine has
+%   no C-stack guard: source.pl); else the request fails with an error naming What and
+%   Term's name/arity (a rule of the domain file built it, while planning).
+reply_term(What, Term) :-
+    max_term_depth(Max),
+    (   term_within_depth(Term, Max)
+    ->  true
+    ;   functor(Term, Name, Arity),
+        bridge_error(deep_term, "the ~w ~q of the reply nests deeper than ~D (brackets, \c
+                     arguments and operators): a rule of the domain file builds a term that \c
+                     deep", [What, Name/Arity, Max])
+    ).
 
 % --- errors --------------------------------------------------------------------------------------
 

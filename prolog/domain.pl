@@ -43,8 +43,8 @@ wrong with a file comes in one report.
 :- use_module(library(option)).
 :- use_module(library(pairs)).
 :- use_module(state, [goal_problem/3, goal_problem/4, set_domain_safety/2]).
-:- use_module(source, [ read_source_term/3, max_term_depth/1, source_names/4, named_text/3,
-                        message_of/3, message_text/2 ]).
+:- use_module(source, [ read_source_term/3, max_term_depth/1, in_thread/3, named_problems/2,
+                        named_text/3, message_of/3, message_text/2 ]).
 :- use_module(lint, [domain_problem/2]).
 
 :- dynamic capturing/0.
@@ -112,10 +112,11 @@ load_checked(File, Domain, Trusted, Problems) :-
     set_domain_safety(Domain, checked([])),  % nothing of an earlier load runs unchecked
     retractall(captured(_, _)),
     % user:File: the module header is read as the scan read it; imports([]): the file's
-    % exports (operators included) reach no other module
+    % exports (operators included) reach no other module; encoding(utf8): a domain file is
+    % UTF-8 text whatever the locale (under LANG=C, a character past ASCII reads wrong)
     setup_call_cleanup(assertz(capturing),
                        catch(load_files(user:File, [ if(true), must_be_module(true),
-                                                     imports([]) ]),
+                                                     imports([]), encoding(utf8) ]),
                              E,
                              assertz(captured(error, problem(error, File, 0, E)))),
                        retractall(capturing)),
@@ -127,8 +128,9 @@ load_checked(File, Domain, Trusted, Problems) :-
         ;   unload_file(File)           % its clauses were never checked
         ),
         Problems = LoadProblems
-    ;   findall(P, unsafe_knowledge(Domain, File, Trusted, P), Unsafe),
-        Unsafe \== []
+    ;   findall(F, unsafe_knowledge(Domain, File, Trusted, F), Found),
+        Found \== [],
+        named_problems(Found, Unsafe)
     ->  % nothing of a refused file stays to be called
         unload_file(File),
         append(LoadProblems, Unsafe, Problems)
@@ -147,11 +149,12 @@ load_checked(File, Domain, Trusted, Problems) :-
 % What makes loaded knowledge unsafe to use at all, checked before anything of it is
 % called: a static/1 declaration of anything but the file's own facts and rules (the
 % planner and the reasoner call static literals), and, untrusted, a goal that may do more
-% than compute.
-unsafe_knowledge(D, File, _, Problem) :-
-    static_problem(D, File, Problem).
-unsafe_knowledge(D, File, false, Problem) :-
-    unsafe_goal(D, File, Problem).
+% than compute. Found as source:named_problems/2 takes it, which names them all in one
+% reading of the file.
+unsafe_knowledge(D, File, _, Found) :-
+    static_problem(D, File, Found).
+unsafe_knowledge(D, File, false, Found) :-
+    unsafe_goal(D, File, Found).
 
 %   scan_file(+File, +Trusted, -Domain, -Problems) is det.
 %
@@ -186,7 +189,7 @@ scan_file(File, Trusted, Domain, Problems) :-
 
 % The number of opening brackets of File: no term can nest deeper than that.
 file_brackets(File, N) :-
-    setup_call_cleanup(open(File, read, In),
+    setup_call_cleanup(open(File, read, In, [encoding(utf8)]),
                        read_string(In, _, Text),
                        close(In)),
     string_codes(Text, Codes),
@@ -202,35 +205,8 @@ count_bracket(C, N0, N) :-
 max_file_brackets(100000).
 
 
-% in_thread(:Goal, ?Template, +CStack): Goal, run once in a thread of its own with a C
-% stack of CStack bytes, binds Template (a copy); its exception is raised here.
-in_thread(Goal, Template, CStack) :-
-    message_queue_create(Queue),
-    call_cleanup(( thread_create(thread_run(Queue, Goal, Template), Id,
-                                 [c_stack(CStack), stack_limit(268435456)]),
-                   thread_join(Id, _),
-                   thread_get_message(Queue, Reply)
-                 ),
-                 message_queue_destroy(Queue)),
-    (   Reply = ok(Template)
-    ->  true
-    ;   Reply = error(E)
-    ->  throw(E)
-    ;   fail
-    ).
-
-thread_run(Queue, Goal, Template) :-
-    (   catch(Goal, E, true)
-    ->  (   var(E)
-        ->  Reply = ok(Template)
-        ;   Reply = error(E)
-        )
-    ;   Reply = failed
-    ),
-    thread_send_message(Queue, Reply).
-
 scan_terms(File, Trusted, Domain, Problems) :-
-    setup_call_cleanup(open(File, read, In),
+    setup_call_cleanup(open(File, read, In, [encoding(utf8)]),
                        scan_stream(In, File, Trusted, Domain, Problems),
                        close(In)).
 
@@ -341,22 +317,22 @@ expansion_hook(term_expansion/4).
 expansion_hook(goal_expansion/2).
 expansion_hook(goal_expansion/4).
 
-%!  unsafe_goal(+Domain, +File, -Problem) is nondet.
+%!  unsafe_goal(+Domain, +File, -Found) is nondet.
 %
-%   Problem is `problem(error, File, Line, Message)` for a clause body of Domain, or a
+%   Found is `found(error, File, Line, Clause, Message)` (source:named_problems/2) for a
+%   clause body of Domain, or a
 %   `{Goal}` condition anywhere in one of its clauses, that may do more than compute
 %   (state:goal_problem/3: library(sandbox) refuses it, or it writes, reads, changes the
 %   database, ...): the planner and the reasoner call these.
-unsafe_goal(D, File, problem(error, File, Line, Message)) :-
+unsafe_goal(D, File, found(error, File, Line, Clause, Message)) :-
     condition_goal(D, Ref, Goal, Clause),
     goal_problem(D, Goal, allow, Why),      % lint.pl names undefined predicates
     (   clause_property(Ref, line_count(Line))
     ->  true
     ;   Line = 0
     ),
-    source_names(File, Line, Clause, Names),
-    named_text(Names, "~q may not run in a domain file: ~w (--trust-domain lifts this \c
-               for a file you trust)"-[Goal, Why], Message).
+    message_of(Message, "~q may not run in a domain file: ~w (--trust-domain lifts this \c
+               for a file you trust)", [Goal, Why]).
 
 % condition_goal(+Domain, -Ref, -Goal) is nondet: Goal is a `{Goal}` condition written in
 % the clause Ref of Domain, in its head or its body (a rule may build a condition list).
@@ -388,11 +364,11 @@ domain_clause(D, Ref, Head, Body) :-
     \+ predicate_property(D:Head, imported_from(_)),
     clause(D:Head, Body, Ref).
 
-% static_problem(+Domain, +File, -Problem): a static/1 clause of Domain that does not name
+% static_problem(+Domain, +File, -Found): a static/1 clause of Domain that does not name
 % a predicate the file defines, with facts or rules: the planner and the reasoner call a
 % static literal (holds/3, the typed closure), so one may name no built-in (shell/1,
 % halt/0) or library predicate, and static/1 itself must be facts.
-static_problem(D, File, problem(error, File, Line, Message)) :-
+static_problem(D, File, found(error, File, Line, Clause, Msg)) :-
     current_predicate(D:static/1),
     \+ predicate_property(D:static(_), imported_from(_)),
     clause(D:static(L), Body, Ref),
@@ -419,9 +395,7 @@ static_problem(D, File, problem(error, File, Line, Message)) :-
     (   Body == true
     ->  Clause = static(L)
     ;   Clause = (static(L) :- Body)
-    ),
-    source_names(File, Line, Clause, Names),
-    named_text(Names, Msg, Message).
+    ).
 
 own_predicate(D, Head) :-
     predicate_property(D:Head, defined),

@@ -20,7 +20,7 @@ network never sees). Messages write a clause's variables with the names the file
 :- use_module(library(error)).
 :- use_module(library(prolog_codewalk)).
 :- use_module(library(occurs)).
-:- use_module(source, [source_names/4, named_text/3, message_of/3, message_text/2]).
+:- use_module(source, [named_problems/2, message_of/3, message_text/2]).
 :- use_module(htn, [primitive_task/2, domain_operator/2]).
 :- use_module(dfoci).
 :- use_module(observation).
@@ -41,13 +41,24 @@ domain_problem(D, Problem) :-
     ->  member(Problem, Missing)
     ;   Undefined \== []
     ->  member(Problem, Undefined)
-    ;   catch(clause_problem_at(D, Problem), E,
-              ( E == time_limit_exceeded  % the bridge's bound on the whole request
-              ->  throw(E)
-              ;   anonymous(E, E1),     % no clause to name its variables
-                  message_text(E1, Msg),
-                  Problem = problem(error, File, 0, Msg)
-              ))
+    ;   % found first, then named in one reading of the file (source:named_problems/2)
+        findall(F, catch(clause_found(D, F), E, F = caught(E)), Found0),
+        maplist(caught_problem(File), Found0, Found),
+        named_problems(Found, Problems),
+        member(Problem, Problems)
+    ).
+
+% An error raised while checking the clauses ends the check, as one problem; the bridge's
+% time limit on the whole request is raised on.
+caught_problem(File, Found0, Found) :-
+    (   Found0 = caught(E)
+    ->  (   E == time_limit_exceeded
+        ->  throw(E)
+        ;   anonymous(E, E1),           % no clause to name its variables
+            message_text(E1, Msg),
+            Found = problem(error, File, 0, Msg)
+        )
+    ;   Found = Found0
     ).
 
 % A copy of Term with every variable written `_`.
@@ -70,15 +81,14 @@ required(observation_field/2).
 required(default_slots/1).
 required(latent/1).
 
-clause_problem_at(D, problem(Kind, File, Line, Text)) :-
+% A problem of a clause of D, as source:named_problems/2 takes it.
+clause_found(D, found(Kind, File, Line, Clause, Msg)) :-
     (   clause_problem(D, Ref, Clause, Msg),
         Kind = error
     ;   clause_warning(D, Ref, Clause, Msg),
         Kind = warning
     ),
-    clause_location(Ref, File, Line),
-    source_names(File, Line, Clause, Names),
-    named_text(Names, Msg, Text).
+    clause_location(Ref, File, Line).
 
 undefined_problem(D, problem(error, File, Line, Msg)) :-
     undefined_call(D, Callee, Ref),

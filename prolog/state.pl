@@ -33,6 +33,7 @@ it is called, and refused with an error. A domain loaded as trusted is not check
 :- use_module(library(ordsets)).
 :- use_module(library(error)).
 :- use_module(library(sandbox)).
+:- use_module(source, [message_text/2]).
 
 :- meta_predicate goal_truth(0, -).
 
@@ -188,10 +189,7 @@ goal_problem(D, Goal, Undefined, Why) :-
 
 % The first line of the message of Error, as SWI-Prolog prints it.
 error_line(Error, Line) :-
-    (   catch('$messages':translate_message(Error, Lines, []), _, fail)
-    ->  with_output_to(string(Text), print_message_lines(current_output, '', Lines))
-    ;   format(string(Text), "~q", [Error])
-    ),
+    message_text(Error, Text),          % bounded: an error term too deep to print says so
     split_string(Text, "\n", " \t", [Line|_]).
 
 % goal_flaw(+Domain, +Module, +Goal, +Undefined, -Why) is nondet: Goal, called in Module by

@@ -13,6 +13,7 @@
 
 from hdreprel.knowledge.engine import DEFAULT_QUERY_LIMIT, set_query_time_limit
 from hdreprel.knowledge.errors import (
+    DeepTermError,
     DomainLoadError,
     DomainReplacedError,
     DomainWarning,
@@ -46,6 +47,7 @@ __all__ = [
     "Alternative",
     "Change",
     "Closure",
+    "DeepTermError",
     "Domain",
     "DomainLoadError",
     "DomainReplacedError",

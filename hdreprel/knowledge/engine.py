@@ -9,8 +9,11 @@ tracer; every request is bounded in time (set_query_time_limit).
 pyswip starts the engine with ``--nosignals``, and with signals goes SWI-Prolog's C-stack
 guard (a SIGSEGV handler on an alternate stack): C recursion past the 8 MB stack, such as
 reading a term nested some 14,000 brackets deep, ends the process with SIGSEGV instead of
-raising ``resource_error(c_stack)``. So prolog/domain.pl reads a domain file in a thread whose
-C stack it sizes for the file, and refuses terms nested deeper than 1,000 before they load.
+raising ``resource_error(c_stack)``. So no term nested deeper than 1,000 crosses the bridge
+either way (prolog/source.pl): prolog/domain.pl refuses one in a domain file before it loads,
+the bridge one in a request's text before it reads it (MalformedFactError), and one that a
+domain rule builds while planning before it writes it into a reply (DeepTermError). The
+replies are JSON text, so pyswip never converts a Prolog term.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from hdreprel.knowledge.errors import ERROR_TYPES, PrologError
+from hdreprel.knowledge.errors import ERROR_TYPES, MalformedFactError, PrologError
 from hdreprel.paths import prolog_dir
 
 DEFAULT_QUERY_LIMIT = 30.0
@@ -78,8 +81,7 @@ class Engine:
                 "(pyswip is not thread-safe); use a process per worker instead"
             )
         c = self._core
-        # allow_nan=False: an infinite or NaN number is a ValueError here, not bad JSON there
-        data = json.dumps({**payload, "query_limit": self.query_limit}, allow_nan=False).encode()
+        data = request_bytes({**payload, "query_limit": self.query_limit})
         mark = self._mark_t()
         self._mark(ctypes.byref(mark))
         fid = c.PL_open_foreign_frame()
@@ -95,7 +97,8 @@ class Engine:
                 flags = c.CVT_STRING | c.REP_UTF8 | c.BUF_STACK
                 if not self._get_nchars(args + 1, ctypes.byref(length), ctypes.byref(text), flags):
                     raise PrologError("bridge:handle/2 did not reply with a string")
-                reply_text = ctypes.string_at(text, length.value).decode()
+                # surrogatepass: a lone surrogate a domain file wrote as '\uD83D' comes back
+                reply_text = ctypes.string_at(text, length.value).decode("utf-8", "surrogatepass")
             finally:
                 c.PL_cut_query(qid)
         finally:
@@ -107,6 +110,25 @@ class Engine:
             cls = ERROR_TYPES.get(error["type"], PrologError)
             raise cls(error["message"])
         return reply
+
+
+def request_bytes(payload: dict[str, Any]) -> bytes:
+    """``payload`` as the UTF-8 JSON text of a request.
+
+    Characters go as themselves, not as ``\\u`` escapes: SWI-Prolog's JSON reader takes the
+    escaped UTF-16 halves of a character outside the basic plane (🚕 is ``\\ud83d\\ude95``)
+    as two characters, where UTF-8 carries it whole. A lone surrogate (a file name Python
+    decoded with ``surrogateescape``) is no character Prolog can hold: a MalformedFactError.
+    allow_nan=False: an infinite or NaN number is a ValueError here, not bad JSON there."""
+    text = json.dumps(payload, allow_nan=False, ensure_ascii=False)
+    try:
+        return text.encode()
+    except UnicodeEncodeError as e:
+        bad = e.object[e.start : e.end]
+        raise MalformedFactError(
+            f"the {payload.get('op')!r} request holds {bad!a}, half of a UTF-16 pair and no "
+            "character: text for Prolog must be valid Unicode"
+        ) from None
 
 
 def quote_atom(text: str) -> str:

@@ -62,6 +62,11 @@ class MalformedFactError(PrologError, ValueError):
     """A fact, option or task that is not well-formed ground Prolog text."""
 
 
+class DeepTermError(PrologError):
+    """A term of a reply nested deeper than the bridge writes (1,000: a rule of the domain
+    file built it while planning). A request's own term that deep is a MalformedFactError."""
+
+
 class QueryTimeoutError(PrologError):
     """A request (loading included) that ran past the engine's query time limit."""
 
@@ -71,4 +76,5 @@ ERROR_TYPES: dict[str, type[PrologError]] = {  # the bridge's error types
     "unknown_task": UnknownTaskError,
     "malformed_fact": MalformedFactError,
     "time_limit": QueryTimeoutError,
+    "deep_term": DeepTermError,
 }

@@ -1029,3 +1029,79 @@ test(trusted_conditions_run, [true(Plan == [])]) :-
     D:seen(1).
 
 :- end_tests(safe_loading).
+
+% --- terms crossing the bridge: the depth bound, the text reader, problems named at once ---
+
+:- begin_tests(term_depth).
+
+% f(f(...f(x)...)), N deep, built without the reader.
+nested_term(0, x) :- !.
+nested_term(N, f(T)) :- N1 is N - 1, nested_term(N1, T).
+
+nested_text(N, Text) :-
+    length(Open, N), maplist(=("f("), Open),
+    length(Close, N), maplist(=(")"), Close),
+    append([Open, ["x"], Close], Parts),
+    atomic_list_concat(Parts, Atom),
+    atom_string(Atom, Text).
+
+test(depth_at_the_bound) :-
+    nested_term(1000, T),
+    source:term_within_depth(T, 1000).
+
+test(depth_past_the_bound, [fail]) :-
+    nested_term(1001, T),
+    source:term_within_depth(T, 1000).
+
+test(a_million_deep_is_checked_without_a_crash, [fail]) :-
+    nested_term(1000000, T),
+    source:term_within_depth(T, 1000).
+
+test(a_long_list_counts_once) :-         % big/1, its list, a/1, a's list: 4 deep
+    numlist(1, 100000, Ns),
+    source:term_within_depth(big([a(Ns)|Ns]), 4),
+    \+ source:term_within_depth(big([a(Ns)|Ns]), 3).
+
+test(a_text_within_the_bound_reads, [true(T == at(p1, f(f(x))))]) :-
+    source:text_term("at(p1, f(f(x)))", term(T)).
+
+test(many_brackets_shallow_read, [true(N == 2000)]) :-
+    numlist(1, 2000, Ns),
+    maplist([I, A]>>format(atom(A), "a(~d)", [I]), Ns, As),
+    atomic_list_concat(As, ',', Args),
+    format(string(Text), "f(~w)", [Args]),
+    source:text_term(Text, term(T)),
+    functor(T, f, N).
+
+test(a_deep_text_is_not_a_term, [true(B == 40000)]) :-
+    nested_text(40000, Text),
+    source:text_term(Text, deep(B)).
+
+test(an_operator_chain_is_deep, [true(B == 0)]) :-
+    length(As, 40000), maplist(=(a), As),
+    atomic_list_concat(As, ',', Atom),
+    atom_string(Atom, Text),
+    source:text_term(Text, deep(B)).
+
+test(a_bad_text_is_an_error, [true(E = error(syntax_error(_), _))]) :-
+    source:text_term("at(p1,", error(E)).
+
+test(a_deep_error_prints_as_one_line, [true(sub_string(Text, _, _, _, "type_error/2"))]) :-
+    nested_term(100000, T),
+    source:message_text(error(type_error(atom, T), _), Text).
+
+test(an_outside_plane_character_reads, [true(Codes == [128661])]) :-
+    source:text_term("at('\U0001F695', r)", term(at(A, r))),
+    atom_codes(A, Codes).
+
+test(problems_are_named_in_one_reading, [true(Texts == ["in_taxi(P) at 2", "task 1"])]) :-
+    tmp_file_stream(text, File, Out),
+    format(Out, "task(t).~nop(P) :- in_taxi(P).~n", []),
+    close(Out),
+    Clause = (op(P) :- in_taxi(P)),
+    source:named_problems([ found(error, File, 2, Clause, "~q at 2"-[in_taxi(P)]),
+                            problem(error, File, 1, "task 1") ], Problems),
+    findall(T, member(problem(_, _, _, T), Problems), Texts),
+    delete_file(File).
+
+:- end_tests(term_depth).
