@@ -234,7 +234,8 @@ def test_a_new_domain_checks_plans_abstracts_trains_and_runs_a_grid(tmp_path: Pa
     plans = {"fetch_key": "go_to(key) ; pick(key)",
              "fetch_both": "go_to(key) ; pick(key) ; go_to(gem) ; pick(gem)"}  # fmt: skip
     for task, plan in plans.items():
-        assert f"plan: {plan}\n" in hdreprel("plan", pl, "--task", task, "--seed", "0").stdout
+        planned = hdreprel("plan", pl, "--task", task, "--seed", "0", "--trust-domain").stdout
+        assert f"plan: {plan}\n" in planned
     for option, literals, fields in [
         ("go_to(key)", {"at(key,_)", "img:agent_at(_)"}, [0]),
         ("go_to(gem)", {"at(gem,_)", "img:agent_at(_)"}, [1]),
