@@ -130,8 +130,14 @@ class RunFolder:
                 raise CheckpointError(
                     f"{self.path} is in use: another hdreprel process (pid {holder}) is training it"
                 ) from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:  # the holder's pid, for the refusal above: the lock is the flock
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError as e:  # a full disk: nothing of the run is touched yet
+                raise CheckpointError(
+                    f"cannot write {self.path / LOCK_FILE}: {e.strerror}; the run was not "
+                    "started or changed, so no data was lost"
+                ) from e
             yield
         finally:
             os.close(fd)
