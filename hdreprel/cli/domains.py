@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from hdreprel.cli.common import (
 )
 from hdreprel.config_checks import check_seeds
 from hdreprel.declarations import DeclarationError, load_declaration
-from hdreprel.envs.check import DEFAULT_STEPS
+from hdreprel.envs.check import DEFAULT_CALL_LIMIT, DEFAULT_STEPS, MAX_STEPS
 from hdreprel.knowledge import (
     Domain,
     MalformedFactError,
@@ -93,11 +94,16 @@ def add_check_command(sub: Commands) -> None:
     check.add_argument("--task", help="check only this task (default: every declared task)")
     check.add_argument(
         "--steps", type=int, default=DEFAULT_STEPS,
-        help=f"environment steps per task (default {DEFAULT_STEPS:,})",
+        help=f"environment steps per task (default {DEFAULT_STEPS:,}, at most {MAX_STEPS:,})",
     )  # fmt: skip
     check.add_argument(
         "--seed", type=int, default=0, help="seed of the first episode; then +1 each (default 0)"
     )
+    check.add_argument(
+        "--call-limit", type=float, default=DEFAULT_CALL_LIMIT, metavar="SECONDS",
+        help="seconds each call of the environment's code (constructor, reset, step, "
+        f"pickling) may take before it is reported as hung (default {DEFAULT_CALL_LIMIT:g})",
+    )  # fmt: skip
     check.add_argument("--trust-domain", action="store_true", help=TRUST_HELP)
 
 
@@ -282,11 +288,19 @@ def _input_text(
 
 
 def check(args: argparse.Namespace) -> int:
-    from hdreprel.envs.check import check_domain
+    """``hdreprel check``: a line per task, then one per disagreement; exit 0 only with
+    every task's verdict printed and every task agreeing."""
+    from hdreprel.envs.check import check_arguments, check_domain
 
-    check_seeds("--seed", args.seed)  # the first episode's; then +1 each
+    check_arguments(args.steps, args.seed, args.call_limit)  # before the seconds of loading
     tasks = None if args.task is None else [args.task]
-    report = check_domain(args.domain, tasks, args.steps, args.seed, args.trust_domain)
+    try:
+        report = check_domain(
+            args.domain, tasks, args.steps, args.seed, args.trust_domain, args.call_limit
+        )
+    except KeyboardInterrupt:
+        print("\nhdreprel: check interrupted; nothing was written", file=sys.stderr)
+        return 128 + signal.SIGINT
     for task in report.tasks:
         seeds = f"seed {task.seeds[0]}" if len(task.seeds) == 1 else (
             f"seeds {task.seeds[0]}-{task.seeds[-1]}" if task.seeds else "no seed"

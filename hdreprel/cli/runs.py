@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import Any
 
 from hdreprel.cli.common import Commands, add_size_arguments, print_json, resize_asked, size_of
 from hdreprel.config import EVAL_SEED_BASE, TrainConfig, flag_names, transfer_config
-from hdreprel.config_checks import check_seeds
+from hdreprel.config_checks import SEED_LIMIT, check_seeds
 from hdreprel.errors import CheckpointError
 from hdreprel.train_flags import add_config_arguments, config_from_arguments
 
@@ -46,7 +47,10 @@ def add_eval_command(sub: Commands) -> None:
     evaluate = sub.add_parser("eval", help="evaluate a run's greedy policy")
     evaluate.add_argument("run", type=Path, help="a run folder")
     add_size_arguments(evaluate, " (zero-shot generalization)")
-    evaluate.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    evaluate.add_argument(
+        "--episodes", type=int, default=100,
+        help=f"episodes (default 100, at most {MAX_EPISODES:,}: each has its environment)",
+    )  # fmt: skip
     evaluate.add_argument(
         "--checkpoint",
         default="latest",
@@ -67,6 +71,11 @@ def add_eval_command(sub: Commands) -> None:
         help=f"first evaluation seed (default {EVAL_SEED_BASE})",
     )
     evaluate.add_argument("--json", action="store_true", help="print JSON")
+
+
+MAX_EPISODES = 10_000
+"""The most ``eval --episodes``: eval makes an environment for each episode before the first
+step, and ten thousand greedy episodes take minutes already."""
 
 
 def add_explain_command(sub: Commands) -> None:
@@ -167,13 +176,23 @@ def evaluate(args: argparse.Namespace) -> int:
     from hdreprel.runs.evaluate import evaluate
     from hdreprel.runs.resume import load_run
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
-    check_seeds("--seed", args.seed, args.episodes)  # seeds --seed + i, one per episode
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise ValueError(f"--episodes must be in [1, {MAX_EPISODES:,}], not {args.episodes:,}")
+    try:  # seeds --seed + i, one per episode
+        check_seeds("--seed", args.seed, args.episodes)
+    except ValueError as e:
+        largest = SEED_LIMIT - args.episodes
+        raise ValueError(
+            f"{e}; the largest --seed for --episodes {args.episodes:,} is {largest:,}"
+        ) from None
     resize = resize_asked(args)
-    config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, resize)
-    mask_noops = config.masks_actions if args.mask_noops is None else args.mask_noops
-    result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
+    try:
+        config, agent, envs, step = load_run(args.run, args.episodes, args.checkpoint, resize)
+        mask_noops = config.masks_actions if args.mask_noops is None else args.mask_noops
+        result = evaluate(agent, envs, seed_base=args.seed, mask_noops=mask_noops)
+    except KeyboardInterrupt:
+        print("\nhdreprel: eval interrupted; nothing was written", file=sys.stderr)
+        return 128 + signal.SIGINT
     for lifted in sorted(agent.untrained):
         print(
             f"hdreprel: note: {lifted} has no network in the checkpoint (it never ran in "

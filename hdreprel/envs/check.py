@@ -23,16 +23,21 @@ checks, at every step, what docs/environments.md specifies:
 This module is the driver: it makes the environments, steps them, pickles a twin and runs
 Gymnasium's own checker first; the per-observation checks are :mod:`hdreprel.envs.contract`'s.
 Every disagreement is one :class:`Disagreement` naming the field or key, the fact, the seed
-and the step. ``hdreprel train`` and ``hdreprel experiment --check`` run a short check
+and the step. Every call of the environment's code goes through :class:`UserCode`
+(:mod:`hdreprel.envs.calls`), with a time limit: one that raises, hangs or exits is one
+disagreement naming the call and the file and line of the user's code, and ends that task's
+check. ``hdreprel train`` and ``hdreprel experiment --check`` run a short check
 (:data:`PREFLIGHT_STEPS`) before anything is made, so a mismatch never trains. No torch here.
 """
 
 from __future__ import annotations
 
+import functools
 import pickle
+import sys
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,7 +45,9 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from hdreprel.declarations import Declaration, load_declaration
+from hdreprel.config_checks import SEED_LIMIT
+from hdreprel.declarations import Declaration, DeclarationError, load_declaration
+from hdreprel.envs.calls import DEFAULT_CALL_LIMIT, UserCode, UserCodeError, check_call_limit
 from hdreprel.envs.contract import Contract, Disagreement, Findings, observation_slots
 from hdreprel.envs.dynamics import DynamicsMonitor, Surprise
 from hdreprel.envs.presets import action_names, make_task
@@ -52,6 +59,9 @@ from hdreprel.train_flags import domain_presets
 
 DEFAULT_STEPS = 10_000
 """Environment steps per task of a full ``hdreprel check``."""
+MAX_STEPS = 1_000_000
+"""The most ``--steps`` a check takes: a thousand random steps take about a second on the
+shipped worlds, so this is a quarter of an hour per task at most."""
 PREFLIGHT_STEPS = 300
 """Environment steps of the short check that ``train`` and ``experiment --check`` run first."""
 PLANNED_STEPS = 1_500
@@ -95,11 +105,18 @@ class CheckReport:
         """Each disagreement as one line that starts with the file to look at first: the
         domain file for what it declares (a field, a latent field, a task), else the
         declaration, which names the environment."""
-        domain = self.declaration.domain_file
-        return [
-            f"{domain if d.what.startswith(DOMAIN_FILE_WHATS) else self.declaration.file}: {d}"
-            for d in self.disagreements
-        ]
+        return [disagreement_line(self.declaration, d) for d in self.disagreements]
+
+
+def disagreement_line(declaration: Declaration, d: Disagreement) -> str:
+    """A disagreement as one line that starts with the file to look at first: the user's
+    code at fault (its file and line) where a call of it raised, hung or exited, the domain
+    file for what it declares (a field, a latent field, a task), else the declaration, which
+    names the environment."""
+    if d.file is not None:
+        return f"{d.file}: {d}"
+    domain = declaration.domain_file
+    return f"{domain if d.what.startswith(DOMAIN_FILE_WHATS) else declaration.file}: {d}"
 
 
 class EnvironmentMismatch(FileKeyError):
@@ -123,38 +140,90 @@ def check_domain(
     steps: int = DEFAULT_STEPS,
     first_seed: int = 0,
     trusted: bool = False,
+    call_limit: float = DEFAULT_CALL_LIMIT,
 ) -> CheckReport:
     """Check the environment of ``domain`` against its domain file: each task of ``tasks``
     (default: every declared task) for ``steps`` environment steps, episodes seeded
-    ``first_seed``, ``first_seed + 1``, ... Raises DomainLoadError or DeclarationError for a
-    domain that does not load, ValueError for an unknown task."""
-    if steps < 1:
-        raise ValueError(f"--steps must be at least 1, not {steps}")
+    ``first_seed``, ``first_seed + 1``, ..., each call of the environment's code within
+    ``call_limit`` seconds. Raises DomainLoadError or DeclarationError for a domain that
+    does not load, ValueError for an unknown task or a number out of range
+    (:func:`check_arguments`)."""
+    check_arguments(steps, first_seed, call_limit)
     knowledge = load_domain(domain, trusted=trusted)
     declaration = load_declaration(domain)
     domain_presets(declaration.domain)  # its [train] table, as train reads it
-    check_entry_point(declaration)
+    entry = _import_entry_point(declaration, call_limit)
     names = list(declaration.tasks) if tasks is None else list(tasks)
     presets = [declaration.task(name) for name in names]  # unknown names fail before any step
+    roots = _code_folders(declaration, entry)
     return CheckReport(
         declaration,
-        tuple(_check_task(knowledge, declaration, p.task, steps, first_seed) for p in presets),
+        tuple(
+            _check_task(knowledge, declaration, p.task, steps, first_seed, call_limit, roots)
+            for p in presets
+        ),
     )
 
 
-def preflight(domain: str | Path, task: str) -> None:
+def check_arguments(steps: int, first_seed: int, call_limit: float) -> None:
+    """``--steps`` in [1, MAX_STEPS]; ``--seed`` such that every episode's seed, ``--seed +
+    i`` for up to one episode a step, stays in [0, SEED_LIMIT) (as ``eval``'s seeds must);
+    ``--call-limit`` a finite number of seconds above 0. ValueError names the flag."""
+    if not 1 <= steps <= MAX_STEPS:
+        raise ValueError(f"--steps must be in [1, {MAX_STEPS:,}], not {steps:,}")
+    largest = SEED_LIMIT - steps
+    if not 0 <= first_seed <= largest:
+        raise ValueError(
+            f"--seed {first_seed} is out of range: a check of {steps:,} steps resets up to "
+            f"{steps:,} episodes, seeded --seed + i, and seeds are integers in "
+            f"[0, {SEED_LIMIT - 1:,}]; the largest --seed for --steps {steps:,} is {largest:,}"
+        )
+    check_call_limit(call_limit)
+
+
+def preflight(domain: str | Path, task: str, call_limit: float = DEFAULT_CALL_LIMIT) -> None:
     """The short check ``train`` runs before it builds anything: raises EnvironmentMismatch
-    when the environment of ``task`` disagrees with the domain file."""
-    report = check_domain(domain, [task], PREFLIGHT_STEPS)
+    when the environment of ``task`` disagrees with the domain file (a call of its code
+    that raises, hangs or exits is one such disagreement)."""
+    report = check_domain(domain, [task], PREFLIGHT_STEPS, call_limit=call_limit)
     if report.disagreements:
         raise EnvironmentMismatch(report)
+
+
+def _import_entry_point(declaration: Declaration, call_limit: float) -> type[Any]:
+    """The environment class, imported (its module's code run) within ``call_limit``: a
+    module that hangs or exits while it is imported is a DeclarationError of ``env.entry_point``,
+    as one that raises is (``check_entry_point``)."""
+    module = declaration.entry_point.split(":")[0]
+    with UserCode(call_limit, declaration.python_path, passing=(DeclarationError,)) as code:
+        try:
+            return code.run(f"import {module}", check_entry_point, declaration)
+        except UserCodeError as e:
+            where = f"{e.where}: " if e.where else ""
+            raise DeclarationError(
+                declaration.file, "env.entry_point", f"{where}{e.what}: {e.why}"
+            ) from None
+
+
+def _code_folders(declaration: Declaration, entry: type[Any]) -> tuple[Path, ...]:
+    """Where the environment's code lies: the ``python_path`` folders and the entry point
+    module's folder (a traceback's line is taken from the innermost frame in them)."""
+    module = sys.modules.get(entry.__module__)
+    file = getattr(module, "__file__", None)
+    return (*declaration.python_path, *([Path(file).parent] if file else []))
 
 
 # --- one task ------------------------------------------------------------------------------
 
 
 def _check_task(
-    domain: Domain, declaration: Declaration, task: str, steps: int, first_seed: int
+    domain: Domain,
+    declaration: Declaration,
+    task: str,
+    steps: int,
+    first_seed: int,
+    call_limit: float,
+    roots: Sequence[Path],
 ) -> TaskCheck:
     started = time.perf_counter()
     found = Findings(task)
@@ -166,36 +235,85 @@ def _check_task(
             f"{', '.join(domain.tasks)})",
         )
         return TaskCheck(task, 0, 0, (), time.perf_counter() - started, found.result())
-    env = make_task(declaration.domain, task)
     monitor = DynamicsMonitor(domain)
-    names = action_names(declaration, env)
+    seeds: list[int] = []
+    walked = [0]  # the steps taken, which a call that fails leaves as they were
+    checker = Findings(task)  # gymnasium's, said first
+
+    def described(e: UserCodeError) -> str:  # the watchdog's line, as the report's would be
+        line = Disagreement(task, found.seed, found.step, e.what, e.why, file=e.where)
+        return disagreement_line(declaration, line)
+
+    with UserCode(call_limit, roots, described, (DeclarationError,)) as code:
+        try:
+            broken = _walk(
+                domain, declaration, task, steps, first_seed, code, found, monitor, seeds, walked
+            )
+        except UserCodeError as e:  # the task's check ends: the environment's state is unknown
+            found.add(e.what, e.why, file=e.where)
+            broken = True
+        if not broken:  # else its findings would repeat what broke the contract
+            try:
+                _gymnasium_checker(declaration.domain, task, checker, code)
+            except UserCodeError as e:
+                checker.add(f"{e.what}, called by gymnasium's env checker", e.why, file=e.where)
+    return TaskCheck(
+        task,
+        walked[0],
+        len(seeds),
+        tuple(seeds),
+        time.perf_counter() - started,
+        checker.result() + found.result(),
+        () if broken else monitor.unchecked(),
+    )
+
+
+def _walk(
+    domain: Domain,
+    declaration: Declaration,
+    task: str,
+    steps: int,
+    first_seed: int,
+    code: UserCode,
+    found: Findings,
+    monitor: DynamicsMonitor,
+    seeds: list[int],
+    walked: list[int],
+) -> bool:
+    """Step the environment of ``task`` for ``steps`` steps, episode after episode, checking
+    each observation; each call of its code through ``code``. Whether the contract broke
+    (an observation that makes every later check meaningless)."""
+    preset = declaration.task(task)
+    env = code.run("the constructor", make_task, declaration.domain, task, disable_env_checker=True)
     try:
-        _gymnasium_checker(declaration.domain, task, found)
+        names = action_names(declaration, env)
         contract = Contract(domain, env, preset.goal, found)
         done, seed = 0, first_seed
-        seeds: list[int] = []
         rng = np.random.default_rng(first_seed)
         twin: _Twin | None = None
-        planned, random_walk = PlanWalk(domain, preset.goal, rng), RandomWalk(rng)
+        planned, random_walk = PlanWalk(domain, preset.goal, rng, code=code), RandomWalk(rng)
         while done < steps and not contract.broken:
             # the first half of the steps (at most PLANNED_STEPS) along the planner's plans,
             # the rest at random
             walk: Walk = planned if done < min(steps // 2, PLANNED_STEPS) else random_walk
             found.seed, found.step = seed, 0
-            obs, info = env.reset(seed=seed)
             seeds.append(seed)
+            obs, info = code.run(f"env.reset(seed={seed})", env.reset, seed=seed)
             facts = contract.reset(obs, info)
             walk.reset(env, facts)
             for step in range(1, steps - done + 1):
                 if contract.broken:
                     break
+                found.step = step  # a search for its action, or its call, that fails says so
                 if step == TWIN_AT and twin is None:
-                    twin = _Twin.of(env, found)
+                    twin = _Twin.of(env, found, code)
                 running = walk.option
                 action = walk.act(env, contract.legal)
-                obs, reward, terminated, truncated, info = env.step(action)
+                obs, reward, terminated, truncated, info = code.run(
+                    f"env.step({action})", env.step, action
+                )
                 done += 1
-                found.step = step
+                walked[0] = done
                 before, facts = facts, contract.step(obs, reward, terminated, truncated, info)
                 if before is not None and facts is not None:
                     _note(found, monitor.observe(before, facts, action, seed, step, running), names)
@@ -212,16 +330,8 @@ def _check_task(
                     break
             seed += 1
     finally:
-        env.close()
-    return TaskCheck(
-        task,
-        done,
-        len(seeds),
-        tuple(seeds),
-        time.perf_counter() - started,
-        found.result(),
-        monitor.unchecked(),
-    )
+        code.run("env.close()", env.close)
+    return contract.broken
 
 
 def _note(found: Findings, surprise: Surprise | None, names: Sequence[str]) -> None:
@@ -236,23 +346,31 @@ class _Twin:
     """A pickled and unpickled copy of the environment, stepped with the same actions: a
     resumed run continues from such a copy, so it must go on exactly as the original."""
 
-    def __init__(self, env: gymnasium.Env[Any, Any], found: Findings) -> None:
-        self.env, self.found, self.left = env, found, TWIN_STEPS
+    def __init__(self, env: gymnasium.Env[Any, Any], found: Findings, code: UserCode) -> None:
+        self.env, self.found, self.code, self.left = env, found, code, TWIN_STEPS
 
     @classmethod
-    def of(cls, env: gymnasium.Env[Any, Any], found: Findings) -> _Twin | None:
+    def of(cls, env: gymnasium.Env[Any, Any], found: Findings, code: UserCode) -> _Twin | None:
         try:
-            return cls(pickle.loads(pickle.dumps(env)), found)
-        except Exception as e:  # whatever pickling the user's env raises
-            found.add("pickle", f"the environment cannot be pickled ({type(e).__name__}: {e}); "
-                      "a checkpoint keeps it to resume a run exactly")  # fmt: skip
+            blob = code.run("pickle.dumps(env)", pickle.dumps, env)
+            return cls(code.run("pickle.loads(pickle.dumps(env))", pickle.loads, blob), found, code)
+        except UserCodeError as e:
+            if not e.raised:  # it hung or exited: the task's check ends
+                raise
+            why = e.why.removeprefix("raised ")
+            found.add(
+                "pickle",
+                f"the environment cannot be pickled ({why}); a checkpoint keeps it to resume "
+                "a run exactly",
+                file=e.where,
+            )
             return None
 
     def step(self, action: int, original: tuple[Any, ...]) -> None:
         if self.left <= 0:
             return
         self.left -= 1
-        copy = self.env.step(action)
+        copy = self.code.run(f"env.step({action}) of its pickled copy", self.env.step, action)
         same = all(_same(a, b) for a, b in zip(copy, original, strict=True))
         if not same:
             self.found.add(
@@ -262,7 +380,7 @@ class _Twin:
             )
             self.left = 0
         elif self.left == 0 or copy[2] or copy[3]:
-            self.env.close()
+            self.code.run("env.close() of its pickled copy", self.env.close)
             self.left = 0
 
 
@@ -274,31 +392,58 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def _gymnasium_checker(domain: str, task: str, found: Findings) -> None:
-    """Gymnasium's env checker on a fresh env of the task: its failures and warnings."""
+def _gymnasium_checker(domain: str, task: str, found: Findings, code: UserCode) -> None:
+    """Gymnasium's env checker on a fresh env of the task: its failures and warnings. Its
+    calls of ``reset`` and ``step`` go through ``code`` (a UserCodeError for one that raises,
+    hangs or exits)."""
     from gymnasium.utils.env_checker import check_env
 
-    env = make_task(domain, task)
+    env = code.run("the constructor", make_task, domain, task, disable_env_checker=True)
+    raw = env.unwrapped
+    for name in ("reset", "step"):  # on this instance only, which is never pickled
+        setattr(raw, name, _guarded(code, name, getattr(raw, name)))
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                check_env(env.unwrapped, skip_render_check=True)
-            except Exception as e:  # its assertions, or whatever the env raised
+                check_env(raw, skip_render_check=True)
+            except UserCodeError:
+                raise
+            except Exception as e:  # its assertions
                 found.add("gymnasium's env checker", f"{type(e).__name__}: {e}")
         for w in caught:
             found.add("gymnasium's env checker", str(w.message), str(w.message))
     finally:
-        env.close()
+        code.run("env.close()", env.close)
+
+
+def _guarded(code: UserCode, name: str, method: Callable[..., Any]) -> Callable[..., Any]:
+    """``method`` (the env's ``reset`` or ``step``) called through ``code``; its signature
+    kept, which the checker reads."""
+
+    @functools.wraps(method)
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        shown = ", ".join([*map(_text, args), *(f"{k}={_text(v)}" for k, v in kwargs.items())])
+        return code.run(f"env.{name}({shown})", method, *args, **kwargs)
+
+    return guarded
+
+
+def _text(value: Any) -> str:
+    """An argument as a call's text shows it (``3`` for numpy's ``np.int64(3)``)."""
+    return repr(value.item() if isinstance(value, np.generic) else value)
 
 
 __all__ = [
+    "DEFAULT_CALL_LIMIT",
     "DEFAULT_STEPS",
+    "MAX_STEPS",
     "PREFLIGHT_STEPS",
     "CheckReport",
     "Disagreement",
     "EnvironmentMismatch",
     "TaskCheck",
+    "check_arguments",
     "check_domain",
     "observation_slots",
     "preflight",

@@ -10,7 +10,7 @@ and running Gymnasium's checker are :mod:`hdreprel.envs.check`'s. No torch here.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium
@@ -41,6 +41,9 @@ class Disagreement:
     message: str
     more: int = 0
     """how many later observations (resets and steps) showed the same disagreement"""
+    file: str | None = None
+    """``file:line`` of the environment's code at fault, where a call of it raised, hung or
+    exited (None: the domain file or the declaration is the file to look at first)"""
 
     def __str__(self) -> str:
         where = f"task {self.task}"
@@ -67,21 +70,21 @@ class Findings:
         self.seed: int | None = None
         self.step: int | None = None
 
-    def add(self, what: str, message: str, kind: str = "") -> None:
-        """Record a disagreement about ``what``; ``kind`` tells apart several about one."""
+    def add(self, what: str, message: str, kind: str = "", file: str | None = None) -> None:
+        """Record a disagreement about ``what``; ``kind`` tells apart several about one;
+        ``file`` is the user's code at fault, where it is known (``file:line``)."""
         key = (what, kind)
         if key not in self.first:
-            self.first[key] = Disagreement(self.task, self.seed, self.step, what, message)
+            self.first[key] = Disagreement(
+                self.task, self.seed, self.step, what, message, file=file
+            )
             self.last[key] = (self.seed, self.step)
         elif self.last[key] != (self.seed, self.step):
             self.last[key] = (self.seed, self.step)
             self.more[key] = self.more.get(key, 0) + 1
 
     def result(self) -> tuple[Disagreement, ...]:
-        return tuple(
-            Disagreement(d.task, d.seed, d.step, d.what, d.message, self.more.get(k, 0))
-            for k, d in self.first.items()
-        )
+        return tuple(replace(d, more=self.more.get(k, 0)) for k, d in self.first.items())
 
 
 class Contract:
@@ -166,7 +169,7 @@ class Contract:
 
     def _observation(self, obs: Any, info: Any) -> frozenset[str] | None:
         if not isinstance(info, Mapping):
-            self._fatal("info", f"must be a dict, not {type(info).__name__}")
+            self._fatal("info", f"must be a dict, not {_kind_of(info)}")
             return None
         self._mask(info.get("action_mask"))
         image, vector = self._arrays(obs)
@@ -180,8 +183,15 @@ class Contract:
         return facts
 
     def _arrays(self, obs: Any) -> tuple[NDArray[Any] | None, NDArray[Any] | None]:
-        if not isinstance(obs, Mapping) or not {"image", "objects"} <= set(obs):
-            self._fatal("observation", "must be a dict with the keys 'image' and 'objects'")
+        if not isinstance(obs, Mapping):
+            self._fatal(
+                "observation",
+                f"must be a dict with the keys 'image' and 'objects', not {_kind_of(obs)}",
+            )
+            return None, None
+        if not {"image", "objects"} <= set(obs):
+            keys = ", ".join(map(repr, obs)) or "none"
+            self._fatal("observation", f"must have the keys 'image' and 'objects', not {keys}")
             return None, None
         arrays = []
         for key, shape in (("image", self.image_shape), ("objects", self.vector_shape)):
@@ -367,6 +377,14 @@ class Contract:
 
 
 # --- naming what disagrees -----------------------------------------------------------------
+
+
+def _kind_of(value: Any) -> str:
+    """``a list``, ``None``: what a value is, for a line that says what it should be."""
+    if value is None:
+        return "None"
+    name = type(value).__name__
+    return f"an {name}" if name[0] in "aeiou" else f"a {name}"
 
 
 def _latent_values(f: Field, latent: Iterable[str]) -> list[str]:

@@ -21,6 +21,7 @@ import gymnasium
 import numpy as np
 from numpy.typing import NDArray
 
+from hdreprel.envs.calls import UserCode, UserCodeError
 from hdreprel.knowledge import Domain, NoPlanError, Option, PlanTimeoutError
 
 SEARCH_STEPS = 4_000
@@ -85,6 +86,8 @@ class PlanWalk:
     facts: frozenset[str] = frozenset()
     path: list[int] = field(default_factory=list)
     option_steps: int = 0
+    code: UserCode | None = None
+    """how the searches call the environment's code (None: directly)"""
     terminated: _Terminations = field(init=False)
 
     def __post_init__(self) -> None:
@@ -103,7 +106,9 @@ class PlanWalk:
         option = self.option
         if option is not None and not self.path:
             ends = self.terminated
-            way = shortest_actions(env, legal, lambda states: ends.many(option, states))
+            way = shortest_actions(
+                env, legal, lambda states: ends.many(option, states), code=self.code
+            )
             self.path = way or []
             if not self.path:
                 self.plan = []  # no way to its subgoal: random from here on
@@ -166,6 +171,7 @@ def shortest_actions(
     legal: NDArray[np.int64],
     reached: Reached | None = None,
     limit: int = SEARCH_STEPS,
+    code: UserCode | None = None,
 ) -> list[int] | None:
     """The shortest actions from ``env``'s state (whose mask allows ``legal``) to one where
     the episode terminates or, given ``reached``, that it holds of, found breadth-first over
@@ -173,9 +179,16 @@ def shortest_actions(
     ``reached`` is asked once a layer); None where there is none within ``limit`` steps of
     the copies, or ``env`` does not pickle. Exact for an environment whose facts are its
     whole state and whose steps are deterministic (every bundled one): the plan-choice
-    report's shortest episodes are measured so."""
+    report's shortest episodes are measured so. ``code`` makes each call of the environment's
+    code (a UserCodeError for one that raises, hangs or exits, but for pickling ``env``
+    raising: the twin of ``hdreprel check`` reports that)."""
+    run = _direct if code is None else code.run
     try:  # the environment itself: its wrappers' state (a time limit) is no part of a way
-        root = pickle.dumps(env.unwrapped)
+        root = run("pickle.dumps(env.unwrapped)", pickle.dumps, env.unwrapped)
+    except UserCodeError as e:
+        if not e.raised:
+            raise
+        return None
     except Exception:  # whatever the user's env raises; the contract reports it
         return None
     layer: list[tuple[bytes, list[int], NDArray[np.int64]]] = [(root, [], legal)]
@@ -188,8 +201,12 @@ def shortest_actions(
                 if steps >= limit:
                     return None
                 steps += 1
-                copy = pickle.loads(blob)
-                _, _, terminated, truncated, info = copy.step(int(action))
+                copy = run("pickle.loads(pickle.dumps(env.unwrapped))", pickle.loads, blob)
+                _, _, terminated, truncated, info = run(
+                    f"env.step({action}) of a pickled copy (the planned walk's search)",
+                    copy.step,
+                    int(action),
+                )
                 if terminated:
                     return [*path, int(action)]
                 given = info.get("facts") if isinstance(info, Mapping) else None
@@ -204,8 +221,16 @@ def shortest_actions(
             for hit, (_, path, _, _) in zip(hits, found, strict=True):
                 if hit:
                     return path
-        layer = [(pickle.dumps(copy), path, actions) for copy, path, _, actions in found]
+        layer = [
+            (run("pickle.dumps(env.unwrapped)", pickle.dumps, copy), path, actions)
+            for copy, path, _, actions in found
+        ]
     return None
+
+
+def _direct(what: str, call: Callable[..., Any], *args: Any) -> Any:
+    """A call of the environment's code as it is, ``what`` unused (no UserCode given)."""
+    return call(*args)
 
 
 def legal_actions(info: Any, actions: int | None = None) -> NDArray[np.int64]:
