@@ -5,19 +5,30 @@ cached (a dict lookup), and the per-step termination check: medians over many ca
 the command a user types, ``hdreprel plan taxi --passengers 3``, from process start to exit
 (Python, the package, the Prolog engine and files, the environment's reset, the plan): the
 target is under 0.5 s, which a torch import alone (2.3 s here) would break.
+
+Then what the depth guard of issue 39 costs (prolog/source.pl: no term nested deeper than
+1,000 crosses the bridge either way): bridge:handle/2 timed in one swipl process on the same
+requests with the guard, then with it taken out (the request's text read by term_string/2
+alone, no reply term checked); and the time to load a domain of 10,000 tasks, with a method
+each and without (10,000 problems, each named with its clause), which took minutes when each
+problem re-read the file, against the 30 s every request is allowed.
 """
 
 from __future__ import annotations
 
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from machine import machine_line
 
-from hdreprel.knowledge import Domain, load_domain
+from hdreprel.knowledge import Domain, DomainLoadError, load_domain
+from hdreprel.paths import domains_dir, prolog_dir
 
 
 def median_us(fn: Callable[[], object], calls: int) -> float:
@@ -55,6 +66,103 @@ def cold_closure(domain: Domain, option: str) -> Callable[[], object]:
         return domain.closure(option)
 
     return run
+
+
+GUARD_BENCH = r"""
+:- use_module(library(http/json)).
+
+% Median microseconds (CPU) per bridge:handle/2 call of each request, with the depth guard and
+% then without it, printed as `name|with|without`; a warm-up round first.
+guard_bench(Bridge, Taxi, Calls) :-
+    use_module(Bridge),
+    bridge:bridge_setup,
+    domain:load_domain(Taxi, taxi, []),
+    Facts = ["taxi_at(cell(3,3))", "at(p1,g)", "dest(p1,y)", "at(p2,y)", "dest(p2,b)",
+             "at(p3,b)", "dest(p3,r)"],
+    Requests = [ "plan taxi, 3 passengers"-_{op: "plan", domain: "taxi", facts: Facts,
+                                           task: "deliver_all", time_limit: 1},
+                 "groundings + status, taxi 3"-_{op: "groundings", domain: "taxi",
+                                                 facts: Facts, known: []},
+                 "termination check taxi"-_{op: "terminated", domain: "taxi",
+                                            option: "pick(p1)", facts: Facts} ],
+    maplist(request_text, Requests, Texts),
+    maplist(request_us(Calls), Texts, _),
+    maplist(request_us(Calls), Texts, With),
+    unguard,
+    maplist(request_us(Calls), Texts, Without),
+    forall(nth1(I, Texts, Name-_),
+           ( nth1(I, With, W), nth1(I, Without, WO), format("~w|~4f|~4f~n", [Name, W, WO]) )).
+
+request_text(Name-Dict, Name-Text) :-
+    with_output_to(string(Text), json_write_dict(current_output, Dict, [width(0)])).
+
+request_us(Calls, _-Text, Us) :-
+    findall(U, ( between(1, 5, _),
+                 statistics(cputime, T0),
+                 forall(between(1, Calls, _), bridge:handle(Text, _)),
+                 statistics(cputime, T1),
+                 U is (T1 - T0) / Calls * 1e6 ), Us0),
+    msort(Us0, [_, _, Us|_]).
+
+% The bridge as it was before the guard: a request's text read by term_string/2 alone, and
+% every reply term taken as within the bound.
+unguard :-
+    abolish(source:text_term/2),
+    abolish(source:term_within_depth/2),
+    assertz((source:text_term(Text, Read) :-
+                catch(term_string(T, Text), E, true),
+                ( var(E) -> Read = term(T) ; Read = error(E) ))),
+    assertz(source:term_within_depth(_, _)).
+"""
+
+
+def guard_costs(calls: int) -> list[tuple[str, float, float]]:
+    """(request, CPU microseconds with the depth guard, without it), measured in one swipl
+    process, one after the other."""
+    swipl = shutil.which("swipl") or "swipl"
+    bridge, taxi = prolog_dir() / "bridge.pl", domains_dir() / "taxi.pl"
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "guard_bench.pl"
+        script.write_text(GUARD_BENCH)
+        goal = f"guard_bench('{bridge}', '{taxi}', {calls})"
+        out = subprocess.run(
+            [swipl, "-q", "-g", goal, "-t", "halt", str(script)],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+    rows = []
+    for line in out.splitlines():
+        name, with_guard, without = line.split("|")
+        rows.append((name, float(with_guard), float(without)))
+    return rows
+
+
+def many_tasks_file(folder: Path, tasks: int, methods: bool) -> Path:
+    """domains/taxi.pl as module ``manytasks``, with ``tasks`` more tasks, each with a method
+    that delivers every passenger (``methods``) or with none."""
+    text = (domains_dir() / "taxi.pl").read_text().replace("module(taxi,", "module(manytasks,")
+    first_task = 'task(deliver_all, "Deliver every passenger to its destination").'
+    more_tasks = "".join(f'\ntask(t{i}, "task {i}").' for i in range(tasks))
+    text = text.replace(first_task, first_task + more_tasks)
+    if methods:
+        first_method = "method(deliver_all, all_delivered,"
+        more_methods = "".join(f"method(t{i}, via, [], [deliver_all]).\n" for i in range(tasks))
+        text = text.replace(first_method, more_methods + first_method)
+    file = folder / f"manytasks_{'methods' if methods else 'none'}.pl"
+    file.write_text(text)
+    return file
+
+
+def load_seconds(file: Path) -> tuple[float, int]:
+    """Seconds one load of ``file`` takes, and the problems it reports."""
+    t0 = time.perf_counter()
+    try:
+        load_domain(file)
+        problems = 0
+    except DomainLoadError as e:
+        problems = len(e.problems)
+    return time.perf_counter() - t0, problems
 
 
 def main() -> None:
@@ -121,6 +229,19 @@ def main() -> None:
     plan = [sys.executable, "-m", "hdreprel.cli", "plan", "taxi", "--passengers", "3"]
     seconds = command_seconds(plan, 9)
     print(f"hdreprel plan taxi --passengers 3, start to exit: {seconds:.2f} s (median of 9)")
+    print("Depth guard on every term crossing the bridge (median CPU microseconds per")
+    print("bridge:handle/2 call in one swipl process: with the guard, then without it)")
+    for name, with_guard, without in guard_costs(2000):
+        extra = with_guard - without
+        print(
+            f"  {name:<42} {with_guard:9.1f} {without:9.1f}  "
+            f"{extra:+.1f} us ({100 * extra / without:+.1f} %)"
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        for methods in (True, False):
+            seconds, problems = load_seconds(many_tasks_file(Path(tmp), 10_000, methods))
+            what = "a method each" if methods else f"no methods ({problems:,} problems)"
+            print(f"load a domain of 10,000 tasks, {what}: {seconds:.2f} s (limit 30 s)")
 
 
 if __name__ == "__main__":

@@ -106,10 +106,21 @@ push_at(D, Arg, Agenda, [Arg-D|Agenda]).
 %
 %   Read is what Text holds, read as term_string/2 reads it: term(Term) for a term that
 %   nests at most max_term_depth/1 deep, deep(Brackets) for one that nests deeper (Brackets:
-%   the opening brackets Text holds), or error(E) for a text that does not read. A text with
-%   more opening brackets than max_text_brackets/1 is not read at all. One with more than
-%   max_term_depth/1 (which may still nest shallow: f(a(1), a(2), ...)) is read in a thread
-%   whose C stack has room for them all.
+%   the opening brackets Text holds), or error(E) for a text that does not read. A text of
+%   at most twice max_term_depth/1 characters cannot nest deeper and is read as it is (most
+%   are); of longer ones, one with more opening brackets than max_text_brackets/1 is not read
+%   at all, and one with more than max_term_depth/1 (which may still nest shallow: f(a(1),
+%   a(2), ...)) is read in a thread whose C stack has room for them all.
+text_term(Text, Read) :-
+    string_length(Text, Length),
+    max_term_depth(Max),
+    Length =< 2 * Max,                      % a level takes two characters at least, f( or a,
+    !,
+    catch(term_string(Term, Text), E, true),
+    (   var(E)
+    ->  Read = term(Term)
+    ;   Read = error(E)
+    ).
 text_term(Text, Read) :-
     split_string(Text, "([{", "", Parts),     % C code: no Prolog step per character
     length(Parts, N),
