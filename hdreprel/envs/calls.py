@@ -49,8 +49,6 @@ from typing import Any, TypeVar
 import gymnasium
 import numpy as np
 
-import hdreprel
-
 DEFAULT_CALL_LIMIT = 10.0
 """Seconds one call of the environment's code may take under ``check`` (``--call-limit``)
 and the check before training: a thousand times what a step of the shipped worlds takes,
@@ -241,7 +239,7 @@ _REAL_EXIT = os._exit
 _NOT_USERS = tuple(
     Path(p).resolve()
     for p in (
-        Path(hdreprel.__file__).parent,
+        Path(__file__).parents[1],  # hdreprel
         Path(gymnasium.__file__).parent,
         Path(np.__file__).parent,
         sysconfig.get_paths()["stdlib"],

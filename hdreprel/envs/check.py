@@ -21,7 +21,8 @@ checks, at every step, what docs/environments.md specifies:
   where an episode terminates (termination means success).
 
 This module is the driver: it makes the environments, steps them, pickles a twin and runs
-Gymnasium's own checker first; the per-observation checks are :mod:`hdreprel.envs.contract`'s.
+Gymnasium's own checker (after the walk, its findings said first); the per-observation checks
+are :mod:`hdreprel.envs.contract`'s.
 Every disagreement is one :class:`Disagreement` naming the field or key, the fact, the seed
 and the step. Every call of the environment's code goes through :class:`UserCode`
 (:mod:`hdreprel.envs.calls`), with a time limit: one that raises, hangs or exits is one
@@ -32,13 +33,14 @@ check. ``hdreprel train`` and ``hdreprel experiment --check`` run a short check
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import pickle
 import sys
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -236,8 +238,7 @@ def _check_task(
         )
         return TaskCheck(task, 0, 0, (), time.perf_counter() - started, found.result())
     monitor = DynamicsMonitor(domain)
-    seeds: list[int] = []
-    walked = [0]  # the steps taken, which a call that fails leaves as they were
+    progress = _Progress()
     checker = Findings(task)  # gymnasium's, said first
 
     def described(e: UserCodeError) -> str:  # the watchdog's line, as the report's would be
@@ -247,7 +248,7 @@ def _check_task(
     with UserCode(call_limit, roots, described, (DeclarationError,)) as code:
         try:
             broken = _walk(
-                domain, declaration, task, steps, first_seed, code, found, monitor, seeds, walked
+                domain, declaration, task, steps, first_seed, code, found, monitor, progress
             )
         except UserCodeError as e:  # the task's check ends: the environment's state is unknown
             found.add(e.what, e.why, file=e.where)
@@ -259,13 +260,22 @@ def _check_task(
                 checker.add(f"{e.what}, called by gymnasium's env checker", e.why, file=e.where)
     return TaskCheck(
         task,
-        walked[0],
-        len(seeds),
-        tuple(seeds),
+        progress.steps,
+        len(progress.seeds),
+        tuple(progress.seeds),
         time.perf_counter() - started,
         checker.result() + found.result(),
         () if broken else monitor.unchecked(),
     )
+
+
+@dataclass
+class _Progress:
+    """How far a task's walk came: its steps and its episodes' seeds (kept where a call of
+    the environment's code ends it)."""
+
+    steps: int = 0
+    seeds: list[int] = field(default_factory=list)
 
 
 def _walk(
@@ -277,8 +287,7 @@ def _walk(
     code: UserCode,
     found: Findings,
     monitor: DynamicsMonitor,
-    seeds: list[int],
-    walked: list[int],
+    progress: _Progress,
 ) -> bool:
     """Step the environment of ``task`` for ``steps`` steps, episode after episode, checking
     each observation; each call of its code through ``code``. Whether the contract broke
@@ -297,7 +306,7 @@ def _walk(
             # the rest at random
             walk: Walk = planned if done < min(steps // 2, PLANNED_STEPS) else random_walk
             found.seed, found.step = seed, 0
-            seeds.append(seed)
+            progress.seeds.append(seed)
             obs, info = code.run(f"env.reset(seed={seed})", env.reset, seed=seed)
             facts = contract.reset(obs, info)
             walk.reset(env, facts)
@@ -313,11 +322,11 @@ def _walk(
                     f"env.step({action})", env.step, action
                 )
                 done += 1
-                walked[0] = done
+                progress.steps = done
                 before, facts = facts, contract.step(obs, reward, terminated, truncated, info)
                 if before is not None and facts is not None:
                     _note(found, monitor.observe(before, facts, action, seed, step, running), names)
-                ended = walk.stepped(facts, bool(terminated))
+                ended = walk.stepped(facts, _true(terminated))
                 if ended is not None and facts is not None:
                     _note(
                         found,
@@ -326,12 +335,27 @@ def _walk(
                     )
                 if twin is not None:
                     twin.step(action, (obs, reward, terminated, truncated, info))
-                if terminated or truncated or contract.broken:
+                if _true(terminated) or _true(truncated) or contract.broken:
                     break
             seed += 1
-    finally:
-        code.run("env.close()", env.close)
+    except BaseException:
+        _close_quietly(code, env)
+        raise
+    code.run("env.close()", env.close)
     return contract.broken
+
+
+def _true(flag: Any) -> bool:
+    """Whether ``terminated`` or ``truncated`` is True (a value of another type, which the
+    contract reports, ends no episode: ``bool()`` of an array would raise)."""
+    return isinstance(flag, (bool, np.bool_)) and bool(flag)
+
+
+def _close_quietly(code: UserCode, env: gymnasium.Env[Any, Any]) -> None:
+    """Close an environment whose check ends with an error: an error of ``close`` would
+    hide the one that ended it."""
+    with contextlib.suppress(UserCodeError):
+        code.run("env.close()", env.close)
 
 
 def _note(found: Findings, surprise: Surprise | None, names: Sequence[str]) -> None:
@@ -413,8 +437,10 @@ def _gymnasium_checker(domain: str, task: str, found: Findings, code: UserCode) 
                 found.add("gymnasium's env checker", f"{type(e).__name__}: {e}")
         for w in caught:
             found.add("gymnasium's env checker", str(w.message), str(w.message))
-    finally:
-        code.run("env.close()", env.close)
+    except BaseException:
+        _close_quietly(code, env)
+        raise
+    code.run("env.close()", env.close)
 
 
 def _guarded(code: UserCode, name: str, method: Callable[..., Any]) -> Callable[..., Any]:
