@@ -318,3 +318,26 @@ def test_report_of_a_run_whose_metrics_is_a_folder(
     assert "0 of 1 runs are finished and counted" in text
     assert "- `t1/hdreprel-s0`: metrics.csv is unreadable: Is a directory" in text
     assert json.loads((grid / "grid.json").read_text())["name"]  # the grid itself untouched
+
+
+# --- Ctrl-C ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["plan", "taxi"], "hdreprel: plan interrupted"),
+        (["abstraction", "taxi", "drop(p1)"], "hdreprel: abstraction interrupted"),
+        (["train", "--out", "nowhere"], "hdreprel: interrupted before training started"),
+    ],
+)
+def test_ctrl_c_says_which_command_it_stopped(
+    argv: list[str], says: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from hdreprel import cli
+
+    def pressed(args: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(cli.COMMANDS, argv[0], (cli.COMMANDS[argv[0]][0], pressed))
+    assert refused(capsys, argv, 130) == says

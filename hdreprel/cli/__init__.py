@@ -118,6 +118,12 @@ def _showing_domain_warnings(show: Callable[..., None]) -> Callable[..., None]:
     return shown
 
 
+def interrupted(command: str) -> str:
+    """What a Ctrl-C that reached the command's top says: training has handlers of its own,
+    so one that gets here came before it started."""
+    return "interrupted before training started" if command == "train" else f"{command} interrupted"
+
+
 def _command(argv: Sequence[str] | None) -> int:
     """The command ``argv`` asks for; its exit status."""
     args = _parser().parse_args(argv)
@@ -129,8 +135,8 @@ def _command(argv: Sequence[str] | None) -> int:
     except TrainingDiverged as e:
         say(e)
         return EXIT_FAILED
-    except KeyboardInterrupt:  # before training installed its own handlers
-        print("\nhdreprel: interrupted before training started", file=sys.stderr)
+    except KeyboardInterrupt:  # outside training's own handlers
+        print(f"\nhdreprel: {interrupted(args.command)}", file=sys.stderr)
         return 128 + signal.SIGINT
     except TrainingInterrupted as e:
         print(
