@@ -67,6 +67,9 @@ MAX_WIDTH = 65_536
 """The widest hidden layer or conv layer a config may ask for."""
 MAX_LAYERS = 16
 """The most hidden layers a config may ask for."""
+MAX_THREADS = 1_024
+"""The most torch CPU threads a config may ask for (``train`` and ``experiment --check`` also
+refuse more than the machine's CPUs: hdreprel.runs.memory.check_memory)."""
 
 
 def _f(default: Any, help: str, *, none: bool = False, shown: str | None = None) -> Any:
@@ -149,7 +152,11 @@ class RunConfig:
                 ("eval_every", self.eval_every >= 1, "at least 1"),
                 ("eval_episodes", self.eval_episodes >= 1, "at least 1"),
                 ("checkpoint_every", self.checkpoint_every >= 1, "at least 1"),
-                ("threads", self.threads >= 1, "at least 1"),
+                (
+                    "threads",
+                    1 <= self.threads <= MAX_THREADS,
+                    f"in [1, {MAX_THREADS:,}]",
+                ),
             ],
         )
 

@@ -5,6 +5,7 @@ each value checked as it is written there (a FlagError naming the key)."""
 
 from __future__ import annotations
 
+import ast
 import math
 from collections.abc import Iterable
 from dataclasses import fields
@@ -103,3 +104,39 @@ def check_seeds(flag: str, first: int, count: int = 1) -> None:
     raise ValueError(
         f"{flag} {first} is out of range{more}; seeds are integers in [0, {SEED_LIMIT - 1:,}]"
     )
+
+
+def sb3_settings(text: str) -> dict[str, Any]:
+    """The ``sb3`` setting's ``KEY=VALUE,...`` pairs, each value a Python literal (a number,
+    a string, True, None, a list) or a bare word (a string: an activation's name); a
+    ConfigError names the pair at fault, or the key given twice (which SB3 would take only
+    once). Torch-free: whether SB3's class takes each key and value is
+    ``hdreprel.agents.sb3.sb3_keywords``'s to check."""
+    settings: dict[str, Any] = {}
+    for pair in filter(None, (p.strip() for p in _split_pairs(text))):
+        key, sep, value = (part.strip() for part in pair.partition("="))
+        if not sep or not key.isidentifier():
+            raise ConfigError("sb3", f"config sb3: {pair!r} is not KEY=VALUE")
+        if key in settings:
+            raise ConfigError(
+                "sb3", f"config sb3: {key} is given twice ({key}={settings[key]!r}, then {pair})"
+            )
+        try:
+            settings[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            settings[key] = value  # a bare word: a string (e.g. an activation)
+    return settings
+
+
+def _split_pairs(text: str) -> list[str]:
+    """``text`` cut at the commas outside brackets (a list value keeps its commas)."""
+    pairs, depth, current = [], 0, ""
+    for char in text:
+        depth += char in "([{"
+        depth -= char in ")]}"
+        if char == "," and depth == 0:
+            pairs.append(current)
+            current = ""
+        else:
+            current += char
+    return [*pairs, current]

@@ -14,9 +14,11 @@ know no action mask.
 
 from __future__ import annotations
 
-import ast
 import inspect
 import io
+import math
+import types
+import typing
 from collections.abc import Iterable
 from typing import Any
 
@@ -33,6 +35,7 @@ from hdreprel.agents.executor import OptionStep
 from hdreprel.agents.options import LiftedOption
 from hdreprel.agents.readback import InputReading
 from hdreprel.config import TrainConfig
+from hdreprel.config_checks import sb3_settings
 from hdreprel.errors import ConfigError
 from hdreprel.knowledge import Option
 from hdreprel.learning.nets import ImageEncoder
@@ -72,38 +75,85 @@ class HybridExtractor(BaseFeaturesExtractor):
 
 
 def parse_settings(text: str) -> dict[str, Any]:
-    """The ``sb3`` setting's ``KEY=VALUE,...`` pairs, each value a Python literal (a number,
-    a string, True, None, a list); a ConfigError names the pair at fault."""
-    settings: dict[str, Any] = {}
-    for pair in filter(None, (p.strip() for p in _split_pairs(text))):
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip().isidentifier():
-            raise ConfigError("sb3", f"config sb3: {pair!r} is not KEY=VALUE")
-        try:
-            settings[key.strip()] = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            settings[key.strip()] = value.strip()  # a bare word: a string (e.g. an activation)
-    return settings
+    """The ``sb3`` setting's ``KEY=VALUE,...`` pairs (``hdreprel.config_checks.sb3_settings``:
+    each value a Python literal or a bare word, no key twice); a ConfigError names the pair
+    at fault."""
+    return sb3_settings(text)
 
 
-def _split_pairs(text: str) -> list[str]:
-    """``text`` cut at the commas outside brackets (a list value keeps its commas)."""
-    pairs, depth, current = [], 0, ""
-    for char in text:
-        depth += char in "([{"
-        depth -= char in ")]}"
-        if char == "," and depth == 0:
-            pairs.append(current)
-            current = ""
-        else:
-            current += char
-    return [*pairs, current]
+def check_setting(algorithm: type[BaseAlgorithm], key: str, value: Any) -> Any:
+    """``value`` as ``algorithm``'s constructor takes keyword ``key``, checked against the
+    keyword's annotation (an int, a float, a bool, a string, None, a tuple or a dict, or a
+    union of them; a float without a fraction does for an int, as ``4e5`` does for an integer
+    flag); a ConfigError names the key, the value and what it needs. A keyword whose
+    annotation names no such type (a class, a callable) takes no value a literal can give."""
+    annotation = inspect.signature(algorithm.__init__).parameters[key].annotation
+    if annotation is inspect.Parameter.empty or annotation is Any:
+        return value
+    for kind in _alternatives(annotation):
+        ok, taken = _takes(kind, value)
+        if ok:
+            return taken
+    raise ConfigError(
+        "sb3",
+        f"config sb3: {key}={value!r} is not a value {algorithm.__name__} takes: expected "
+        f"{_spelled(annotation)}",
+    )
+
+
+def _alternatives(annotation: Any) -> tuple[Any, ...]:
+    """The types a union annotation (``int | None``, ``Union[float, str]``) allows."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return typing.get_args(annotation)
+    return (annotation,)
+
+
+def _takes(kind: Any, value: Any) -> tuple[bool, Any]:
+    """Whether ``value`` is of the one type ``kind``, and the value as that type takes it."""
+    origin = typing.get_origin(kind) or kind
+    if kind is None or kind is type(None):
+        return value is None, value
+    if origin is bool:
+        return isinstance(value, bool), value
+    if origin is int:
+        if isinstance(value, float) and math.isfinite(value) and value == int(value):
+            return True, int(value)  # 4e5, as the integer flags take it
+        return isinstance(value, int) and not isinstance(value, bool), value
+    if origin is float:
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return number and math.isfinite(value), value
+    if origin is str:
+        return isinstance(value, str), value
+    if origin is tuple:
+        args = typing.get_args(kind)
+        if not isinstance(value, (tuple, list)) or len(value) != len(args):
+            return False, value
+        taken = [_takes(a, v) for a, v in zip(args, value, strict=True)]
+        return all(ok for ok, _ in taken), tuple(v for _, v in taken)
+    if origin in (dict, list):
+        return isinstance(value, origin), value
+    return False, value  # a class, a callable: no literal is one
+
+
+def _spelled(annotation: Any) -> str:
+    """An annotation in words: ``an integer``, ``a number or None``."""
+    words = {
+        bool: "True or False", int: "an integer", float: "a number", str: "a string",
+        type(None): "None", dict: "a dict", list: "a list", tuple: "a tuple",
+    }  # fmt: skip
+    named = [
+        words.get(typing.get_origin(k) or k, getattr(k, "__name__", str(k)))
+        for k in _alternatives(annotation)
+    ]
+    return " or ".join(dict.fromkeys(named))
 
 
 def sb3_keywords(config: TrainConfig) -> dict[str, Any]:
     """The constructor keywords of ``config``'s SB3 class: the settings the config shares
     with it, then the ``sb3`` setting's own over them. A ConfigError names an ``sb3`` key
-    the class does not take or the adapter sets itself."""
+    the class does not take or the adapter sets itself, or a value of the wrong type
+    (``check_setting``), so that ``train`` and ``experiment --check`` refuse it before any
+    folder is made (``hdreprel.runs.memory`` reads the sizes from here), not SB3 mid-run."""
     agent, learner, run = config.agent, config.learner, config.run
     shared: dict[str, Any] = {"learning_rate": learner.lr, "gamma": learner.gamma}
     if run.agent == "sb3-dqn":  # the settings of our DQN baseline, where DQN has them
@@ -131,6 +181,7 @@ def sb3_keywords(config: TrainConfig) -> dict[str, Any]:
                 f"config sb3: {key!r} is not a setting of {algorithm.__name__} ({why}); its "
                 f"settings: {', '.join(sorted(accepted))}",
             )
+        given[key] = check_setting(algorithm, key, given[key])
     return shared | given
 
 

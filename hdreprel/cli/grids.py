@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from hdreprel.cli.common import Commands, say
+from hdreprel.text import counted
 
 
 def add_experiment_command(sub: Commands) -> None:
@@ -81,7 +82,8 @@ def experiment(args: argparse.Namespace) -> int:
     if args.num_cpus is not None and args.num_cpus < 1:
         raise ValueError(f"--num-cpus must be at least 1, not {args.num_cpus}")
     print(
-        f"{grid.file}: {len(runs)} runs ({len({r.task.name for r in runs})} tasks), "
+        f"{grid.file}: {counted(len(runs), 'run')} "
+        f"({counted(len({r.task.name for r in runs}), 'task')}), "
         f"{sum(r.config.run.steps for r in runs):,} environment steps in all",
         file=sys.stderr,
     )
@@ -95,11 +97,12 @@ def experiment(args: argparse.Namespace) -> int:
         preflight(domain, task)  # imports the entry point; an env at odds never trains
     from hdreprel.runs.memory import check_memory
 
-    for config in dict.fromkeys(r.config.replace(seed=0) for r in runs):  # as train will
+    checked = {r.config.replace(seed=0): r for r in runs}  # one run per config, as train checks
+    for config, run in checked.items():
         try:
             check_memory(config)
         except ValueError as e:
-            raise ValueError(f"{grid.file}: task {config.run.task}, {config.run.agent}: {e}") from e
+            raise ValueError(f"{grid.file}: task {run.task.name}, {run.agent}: {e}") from e
     if args.check:
         return 0
     result = run_grid(grid, out, results, args.address, args.num_cpus, not args.quiet, args.tasks)

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hdreprel.config import AGENTS, TrainConfig, transfer_config
+from hdreprel.config import AGENTS, SB3_AGENTS, TrainConfig, transfer_config
 from hdreprel.config_checks import FlagError
 from hdreprel.declarations import Declaration, Resize, is_domain_path, load_declaration
 from hdreprel.errors import ConfigError, FileKeyError
@@ -192,8 +192,11 @@ class Grid:
 
     def select(self, names: Sequence[str]) -> tuple[GridRun, ...]:
         """The runs of the tasks ``names`` and of the tasks they start from (+T), in grid
-        order; a name that is no task of the grid is a GridError."""
+        order; a name that is no task of the grid, or no name, is a GridError."""
         by_name = {t.name: t for t in self.tasks}
+        if not names:
+            known = ", ".join(by_name)
+            raise GridError(self.file, "", f"--tasks names no task, so no run (the tasks: {known})")
         chosen: set[str] = set()
         for name in names:
             if name not in by_name:
@@ -253,8 +256,8 @@ def load_grid(path: Path) -> Grid:
     toml.expect(
         "grid.seeds",
         seeds,
-        isinstance(seeds, list) and all(is_int(s) and s >= 0 for s in seeds),
-        "a list of seeds >= 0",
+        isinstance(seeds, list) and bool(seeds) and all(is_int(s) and s >= 0 for s in seeds),
+        "a non-empty list of seeds >= 0",
     )
     for key, values in (("grid.agents", names), ("grid.seeds", seeds)):
         if len(set(values)) != len(values):
@@ -283,6 +286,7 @@ def load_grid(path: Path) -> Grid:
     for task_name in tasks_table:
         _folder_name(toml, f"tasks.{task_name}", task_name, "a task")
     tasks = [_task(toml, name_, spec, common) for name_, spec in tasks_table.items()]
+    _one_module_each(toml, tasks)
     by_name = {t.name: t for t in tasks}
     for t in tasks:
         if t.source is None:
@@ -336,6 +340,12 @@ def _agent(toml: TomlFile, index: int, name: str, spec: Any, common: dict[str, A
     if agent not in AGENTS:
         toml.fail(f"{where}.agent", f"unknown agent {agent!r}; known: {known}")
     flags = _train_flags(toml, where, {k: v for k, v in spec.items() if k not in VARIANT_KEYS})
+    if flags.get("sb3") and agent not in SB3_AGENTS:
+        toml.fail(
+            f"{where}.sb3",
+            f"a variant of {agent} takes no Stable-Baselines3 settings (only "
+            f"{', '.join(SB3_AGENTS)} do)",
+        )
     try:  # a variant's flag out of range is named where it is written
         TrainConfig.of(**{**common, **flags, "agent": agent})
     except ConfigError as e:
@@ -434,9 +444,14 @@ def _zero_shot(toml: TomlFile, where: str, spec: Any, declaration: Declaration) 
 def _config(toml: TomlFile, task: GridTask, agent: GridAgent, seed: int) -> TrainConfig:
     flags = {**task.train, **agent.train}
     try:
-        return TrainConfig.for_domain(
+        config = TrainConfig.for_domain(
             task.domain, task=task.task, agent=agent.agent, seed=seed, steps=task.steps, **flags
         )
+        if config.run.agent in SB3_AGENTS and config.agent.sb3:
+            from hdreprel.agents.sb3 import sb3_keywords  # SB3 is imported for its grids only
+
+            sb3_keywords(config)  # each key one SB3's class takes, each value of its type
+        return config
     except ConfigError as e:  # named in the variant's or the task's table where it is written
         if e.field in agent.train:
             toml.fail(f"agents.{agent.name}.{e.field}", f"on task {task.name}: {e}")
@@ -444,6 +459,29 @@ def _config(toml: TomlFile, task: GridTask, agent: GridAgent, seed: int) -> Trai
         toml.fail(key, str(e))
     except ValueError as e:
         toml.fail(f"tasks.{task.name}", str(e))
+
+
+def _one_module_each(toml: TomlFile, tasks: list[GridTask]) -> None:
+    """Refuse two tasks whose domains are declared in different files but name environment
+    modules of one name from different folders (two copies of one scaffold, ``mine_env``
+    beside ``a/mine.toml`` and ``b/mine.toml``): a process imports a module once, by its
+    name, so the second domain's runs and checks would step the first one's environment."""
+    first: dict[str, tuple[GridTask, Declaration]] = {}
+    for task in tasks:
+        declaration = load_declaration(task.domain)
+        module = declaration.entry_point.split(":")[0].split(".")[0]
+        if module not in first:
+            first[module] = task, declaration
+            continue
+        other, seen = first[module]
+        if seen.file == declaration.file or seen.python_path == declaration.python_path:
+            continue  # one declaration, or the very same module found in the same folders
+        toml.fail(
+            f"tasks.{task.name}.domain",
+            f"its environment module {module!r} ({declaration.file}) has the name of task "
+            f"{other.name}'s, from another folder: a process imports one module of a name, "
+            "so it would step the other's environment; rename one (env.entry_point)",
+        )
 
 
 def _train_flags(toml: TomlFile, where: str, table: Any) -> dict[str, Any]:
