@@ -341,3 +341,17 @@ def test_ctrl_c_says_which_command_it_stopped(
 
     monkeypatch.setitem(cli.COMMANDS, argv[0], (cli.COMMANDS[argv[0]][0], pressed))
     assert refused(capsys, argv, 130) == says
+
+
+def test_an_allocation_that_fails_without_words_still_says_so(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """numpy and torch raise a bare MemoryError at times: the line must not end at the colon."""
+    from hdreprel import cli
+
+    def allocating(args: object) -> int:
+        raise MemoryError
+
+    monkeypatch.setitem(cli.COMMANDS, "plan", (cli.COMMANDS["plan"][0], allocating))
+    line = refused(capsys, ["plan", "taxi"], EXIT_BAD_INPUT)
+    assert line == "hdreprel: out of memory: an allocation failed"

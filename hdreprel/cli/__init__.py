@@ -170,5 +170,5 @@ def _command(argv: Sequence[str] | None) -> int:
         say(e)
         return EXIT_DOMAIN
     except MemoryError as e:  # what memory_estimate did not foresee
-        say(f"out of memory: {e or 'an allocation failed'}")
+        say(f"out of memory: {str(e) or 'an allocation failed'}")
         return EXIT_BAD_INPUT
