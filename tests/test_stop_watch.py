@@ -12,8 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 from hdreprel.paths import domains_dir
 from hdreprel.runs.loop import STOP_GRACE
 
@@ -68,10 +66,9 @@ def train(argv: list[str], env: dict[str, str] | None = None) -> subprocess.Pope
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_inside_a_blocked_step_ends_the_run_at_once(
-    tmp_path: Path, signum: signal.Signals
-) -> None:
+def test_a_signal_inside_a_blocked_step_ends_the_run_at_once(tmp_path: Path) -> None:
+    """SIGTERM here; SIGINT takes the same path (the second test sends it)."""
+    signum = signal.SIGTERM
     pl = stuck_taxi(tmp_path / "domain")
     out = tmp_path / "run"
     latest = out / "checkpoints" / "latest.pt"
