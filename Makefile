@@ -18,7 +18,7 @@ PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 SWIPL_TEST := swipl --on-error=status -g run_knowledge_tests -t halt tests/prolog/test_knowledge.pl
 
 .PHONY: setup demo test test-prolog test-python lint bench repl train resume eval explain \
-	transfer reproduce figures baselines plan-choice clean
+	transfer reproduce figures baselines plan-choice replay-ratio clean
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -116,6 +116,13 @@ PLAN_CHOICE_TASKS := taxi-2,taxi-3,deliver_both
 plan-choice: setup
 	$(VENV)/bin/hdreprel report results/paper results/office results/plan-choice \
 		--tasks $(PLAN_CHOICE_TASKS) --out docs/plan-choice
+
+# docs/replay-ratio/: updates_per_step 0.25 and 0.5, the runs of experiments/replay-ratio.toml,
+# reported with the paper's and the office grid's HDRePReL runs (ratio 1) of the same tasks.
+REPLAY_RATIO_TASKS := taxi-2,make_bread,deliver_both
+replay-ratio: setup
+	$(VENV)/bin/hdreprel report results/paper results/office results/replay-ratio \
+		--tasks $(REPLAY_RATIO_TASKS) --out docs/replay-ratio
 
 # A Prolog prompt with the planner, the reasoner and one domain loaded (DOMAIN=taxi, craftworld
 # or a path to a domain file).

@@ -164,3 +164,19 @@ def test_the_baselines_grid_shares_its_cells_with_the_paper_and_office_grids() -
     assert baselines.run("taxi-1/no-grounding-s3").config.differences(hdreprel) == {
         "ground_latents": (False, True)
     }
+
+
+def test_the_replay_ratio_grid_differs_from_the_paper_and_office_cells_in_the_ratio_alone() -> None:
+    ratios = load_grid(ROOT / "experiments" / "replay-ratio.toml")
+    assert [a.name for a in ratios.agents] == ["ratio-0.25", "ratio-0.5"]
+    assert ratios.sections == ("updates",) and len(ratios.runs) == 3 * 2 * 3
+    makefile = (ROOT / "Makefile").read_text()
+    (tasks,) = [line for line in makefile.splitlines() if line.startswith("REPLAY_RATIO_TASKS :=")]
+    assert tasks.split(":=")[1].strip().split(",") == [t.name for t in ratios.tasks]
+    others = [load_grid(ROOT / "experiments" / f"{n}.toml") for n in ("paper", "office")]
+    for task in ratios.tasks:
+        (same,) = [g for g in others if any(t.name == task.name for t in g.tasks)]
+        ratio_1 = same.run(f"{task.name}/hdreprel-s2").config
+        for agent, ratio in (("ratio-0.25", 0.25), ("ratio-0.5", 0.5)):
+            config = ratios.run(f"{task.name}/{agent}-s2").config
+            assert config.differences(ratio_1) == {"updates_per_step": (ratio, 1.0)}

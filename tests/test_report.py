@@ -547,3 +547,28 @@ def test_lengths_are_reported_against_the_exact_shortest_episodes(tmp_path: Path
         f"| t1 | {shortest:.1f} | HDRePReL | 3 | 0.97 [0.90, 1.00] | 40.0 [30.0, 50.0] "
     )
     assert row.endswith(f"| {40.0 / shortest:.2f} |")
+
+
+def test_updates_are_reported_to_the_first_95_percent_and_over_the_run(tmp_path: Path) -> None:
+    assert "## Updates" not in results_markdown(read_results(write_grid(tmp_path, GRID, SUCCESS)))
+    text = GRID.replace("[train]", "[report]\nupdates = true\n\n[train]")
+    root = write_grid(tmp_path, text, SUCCESS, name="on")
+    for name, ratio in (("t1/hdreprel-s0", 0.5), ("t1/hdreprel-s1", 1.0), ("t1/hdreprel-s2", 0.25)):
+        metrics = root / name / "metrics.csv"
+        rows = metrics.read_text().splitlines()
+        steps = [int(r.split(",")[0]) for r in rows[1:]]
+        rows = [rows[0] + ",updates"] + [
+            f"{r},{int(s * ratio)}" for r, s in zip(rows[1:], steps, strict=True)
+        ]
+        metrics.write_text("\n".join(rows) + "\n")
+    report = results_markdown(read_results(root))
+    table = report.split("## Updates")[1].strip().split("\n\n")[1].splitlines()
+    (row,) = [line for line in table if line.startswith("| t1 | ")]
+    # seed 0 reaches 95% at 1K after 500 updates, seed 1 at 1.5K after 1.5K, seed 2 never
+    # (500 updates at its end): the mean is a lower bound, and so are the steps
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[:3] == ["t1", "HDRePReL", "3"]
+    assert cells[3].startswith(f"{(0.5 + 1.0 + 0.25) / 3:.2f} [")
+    assert cells[4].startswith("≥ 1.5K [") and cells[5].startswith("≥ 1K [")  # 1.5K, 833
+    assert cells[6].startswith("1K [")  # (1000 + 2000 + 500) / 3
+    assert not any(line.startswith("| t1 | DQN |") for line in table)

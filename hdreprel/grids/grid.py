@@ -41,7 +41,8 @@ A variant's flags come last: over the domain's preset, ``[train]`` and the task'
 ``[report] pairs`` names the agents (the grid's, or any of AGENTS, which another grid's
 results folder may hold) whose probability of improvement the report gives; without it,
 HDRePReL against each other agent of the grid. ``[report] lengths = true`` adds each cell's
-greedy episode length at the end, against the shortest episodes possible.
+greedy episode length at the end, against the shortest episodes possible; ``[report] updates
+= true`` the learners' updates to the first evaluation at 95% and over the run.
 Every mistake is a GridError that names the file and the key, raised before any run starts.
 Reading a grid starts nothing: Ray is ``hdreprel.grids.experiment``'s.
 """
@@ -69,6 +70,9 @@ TASK_KEYS = ("domain", "task", "steps", "from", "figure", "panel", "why", "train
 SET_BY_GRID = ("domain", "task", "agent", "seed", "steps")
 """Config fields a grid sets from its own keys, never through a ``train`` table."""
 VARIANT_KEYS = ("agent", "label")
+REPORT_SECTIONS = ("lengths", "updates")
+"""The report's optional sections, each a ``[report]`` key set to true
+(hdreprel.grids.lengths, hdreprel.grids.updates)."""
 """The keys of an ``[agents.NAME]`` table besides its train flags."""
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
 EPISODE_STEPS = 200
@@ -183,9 +187,8 @@ class Grid:
     agents: tuple[GridAgent, ...] = ()
     pairs: tuple[tuple[str, str], ...] = ()
     """The (agent, baseline) pairs whose probability of improvement the report gives."""
-    lengths: bool = False
-    """``[report] lengths``: the report adds each cell's greedy episode length at the end,
-    against the shortest episodes the evaluation seeds allow (hdreprel.grids.shortest)."""
+    sections: tuple[str, ...] = ()
+    """The report's optional sections the ``[report]`` table turns on (REPORT_SECTIONS)."""
 
     def run(self, name: str) -> GridRun:
         return next(r for r in self.runs if r.name == name)
@@ -224,7 +227,7 @@ class Grid:
             "agents": {a.name: a.to_json() for a in self.agents},
             "pairs": [list(p) for p in self.pairs],
             # only where asked for: the grid.json of an older grid stays as it was written
-            **({"lengths": True} if self.lengths else {}),
+            **dict.fromkeys(self.sections, True),
             "runs": {
                 r.name: {
                     "task": r.task.name,
@@ -276,10 +279,12 @@ def load_grid(path: Path) -> Grid:
                 f"agents.{variant}", f"{variant!r} is not in grid.agents ({', '.join(names)})"
             )
     report = toml.table("report", data.get("report", {}))
-    toml.keys("report", report, ("pairs", "lengths"))
+    toml.keys("report", report, ("pairs", *REPORT_SECTIONS))
     pairs = _pairs(toml, report, names)
-    lengths = report.get("lengths", False)
-    toml.expect("report.lengths", lengths, isinstance(lengths, bool), "true or false")
+    for section in REPORT_SECTIONS:
+        on = report.get(section, False)
+        toml.expect(f"report.{section}", on, isinstance(on, bool), "true or false")
+    sections = tuple(s for s in REPORT_SECTIONS if report.get(s, False))
     tasks_table = toml.table("tasks", data.get("tasks", {}))
     if not tasks_table:
         toml.fail("tasks", "the grid has no tasks")
@@ -311,7 +316,7 @@ def load_grid(path: Path) -> Grid:
                     )
                 configs[run.name] = run.config
                 runs.append(run)
-    return Grid(path, name, tuple(ordered), tuple(runs), tuple(agents), pairs, lengths)
+    return Grid(path, name, tuple(ordered), tuple(runs), tuple(agents), pairs, sections)
 
 
 def _agent(toml: TomlFile, index: int, name: str, spec: Any, common: dict[str, Any]) -> GridAgent:

@@ -38,6 +38,7 @@ from hdreprel.grids.rows import (
 )
 from hdreprel.grids.sections import ablation_section, folders_section, variants_section
 from hdreprel.grids.statistics import BOOTSTRAP_REPS, improvement, interval
+from hdreprel.grids.updates import updates_section
 
 Pair = tuple[str, str]
 Found = dict[Pair, dict[str, tuple[float, float, float]]]
@@ -302,6 +303,7 @@ def results_markdown(results: Results) -> str:
         *_table(results),
         "",
         *lengths_section(results),
+        *updates_section(results),
     ]
     comparison, found = _comparison(results)
     if comparison:

@@ -26,7 +26,7 @@ import numpy as np
 from hdreprel.config import TrainConfig
 from hdreprel.errors import CheckpointError
 from hdreprel.files import read_text
-from hdreprel.grids.grid import ZeroShot, default_pairs
+from hdreprel.grids.grid import REPORT_SECTIONS, ZeroShot, default_pairs
 
 SUCCESS = 0.95
 """The greedy success an evaluation must reach for 'steps to >= 95%'."""
@@ -52,6 +52,8 @@ class Run:
     """Its run folder."""
     lengths: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """The greedy episodes' mean length at each evaluation."""
+    updates: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The learners' updates done by each evaluation (NaN where metrics.csv has none)."""
     unexplained: int | None = None
     """Changes of facts its domain file did not explain (dynamics.json; None: the run kept
     no such record, from before the watch or with ``--no-watch-dynamics``)."""
@@ -255,7 +257,11 @@ def read_folders(roots: Sequence[Path]) -> Results:
             "tasks": list(tasks.values()),
             "agents": agents,
             "pairs": [list(p) for p in pairs],
-            **({"lengths": True} if any(f.results.grid.get("lengths") for f in folders) else {}),
+            **{
+                section: True
+                for section in REPORT_SECTIONS
+                if any(f.results.grid.get(section) for f in folders)
+            },
             "runs": runs,
         },
         folders=folders,
@@ -368,6 +374,7 @@ def _read_run(
         success=np.array([float(r["eval_success"]) for r in rows]),
         returns=np.array([float(r["eval_return"]) for r in rows]),
         lengths=np.array([float(r.get("eval_length") or "nan") for r in rows]),
+        updates=np.array([float(r.get("updates") or "nan") for r in rows]),
         budget=int(spec["config"]["steps"]),
         zero_shot=zero_shot,
         folder=folder,
