@@ -9,6 +9,8 @@ sitting; the time it stands for is one update's cost, measured in ``make bench``
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from hdreprel.grids.results import SUCCESS, Results, Run
@@ -22,6 +24,11 @@ def updates_to_success(run: Run) -> tuple[float, bool]:
     hits = np.flatnonzero(run.success >= SUCCESS)
     at = int(hits[0]) if hits.size else len(run.updates) - 1
     return float(run.updates[at]), bool(hits.size)
+
+
+def _shown(v: tuple[float, float, float], fmt: Callable[[float], str]) -> str:
+    """A mean with its interval, the interval left out where its ends read the same."""
+    return fmt(v[0]) if fmt(v[1]) == fmt(v[2]) else with_ci(v, fmt=fmt)
 
 
 def _first_step(run: Run) -> int:
@@ -59,10 +66,11 @@ def updates_section(results: Results) -> list[str]:
             total = interval([float(r.updates[-1]) for r in runs])
             ratio = interval([float(r.updates[-1]) / float(r.steps[-1]) for r in runs])
             steps = interval([float(_first_step(r)) for r in runs])
-            to_95 = (bound + with_ci(v, fmt=thousands) for v in (steps, first))
+            to_95 = (bound + _shown(v, thousands) for v in (steps, first))
             lines.append(
-                f"| {task['name']} | {results.label(agent)} | {len(runs)} | {with_ci(ratio)} "
-                f"| {' | '.join(to_95)} | {with_ci(total, fmt=thousands)} |"
+                f"| {task['name']} | {results.label(agent)} | {len(runs)} "
+                f"| {_shown(ratio, '{:.2f}'.format)} | {' | '.join(to_95)} "
+                f"| {_shown(total, thousands)} |"
             )
     return [*lines, ""]
 
