@@ -7,11 +7,13 @@ the command a user types, ``hdreprel plan taxi --passengers 3``, from process st
 target is under 0.5 s, which a torch import alone (2.3 s here) would break.
 
 Then what the depth guard of issue 39 costs (prolog/source.pl: no term nested deeper than
-1,000 crosses the bridge either way): bridge:handle/2 timed in one swipl process on the same
-requests with the guard, then with it taken out (the request's text read by term_string/2
-alone, no reply term checked); and the time to load a domain of 10,000 tasks, with a method
-each and without (10,000 problems, each named with its clause), which took minutes when each
-problem re-read the file, against the 30 s every request is allowed.
+1,000 crosses the bridge either way): bridge:handle/2 timed in swipl on the same requests
+with the guard and without it: the bridge and taxi.pl of GUARD_BASE, the commit before the
+guard, taken from git (skipped outside a git checkout), each in its own swipl process, the
+two alternating three times so that neither gets the warmer machine; and the time to load a
+domain of 10,000 tasks, with a method each and without (10,000 problems, each named with its
+clause), which took minutes when each problem re-read the file, against the 30 s every
+request is allowed.
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ from machine import machine_line
 
 from hdreprel.knowledge import Domain, DomainLoadError, load_domain
 from hdreprel.paths import domains_dir, prolog_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+GUARD_BASE = "41d3d583f4519623d5715a603c79daf0c84295a0"
+"""The last commit before the depth guard (issue 39): its bridge is the guard's baseline."""
 
 
 def median_us(fn: Callable[[], object], calls: int) -> float:
@@ -71,8 +77,8 @@ def cold_closure(domain: Domain, option: str) -> Callable[[], object]:
 GUARD_BENCH = r"""
 :- use_module(library(http/json)).
 
-% Median microseconds (CPU) per bridge:handle/2 call of each request, with the depth guard and
-% then without it, printed as `name|with|without`; a warm-up round first.
+% Median microseconds (CPU) per bridge:handle/2 call of each request, printed as `name|us`;
+% a warm-up round first.
 guard_bench(Bridge, Taxi, Calls) :-
     use_module(Bridge),
     bridge:bridge_setup,
@@ -87,11 +93,8 @@ guard_bench(Bridge, Taxi, Calls) :-
                                             option: "pick(p1)", facts: Facts} ],
     maplist(request_text, Requests, Texts),
     maplist(request_us(Calls), Texts, _),
-    maplist(request_us(Calls), Texts, With),
-    unguard,
-    maplist(request_us(Calls), Texts, Without),
-    forall(nth1(I, Texts, Name-_),
-           ( nth1(I, With, W), nth1(I, Without, WO), format("~w|~4f|~4f~n", [Name, W, WO]) )).
+    maplist(request_us(Calls), Texts, Us),
+    forall(nth1(I, Texts, Name-_), ( nth1(I, Us, U), format("~w|~4f~n", [Name, U]) )).
 
 request_text(Name-Dict, Name-Text) :-
     with_output_to(string(Text), json_write_dict(current_output, Dict, [width(0)])).
@@ -103,39 +106,47 @@ request_us(Calls, _-Text, Us) :-
                  statistics(cputime, T1),
                  U is (T1 - T0) / Calls * 1e6 ), Us0),
     msort(Us0, [_, _, Us|_]).
-
-% The bridge as it was before the guard: a request's text read by term_string/2 alone, and
-% every reply term taken as within the bound.
-unguard :-
-    abolish(source:text_term/2),
-    abolish(source:term_within_depth/2),
-    assertz((source:text_term(Text, Read) :-
-                catch(term_string(T, Text), E, true),
-                ( var(E) -> Read = term(T) ; Read = error(E) ))),
-    assertz(source:term_within_depth(_, _)).
 """
 
 
-def guard_costs(calls: int) -> list[tuple[str, float, float]]:
-    """(request, CPU microseconds with the depth guard, without it), measured in one swipl
-    process, one after the other."""
+def guard_costs(calls: int, rounds: int = 3) -> list[tuple[str, float, float]] | None:
+    """(request, CPU microseconds with the depth guard, without it): the median over
+    ``rounds`` swipl processes of each, started in turn (with, without, with, ...); the
+    bridge without it is GUARD_BASE's. None outside a git checkout that holds GUARD_BASE."""
     swipl = shutil.which("swipl") or "swipl"
-    bridge, taxi = prolog_dir() / "bridge.pl", domains_dir() / "taxi.pl"
+    times: dict[str, dict[str, list[float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        old = Path(tmp) / "before"
+        old.mkdir()
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", GUARD_BASE, "prolog", "domains/taxi.pl"],
+            capture_output=True,
+        )
+        if archive.returncode != 0:
+            return None
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
         script = Path(tmp) / "guard_bench.pl"
         script.write_text(GUARD_BENCH)
-        goal = f"guard_bench('{bridge}', '{taxi}', {calls})"
-        out = subprocess.run(
-            [swipl, "-q", "-g", goal, "-t", "halt", str(script)],
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-    rows = []
-    for line in out.splitlines():
-        name, with_guard, without = line.split("|")
-        rows.append((name, float(with_guard), float(without)))
-    return rows
+        trees = {
+            "with": (prolog_dir(), domains_dir()),
+            "without": (old / "prolog", old / "domains"),
+        }
+        for _ in range(rounds):
+            for mode, (prolog, domains) in trees.items():
+                goal = f"guard_bench('{prolog / 'bridge.pl'}', '{domains / 'taxi.pl'}', {calls})"
+                out = subprocess.run(
+                    [swipl, "-q", "-g", goal, "-t", "halt", str(script)],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                ).stdout
+                for line in out.splitlines():
+                    name, us = line.split("|")
+                    times.setdefault(name, {}).setdefault(mode, []).append(float(us))
+    return [
+        (name, statistics.median(t["with"]), statistics.median(t["without"]))
+        for name, t in times.items()
+    ]
 
 
 def many_tasks_file(folder: Path, tasks: int, methods: bool) -> Path:
@@ -230,8 +241,11 @@ def main() -> None:
     seconds = command_seconds(plan, 9)
     print(f"hdreprel plan taxi --passengers 3, start to exit: {seconds:.2f} s (median of 9)")
     print("Depth guard on every term crossing the bridge (median CPU microseconds per")
-    print("bridge:handle/2 call in one swipl process: with the guard, then without it)")
-    for name, with_guard, without in guard_costs(2000):
+    print(f"bridge:handle/2 call, with it and at {GUARD_BASE[:7]} before it, 3 processes each)")
+    costs = guard_costs(2000)
+    if costs is None:
+        print(f"  skipped: {ROOT} is no git checkout holding {GUARD_BASE[:7]}")
+    for name, with_guard, without in costs or []:
         extra = with_guard - without
         print(
             f"  {name:<42} {with_guard:9.1f} {without:9.1f}  "
