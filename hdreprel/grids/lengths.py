@@ -59,23 +59,19 @@ def lengths_section(results: Results) -> list[str]:
         "| final length | over the shortest |",
         "|---|---|---|---|---|---|---|",
     ]
-    for task in results.grid["tasks"]:
-        shortest = _task_shortest(results, task["name"])
-        for agent in results.agents:
-            runs = results.of(task["name"], agent)
-            if not results.named(task["name"], agent) or not runs:
-                continue
-            final = [float(r.lengths[-1]) for r in runs if r.lengths.size]
-            success = interval([float(r.success[-1]) for r in runs])
-            if not final or not np.all(np.isfinite(final)):
-                continue
-            mean = interval(final)
-            ratio = "-" if shortest is None else f"{mean[0] / shortest:.2f}"
-            floor = "-" if shortest is None else f"{shortest:.1f}"
-            lines.append(
-                f"| {task['name']} | {floor} | {results.label(agent)} | {len(runs)} "
-                f"| {with_ci(success)} | {with_ci(mean, 1)} | {ratio} |"
-            )
+    for task, agent, runs in results.cells():
+        final = [float(r.lengths[-1]) for r in runs if r.lengths.size]
+        if not final or not np.all(np.isfinite(final)):
+            continue
+        shortest = _task_shortest(results, task)  # one search a task (shortest_lengths)
+        success = interval([float(r.success[-1]) for r in runs])
+        mean = interval(final)
+        ratio = "-" if shortest is None else f"{mean[0] / shortest:.2f}"
+        floor = "-" if shortest is None else f"{shortest:.1f}"
+        lines.append(
+            f"| {task} | {floor} | {results.label(agent)} | {len(runs)} "
+            f"| {with_ci(success)} | {with_ci(mean, 1)} | {ratio} |"
+        )
     return [*lines, ""]
 
 

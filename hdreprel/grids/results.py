@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,8 +60,14 @@ class Run:
 
     def first_success(self) -> int | None:
         """The step of the first evaluation at >= 95% greedy success, None if none is."""
+        at = self.first_success_index()
+        return None if at is None else int(self.steps[at])
+
+    def first_success_index(self) -> int | None:
+        """The index (row of metrics.csv) of the first evaluation at >= 95% greedy success,
+        None if none is."""
         hits = np.flatnonzero(self.success >= SUCCESS)
-        return int(self.steps[hits[0]]) if hits.size else None
+        return int(hits[0]) if hits.size else None
 
     def auc(self) -> float:
         """Area under the success curve over the budget, as a mean success in [0, 1]."""
@@ -94,6 +100,15 @@ class Results:
     def agents(self) -> list[str]:
         seen = dict.fromkeys(r["agent"] for r in self.grid["runs"].values())
         return list(seen)
+
+    def cells(self) -> Iterator[tuple[str, str, list[Run]]]:
+        """(task, agent, runs) of every cell a grid read names that has counted runs, in
+        the grid's order of tasks and agents."""
+        for task in self.grid["tasks"]:
+            for agent in self.agents:
+                runs = self.of(task["name"], agent)
+                if runs and self.named(task["name"], agent):
+                    yield task["name"], agent, runs
 
     def named(self, task: str, agent: str) -> bool:
         """Whether a grid read names runs of ``agent`` on ``task``."""

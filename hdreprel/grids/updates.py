@@ -13,28 +13,21 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hdreprel.grids.results import SUCCESS, Results, Run
-from hdreprel.grids.rows import thousands, with_ci
+from hdreprel.grids.results import Results, Run
+from hdreprel.grids.rows import TaskRow, thousands, with_ci
 from hdreprel.grids.statistics import interval
 
 
 def updates_to_success(run: Run) -> tuple[float, bool]:
     """The updates done by ``run``'s first evaluation at >= 95%, and whether it reached one
     (if not: its updates at the end, a lower bound)."""
-    hits = np.flatnonzero(run.success >= SUCCESS)
-    at = int(hits[0]) if hits.size else len(run.updates) - 1
-    return float(run.updates[at]), bool(hits.size)
+    at = run.first_success_index()
+    return float(run.updates[-1 if at is None else at]), at is not None
 
 
 def _shown(v: tuple[float, float, float], fmt: Callable[[float], str]) -> str:
     """A mean with its interval, the interval left out where its ends read the same."""
     return fmt(v[0]) if fmt(v[1]) == fmt(v[2]) else with_ci(v, fmt=fmt)
-
-
-def _first_step(run: Run) -> int:
-    """The step of ``run``'s first evaluation at >= 95%, its budget if none is."""
-    first = run.first_success()
-    return run.budget if first is None else first
 
 
 def updates_section(results: Results) -> list[str]:
@@ -53,25 +46,21 @@ def updates_section(results: Results) -> list[str]:
         "| updates to it | updates over the run |",
         "|---|---|---|---|---|---|---|",
     ]
-    for task in results.grid["tasks"]:
-        for agent in results.agents:
-            runs = [r for r in results.of(task["name"], agent) if r.updates.size]
-            if not results.named(task["name"], agent) or not runs:
-                continue
-            if not all(np.isfinite(r.updates).all() for r in runs):
-                continue  # runs that did not count their updates (a library's learners)
-            reached = [updates_to_success(r) for r in runs]
-            bound = "" if all(hit for _, hit in reached) else "≥ "
-            first = interval([u for u, _ in reached])
-            total = interval([float(r.updates[-1]) for r in runs])
-            ratio = interval([float(r.updates[-1]) / float(r.steps[-1]) for r in runs])
-            steps = interval([float(_first_step(r)) for r in runs])
-            to_95 = (bound + _shown(v, thousands) for v in (steps, first))
-            lines.append(
-                f"| {task['name']} | {results.label(agent)} | {len(runs)} "
-                f"| {_shown(ratio, '{:.2f}'.format)} | {' | '.join(to_95)} "
-                f"| {_shown(total, thousands)} |"
-            )
+    for task, agent, runs in results.cells():
+        if not all(r.updates.size and np.isfinite(r.updates).all() for r in runs):
+            continue  # runs that did not count their updates (a library's learners)
+        reached = [updates_to_success(r) for r in runs]
+        bound = "" if all(hit for _, hit in reached) else "≥ "
+        first = interval([u for u, _ in reached])
+        total = interval([float(r.updates[-1]) for r in runs])
+        ratio = interval([float(r.updates[-1]) / float(r.steps[-1]) for r in runs])
+        steps, _ = TaskRow(task, agent, runs).first_mean()  # never: counted at the budget
+        to_95 = (bound + _shown(v, thousands) for v in (steps, first))
+        lines.append(
+            f"| {task} | {results.label(agent)} | {len(runs)} "
+            f"| {_shown(ratio, '{:.2f}'.format)} | {' | '.join(to_95)} "
+            f"| {_shown(total, thousands)} |"
+        )
     return [*lines, ""]
 
 
