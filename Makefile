@@ -91,11 +91,11 @@ GRID ?= experiments/paper.toml
 reproduce: setup
 	$(VENV)/bin/hdreprel experiment $(GRID) $(ARGS)
 
-# The README's results tables and docs/results.md, docs/office/results.md,
+# The README's results table and docs/results.md, docs/office/results.md,
 # docs/craftworld-lr/results.md and docs/baselines/results.md with their figures.
 figures: setup
 	$(VENV)/bin/hdreprel report results/paper --out docs --readme README.md
-	$(VENV)/bin/hdreprel report results/office --out docs/office --readme README.md
+	$(VENV)/bin/hdreprel report results/office --out docs/office
 	$(VENV)/bin/hdreprel report results/craftworld-lr --out docs/craftworld-lr
 	$(VENV)/bin/hdreprel report results/sb3-ppo-settings --out docs/sb3-ppo-settings
 	$(MAKE) baselines
